@@ -1,0 +1,284 @@
+"""Recording a session: a bounded queue in front of a background encoder/writer thread.
+
+``SessionWriter.write`` never blocks a producer (a 30 Hz camera loop, a UI callback): when
+the queue is full the message is dropped, counted, reported in the log, recorded on
+``/gazewoz/recorder/drops`` and summed up in the ``recorder`` metadata record at close.
+Chunks are closed at least every ``chunk_duration_s`` and go to the OS unbuffered, so a
+recorder killed with SIGKILL loses at most the chunk it had open.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import threading
+import time
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..messages import (
+    CameraIntrinsics,
+    ColorFrame,
+    DepthFrame,
+    DropReport,
+    JsonMessage,
+    Message,
+    RobotState,
+    Transform,
+)
+from . import codec
+from ._mcap import McapOut
+from .errors import SessionError
+from .metadata import SessionMetadata, software_version
+
+log = logging.getLogger("gazewoz.session")
+
+_STOP = object()
+
+
+@dataclass(frozen=True)
+class RecorderStats:
+    """What a recording wrote and dropped, per topic."""
+
+    written: dict[str, int]
+    dropped: dict[str, int]
+    encode_errors: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def dropped_total(self) -> int:
+        return sum(self.dropped.values())
+
+
+def topic_of(msg: Message, jpeg_quality: int = 90) -> str:
+    """The topic a message is recorded on by default."""
+    if isinstance(msg, DepthFrame):
+        return codec.depth_topic(msg.camera)
+    if isinstance(msg, ColorFrame):
+        return codec.color_topic(msg.camera, compressed=isinstance(msg.image, bytes) or jpeg_quality > 0)
+    if isinstance(msg, Transform):
+        return codec.TF_STATIC_TOPIC
+    if isinstance(msg, RobotState):
+        return codec.JOINT_STATES_TOPIC
+    if isinstance(msg, JsonMessage):
+        return msg.default_topic
+    raise TypeError(f"cannot record a {type(msg).__name__}")
+
+
+class SessionWriter:
+    """Writes one session file (ROS 2 MCAP) from any number of producer threads.
+
+    Args:
+        path: the ``.mcap`` file to create; an existing file is never overwritten.
+        metadata: participant, protocol, condition, seed... (the ``session`` metadata record).
+        config: the resolved configuration, stored as the ``config.json`` attachment.
+        compression: chunk compression, ``lz4`` (default, fast), ``zstd`` (smaller) or ``none``.
+        chunk_duration_s: the longest a chunk stays open (<= 1 s): the most a crash can lose.
+        chunk_size_bytes: chunks are also closed when they grow past this size.
+        queue_size: messages that may wait for the writer thread before new ones are dropped.
+        jpeg_quality: colour frames given as arrays are stored as JPEG of this quality;
+            0 stores them as raw rgb8 Images.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        metadata: SessionMetadata | None = None,
+        *,
+        config: Mapping[str, Any] | None = None,
+        compression: str = "lz4",
+        chunk_duration_s: float = 0.5,
+        chunk_size_bytes: int = 2 << 20,
+        queue_size: int = 256,
+        jpeg_quality: int = 90,
+    ) -> None:
+        if not 0 < chunk_duration_s <= 1.0:
+            raise ValueError("chunk_duration_s must be in (0, 1]")
+        if not 0 <= jpeg_quality <= 100:
+            raise ValueError("jpeg_quality must be in [0, 100]")
+        self.path = Path(path)
+        self.metadata = metadata or SessionMetadata()
+        self._jpeg_quality = jpeg_quality
+        self._chunk_s = chunk_duration_s
+        try:
+            self._out = McapOut(
+                self.path,
+                compression=compression,
+                chunk_size_bytes=chunk_size_bytes,
+                library=f"gazewoz {software_version()}",
+            )
+        except FileExistsError:
+            raise SessionError(f"{self.path}: already exists; recordings are never overwritten") from None
+        except OSError as e:
+            raise SessionError(f"{self.path}: cannot create ({e.strerror})") from None
+        # Metadata and configuration go first, outside chunks, so they survive a crash.
+        self._out.metadata("session", self.metadata.to_record())
+        if config is not None:
+            text = json.dumps(dict(config), indent=2, sort_keys=True, default=str)
+            self._out.attachment("config.json", "application/json", text.encode(), self.metadata.start_time_ns)
+        self._queue: queue.Queue[Any] = queue.Queue(maxsize=queue_size)
+        self._lock = threading.Lock()
+        self._dropped: Counter[str] = Counter()
+        self._dropped_reported: Counter[str] = Counter()
+        self._written: Counter[str] = Counter()
+        self._encode_errors: Counter[str] = Counter()
+        self._infos: dict[str, CameraIntrinsics] = {}
+        self._error: BaseException | None = None
+        self._closed = False
+        self._stats: RecorderStats | None = None
+        self._thread = threading.Thread(target=self._run, name=f"session-writer:{self.path.name}", daemon=True)
+        self._thread.start()
+
+    # -- producer side ----------------------------------------------------------------------
+
+    def write(self, msg: Message, topic: str | None = None, *, block: bool = False) -> bool:
+        """Queue a message for recording; returns False (and counts it) if it had to be dropped.
+
+        Live producers never block; offline ones (import, simulation) pass ``block=True`` and
+        wait for room instead, so nothing is dropped."""
+        if self._closed:
+            raise SessionError(f"{self.path}: recording already closed")
+        if self._error is not None:
+            raise SessionError(f"{self.path}: recording stopped: {self._error}")
+        topic = topic or topic_of(msg, self._jpeg_quality)
+        try:
+            while block:  # wait for room, but not on a writer thread that has died
+                try:
+                    self._queue.put((msg, topic), timeout=0.5)
+                    return True
+                except queue.Full:
+                    if self._error is not None:
+                        raise SessionError(f"{self.path}: recording stopped: {self._error}") from None
+            self._queue.put_nowait((msg, topic))
+            return True
+        except queue.Full:
+            with self._lock:
+                self._dropped[topic] += 1
+                first = self._dropped[topic] == 1
+            if first:
+                log.warning("%s: recorder falling behind, dropping messages on %s", self.path.name, topic)
+            return False
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self._dropped)
+
+    def close(self) -> RecorderStats:
+        """Write everything queued, the drop summary and the index; returns the stats."""
+        if self._stats is not None:
+            return self._stats
+        self._closed = True
+        self._queue.put(_STOP)
+        self._thread.join()
+        if self._error is not None:
+            self._out.abandon()
+            raise SessionError(f"{self.path}: recording failed: {self._error}")
+        with self._lock:
+            stats = RecorderStats(dict(self._written), dict(self._dropped), dict(self._encode_errors))
+        self._out.metadata(
+            "recorder",
+            {
+                "written_total": str(sum(stats.written.values())),
+                "dropped_total": str(stats.dropped_total),
+                "dropped_by_topic": json.dumps(stats.dropped, sort_keys=True),
+                "encode_errors": json.dumps(stats.encode_errors, sort_keys=True),
+            },
+        )
+        self._out.finish()
+        if stats.dropped_total:
+            log.warning("%s: %d messages dropped: %s", self.path.name, stats.dropped_total, stats.dropped)
+        self._stats = stats
+        return stats
+
+    def __enter__(self) -> SessionWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- writer thread ----------------------------------------------------------------------
+
+    def _run(self) -> None:
+        chunk_opened: float | None = None
+        t_first = t_last = 0
+        try:
+            while True:
+                try:
+                    item = self._queue.get(timeout=self._chunk_s / 4)
+                except queue.Empty:
+                    item = None
+                if item is _STOP:
+                    break
+                if item is not None:
+                    t_ns = self._add(*item)
+                    if chunk_opened is None:
+                        chunk_opened, t_first = time.monotonic(), t_ns
+                    t_last = max(t_last, t_ns)
+                self._report_drops()
+                if chunk_opened is not None and (
+                    time.monotonic() - chunk_opened >= self._chunk_s or t_last - t_first >= self._chunk_s * 1e9
+                ):
+                    self._out.flush_chunk()
+                    chunk_opened, t_last = None, 0
+            self._report_drops()
+        except BaseException as e:  # disk full, I/O error: surfaced to the producer on its next write
+            self._error = e
+
+    def _report_drops(self) -> None:
+        with self._lock:
+            new = {t: n - self._dropped_reported[t] for t, n in self._dropped.items() if n > self._dropped_reported[t]}
+            self._dropped_reported.update(new)
+            totals = dict(self._dropped)
+        for topic, n in new.items():
+            self._add(DropReport(time.time_ns(), topic, n, totals[topic]), DropReport.default_topic)
+
+    def _add(self, msg: Message, topic: str) -> int:
+        try:
+            schema, data = self._encode(msg, topic)
+        except Exception as e:  # a bad message must not end the recording
+            with self._lock:
+                self._encode_errors[topic] += 1
+            log.error("%s: cannot encode a %s for %s: %s", self.path.name, type(msg).__name__, topic, e)
+            return int(getattr(msg, "t_ns", 0))
+        t_ns = int(msg.t_ns)
+        self._put(topic, schema, t_ns, data)
+        return t_ns
+
+    def _put(self, topic: str, schema: codec.Schema, t_ns: int, data: bytes) -> None:
+        cid = self._out.channel(
+            topic,
+            message_encoding=schema.message_encoding,
+            schema_name=schema.name,
+            schema_encoding=schema.encoding,
+            schema_data=schema.data,
+            metadata=dict(schema.channel_metadata),
+        )
+        self._out.message(cid, t_ns, data, t_ns, self._written[topic])
+        self._written[topic] += 1
+
+    def _camera_info(self, camera: str, kind: str, k: CameraIntrinsics, t_ns: int, frame_id: str) -> None:
+        # CameraInfo is recorded when it changes (first frame included), not with every image.
+        topic = codec.info_topic(camera, kind)
+        if self._infos.get(topic) != k:
+            self._put(topic, codec.ros_schema(codec.CAMERA_INFO), t_ns, codec.encode_camera_info(k, t_ns, frame_id))
+            self._infos[topic] = k
+
+    def _encode(self, msg: Message, topic: str) -> tuple[codec.Schema, bytes]:
+        if isinstance(msg, DepthFrame):
+            self._camera_info(msg.camera, "depth", msg.intrinsics, msg.t_ns, msg.frame_id)
+            return codec.ros_schema(codec.IMAGE), codec.encode_depth(msg)
+        if isinstance(msg, ColorFrame):
+            self._camera_info(msg.camera, "color", msg.intrinsics, msg.t_ns, msg.frame_id)
+            msgtype, data = codec.encode_color(msg, self._jpeg_quality)
+            return codec.ros_schema(msgtype), data
+        if isinstance(msg, Transform):
+            return codec.ros_schema(codec.TF_MESSAGE), codec.encode_transform(msg)
+        if isinstance(msg, RobotState):
+            return codec.ros_schema(codec.JOINT_STATE), codec.encode_joint_state(msg)
+        if isinstance(msg, JsonMessage):
+            return codec.json_message_schema(type(msg)), codec.encode_json(msg)
+        raise TypeError(f"cannot record a {type(msg).__name__}")
