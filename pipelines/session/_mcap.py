@@ -475,6 +475,17 @@ def salvage(path: Path) -> Salvage:
             elif isinstance(r, Message):
                 messages.append((r.channel_id, r.sequence, r.log_time, r.publish_time, bytes(r.data)))
         good = end
+    # A finished file repeats its schemas and channels in the summary: that rescues the messages
+    # of later chunks when the chunk that first defined their channel is damaged.
+    try:
+        summary = SeekingReader(io.BytesIO(data), record_size_limit=len(data)).get_summary()
+    except Exception:
+        summary = None
+    if summary is not None:
+        for sid, schema in summary.schemas.items():
+            schemas.setdefault(sid, schema)
+        for cid, channel in summary.channels.items():
+            channels.setdefault(cid, channel)
     return Salvage(schemas, channels, messages, metadata, attachments, good, len(data), skipped, compression)
 
 

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import json
 import re
+import struct
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, lru_cache
 from typing import Any
 
 import cv2
@@ -141,11 +142,18 @@ def encode_color(frame: ColorFrame, jpeg_quality: int) -> tuple[str, bytes]:
 
 
 def encode_camera_info(k: CameraIntrinsics, t_ns: int, frame_id: str) -> bytes:
+    body = _camera_info_body(k, frame_id)
+    sec, nanosec = divmod(int(t_ns), 1_000_000_000)
+    return body[:4] + struct.pack("<iI", sec, nanosec) + body[12:]  # CDR header, then the stamp
+
+
+@lru_cache(maxsize=32)
+def _camera_info_body(k: CameraIntrinsics, frame_id: str) -> bytes:
     P = np.zeros((3, 4))
     P[:, :3] = k.K
     roi = T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
     msg = T[CAMERA_INFO](
-        header=_header(t_ns, frame_id),
+        header=_header(0, frame_id),
         height=k.height,
         width=k.width,
         distortion_model=k.distortion_model,

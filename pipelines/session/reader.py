@@ -121,7 +121,7 @@ class Session:
         self.path = mcap.path
         self._by_topic = {ch.topic: ch for ch in mcap.channels.values()}
         self._streams: dict[str, Stream] = {}
-        self._intrinsics: dict[str, Stream] = {}
+        self._intrinsics: dict[tuple[str, int], CameraIntrinsics] = {}
 
     @classmethod
     def open(cls, path: str | Path) -> Session:
@@ -249,15 +249,17 @@ class Session:
         return [m for m in self.messages([codec.TF_STATIC_TOPIC]) if isinstance(m, Transform)]
 
     def intrinsics(self, camera: str, kind: str, t_ns: int) -> CameraIntrinsics:
-        """The camera's intrinsics in force at ``t_ns`` (CameraInfo is recorded on change)."""
+        """The camera's intrinsics in force at ``t_ns``: the latest CameraInfo at or before it
+        (or the first one, for images that arrived before their CameraInfo)."""
         topic = codec.info_topic(camera, kind)
-        if topic not in self._by_topic:
-            raise SessionError(f"{self.path}: {kind} images of camera {camera!r} have no {topic}")
-        s = self.stream(topic)
-        i = s.index_of(t_ns, "before")
-        k = s[0 if i is None else i]
-        assert isinstance(k, CameraIntrinsics)
-        return k
+        s = self.stream(topic) if topic in self._by_topic else None
+        if s is None or len(s) == 0:
+            raise SessionError(f"{self.path}: {kind} images of camera {camera!r} have no CameraInfo on {topic}")
+        i = s.index_of(t_ns, "before") or 0
+        key = (topic, i)
+        if key not in self._intrinsics:
+            self._intrinsics[key] = s[i]
+        return self._intrinsics[key]
 
     def _decode_one(self, raw: RawMessage) -> Any:
         ch = raw.channel

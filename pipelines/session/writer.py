@@ -123,9 +123,9 @@ class SessionWriter:
         self._lock = threading.Lock()
         self._dropped: Counter[str] = Counter()
         self._dropped_reported: Counter[str] = Counter()
+        self._last_dropped_ns: dict[str, int] = {}
         self._written: Counter[str] = Counter()
         self._encode_errors: Counter[str] = Counter()
-        self._infos: dict[str, CameraIntrinsics] = {}
         self._error: BaseException | None = None
         self._closed = False
         self._stats: RecorderStats | None = None
@@ -157,6 +157,7 @@ class SessionWriter:
         except queue.Full:
             with self._lock:
                 self._dropped[topic] += 1
+                self._last_dropped_ns[topic] = int(msg.t_ns)  # reports stay on the session's clock
                 first = self._dropped[topic] == 1
             if first:
                 log.warning("%s: recorder falling behind, dropping messages on %s", self.path.name, topic)
@@ -203,8 +204,21 @@ class SessionWriter:
     # -- writer thread ----------------------------------------------------------------------
 
     def _run(self) -> None:
-        chunk_opened: float | None = None
-        t_first = t_last = 0
+        cap_ns = self._chunk_s * 1e9
+        opened: float | None = None  # wall time the open chunk got its first message
+        lo = hi = 0  # log-time span of the open chunk
+
+        def handle(msg: Message, topic: str) -> None:
+            nonlocal opened, lo, hi
+            t = int(msg.t_ns)
+            if opened is not None and max(hi, t) - min(lo, t) >= cap_ns:
+                self._out.flush_chunk()
+                opened = None
+            if opened is None:
+                opened, lo, hi = time.monotonic(), t, t
+            lo, hi = min(lo, t), max(hi, t)
+            self._add(msg, topic)
+
         try:
             while True:
                 try:
@@ -214,39 +228,32 @@ class SessionWriter:
                 if item is _STOP:
                     break
                 if item is not None:
-                    t_ns = self._add(*item)
-                    if chunk_opened is None:
-                        chunk_opened, t_first = time.monotonic(), t_ns
-                    t_last = max(t_last, t_ns)
-                self._report_drops()
-                if chunk_opened is not None and (
-                    time.monotonic() - chunk_opened >= self._chunk_s or t_last - t_first >= self._chunk_s * 1e9
-                ):
+                    handle(*item)
+                for report in self._drop_reports():
+                    handle(report, DropReport.default_topic)
+                if opened is not None and time.monotonic() - opened >= self._chunk_s:
                     self._out.flush_chunk()
-                    chunk_opened, t_last = None, 0
-            self._report_drops()
+                    opened = None
+            for report in self._drop_reports():
+                handle(report, DropReport.default_topic)
         except BaseException as e:  # disk full, I/O error: surfaced to the producer on its next write
             self._error = e
 
-    def _report_drops(self) -> None:
+    def _drop_reports(self) -> list[DropReport]:
         with self._lock:
             new = {t: n - self._dropped_reported[t] for t, n in self._dropped.items() if n > self._dropped_reported[t]}
             self._dropped_reported.update(new)
-            totals = dict(self._dropped)
-        for topic, n in new.items():
-            self._add(DropReport(time.time_ns(), topic, n, totals[topic]), DropReport.default_topic)
+            return [DropReport(self._last_dropped_ns[t], t, n, self._dropped[t]) for t, n in new.items()]
 
-    def _add(self, msg: Message, topic: str) -> int:
+    def _add(self, msg: Message, topic: str) -> None:
         try:
             schema, data = self._encode(msg, topic)
         except Exception as e:  # a bad message must not end the recording
             with self._lock:
                 self._encode_errors[topic] += 1
             log.error("%s: cannot encode a %s for %s: %s", self.path.name, type(msg).__name__, topic, e)
-            return int(getattr(msg, "t_ns", 0))
-        t_ns = int(msg.t_ns)
-        self._put(topic, schema, t_ns, data)
-        return t_ns
+            return
+        self._put(topic, schema, int(msg.t_ns), data)
 
     def _put(self, topic: str, schema: codec.Schema, t_ns: int, data: bytes) -> None:
         cid = self._out.channel(
@@ -261,11 +268,10 @@ class SessionWriter:
         self._written[topic] += 1
 
     def _camera_info(self, camera: str, kind: str, k: CameraIntrinsics, t_ns: int, frame_id: str) -> None:
-        # CameraInfo is recorded when it changes (first frame included), not with every image.
+        # With every image, as ROS camera drivers do: whatever part of a file survives a crash
+        # keeps the intrinsics of its images. The encoding is cached; only the stamp changes.
         topic = codec.info_topic(camera, kind)
-        if self._infos.get(topic) != k:
-            self._put(topic, codec.ros_schema(codec.CAMERA_INFO), t_ns, codec.encode_camera_info(k, t_ns, frame_id))
-            self._infos[topic] = k
+        self._put(topic, codec.ros_schema(codec.CAMERA_INFO), t_ns, codec.encode_camera_info(k, t_ns, frame_id))
 
     def _encode(self, msg: Message, topic: str) -> tuple[codec.Schema, bytes]:
         if isinstance(msg, DepthFrame):
