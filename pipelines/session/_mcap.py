@@ -11,7 +11,6 @@ import heapq
 import io
 import os
 import struct
-import zlib
 from collections import OrderedDict
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ from typing import IO, Any
 import lz4.frame
 import numpy as np
 import zstandard
+from isal.isal_zlib import crc32  # same CRC-32 as zlib's, ~15x faster: checks cost ~nothing
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
@@ -284,7 +284,7 @@ class McapIn:
             chunk = Chunk.read(ReadDataStream(self._f))
             data = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
             if len(data) != chunk.uncompressed_size or (
-                chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc
+                chunk.uncompressed_crc and crc32(data) != chunk.uncompressed_crc
             ):
                 raise McapError("chunk CRC or size mismatch")
         except Exception as e:

@@ -122,6 +122,7 @@ class Session:
         self._by_topic = {ch.topic: ch for ch in mcap.channels.values()}
         self._streams: dict[str, Stream] = {}
         self._intrinsics: dict[tuple[str, int], CameraIntrinsics] = {}
+        self._infos: dict[bytes, CameraIntrinsics] = {}
 
     @classmethod
     def open(cls, path: str | Path) -> Session:
@@ -279,12 +280,16 @@ class Session:
     def _decode(self, ch: ChannelInfo, raw: RawMessage) -> Any:
         if ch.message_encoding == "json":
             return codec.decode_json(ch.schema_name, raw.data)
-        msg = codec.deserialize(raw.data, ch.schema_name)
         cam = codec.parse_camera_topic(ch.topic)
+        if cam is not None and cam[2] == "camera_info":
+            # Recorded with every image and identical but for the stamp: decode each kind once.
+            key = raw.data[12:]
+            if key not in self._infos:
+                self._infos[key] = codec.intrinsics_from_ros(codec.deserialize(raw.data, ch.schema_name))
+            return self._infos[key]
+        msg = codec.deserialize(raw.data, ch.schema_name)
         if cam is not None:
-            camera, kind, leaf = cam
-            if leaf == "camera_info":
-                return codec.intrinsics_from_ros(msg)
+            camera, kind, _leaf = cam
             t_ns = codec.stamp_ns(msg.header) or raw.log_time_ns
             k = self.intrinsics(camera, kind, raw.log_time_ns)
             if kind == "depth":
