@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Create or refresh .venv and install gazewoz into it (editable), with the given extras.
-# Sourced by the other scripts; usage: source scripts/setup.sh [EXTRAS]
+# Usage: bash scripts/setup.sh [EXTRAS]   (e.g. "test")
 set -euo pipefail
 extras="${1:-}"
 python="${PYTHON:-python3}"

@@ -3,5 +3,5 @@
 # Usage: bash scripts/test.sh [pytest args...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
-source scripts/setup.sh test
+bash scripts/setup.sh test
 exec .venv/bin/python -m pytest "$@"

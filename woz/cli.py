@@ -1,6 +1,6 @@
 """gazewoz: Wizard-of-Oz and gaze-coding workstation for human-robot interaction studies.
 
-One command with subcommands; ``gazewoz COMMAND --help`` explains each. Bad input (a
+One command with subcommands; "gazewoz COMMAND --help" explains each. Bad input (a
 missing, damaged or foreign file) is reported in one line on stderr with exit code 2.
 """
 
