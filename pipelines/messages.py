@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, ClassVar, Literal, get_args, get_origin
 
@@ -369,6 +369,41 @@ class DropReport(JsonMessage):
     total_dropped: int
 
 
+GazeTarget = Literal["robot", "left_object", "right_object", "other"]
+
+
+@dataclass(frozen=True)
+class PersonTruth(JsonMessage):
+    """Simulator ground truth for one person seen by one camera (sensor frame, REP-103).
+
+    ``yaw_rad`` is θ to this camera (0 = facing it, + = turned to the person's left); ``beta_rad``
+    the head-to-shoulder angle; ``gaze_target`` where the eyes are directed, which may differ
+    from where the head points.
+    """
+
+    schema_name: ClassVar[str] = "gazewoz.PersonTruth"
+    default_topic: ClassVar[str] = "/gazewoz/sim/truth"
+    t_ns: int
+    person_id: int
+    identity: int
+    split: Literal["train", "val", "test"]
+    camera: str
+    x_m: float
+    y_m: float
+    head_x_m: float
+    head_y_m: float
+    head_z_m: float
+    yaw_rad: float
+    beta_rad: float
+    pitch_rad: float
+    roll_rad: float
+    gaze_target: GazeTarget
+    looking: bool
+    in_view: bool
+    posture: Literal["standing", "walking", "seated"]
+    role: Literal["participant", "passer_by"] = "participant"
+
+
 JSON_MESSAGES: tuple[type[JsonMessage], ...] = (
     PersonDetection,
     HeadYawEstimate,
@@ -377,6 +412,7 @@ JSON_MESSAGES: tuple[type[JsonMessage], ...] = (
     ProtocolEvent,
     CodeLabel,
     DropReport,
+    PersonTruth,
 )
 
 Message = DepthFrame | ColorFrame | Transform | RobotState | JsonMessage
@@ -395,9 +431,9 @@ __all__ = [
     "Message",
     "MessageError",
     "PersonDetection",
+    "PersonTruth",
     "ProtocolEvent",
     "RobotState",
     "Transform",
-    "field",
     "json_schema",
 ]

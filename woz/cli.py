@@ -43,7 +43,7 @@ def add_command(sub: argparse._SubParsersAction, name: str, func: Command) -> ar
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import session_cmd
+    from . import session_cmd, sim_cmd
 
     parser = _Parser(prog="gazewoz", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     from pipelines.session import software_version
@@ -51,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"gazewoz {software_version()}")
     sub = parser.add_subparsers(title="commands", metavar="COMMAND", required=True, parser_class=_Parser)
     session_cmd.register(sub)
+    sim_cmd.register(sub)
     return parser
 
 

@@ -1,0 +1,91 @@
+"""The simulated robot: a pan/tilt head that carries the depth camera and performs cues.
+
+The joint-attention cue follows thesis §2.2.2 (RobotAssist): from mutual gaze the head turns
+to the object (pan) and lowers by 20-30°, at about 150°/s, holds, and comes back to the
+person. Hold times are not given in the thesis; ``hold_s`` is a parameter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+PAN_LIMITS_RAD = (np.radians(-110), np.radians(64))  # thesis §4.3.3 (RobotAssist servos)
+TILT_LIMITS_RAD = (np.radians(-45), np.radians(80))
+JOINTS = ("head_pan", "head_tilt")
+
+
+@dataclass
+class Move:
+    """Head motion towards a target pose, at a bounded speed, then a hold."""
+
+    pan_rad: float
+    tilt_rad: float
+    hold_s: float = 0.0
+
+
+@dataclass
+class SimRobot:
+    """Head state and the queue of moves it is executing. ``step`` advances it in time."""
+
+    speed_rad_s: float = np.radians(150)
+    pan_rad: float = 0.0
+    tilt_rad: float = 0.0
+    rest_pan_rad: float = 0.0
+    rest_tilt_rad: float = 0.0
+    cue: str | None = None
+    """The cue being performed (None when idle)."""
+    cue_started_s: float | None = None
+    _moves: list[Move] = field(default_factory=list)
+    _held_since: float | None = None
+
+    def look_at(self, pan_rad: float, tilt_rad: float) -> None:
+        """Turn the head (and its camera) to a new resting direction."""
+        self.rest_pan_rad, self.rest_tilt_rad = pan_rad, tilt_rad
+        self._moves.append(Move(pan_rad, tilt_rad))
+
+    def joint_attention(self, name: str, object_pan_rad: float, t_s: float, lower_rad: float = np.radians(25),
+                        hold_s: float = 1.0) -> bool:
+        """Start a JA glance at an object (pan angle in the robot's frame) and back.
+
+        Returns False (and does nothing) if a cue is already running."""
+        if self.cue is not None:
+            return False
+        self.cue, self.cue_started_s = name, t_s
+        self._moves += [Move(object_pan_rad, self.rest_tilt_rad + lower_rad, hold_s),
+                        Move(self.rest_pan_rad, self.rest_tilt_rad)]
+        return True
+
+    @property
+    def busy(self) -> bool:
+        return bool(self._moves)
+
+    def step(self, t_s: float, dt_s: float) -> str | None:
+        """Advance by dt; returns the name of a cue that just completed, if any."""
+        if not self._moves:
+            return None
+        m = self._moves[0]
+        step = self.speed_rad_s * dt_s
+        dp, dtl = m.pan_rad - self.pan_rad, m.tilt_rad - self.tilt_rad
+        dist = float(np.hypot(dp, dtl))
+        if dist > step:
+            self.pan_rad += dp / dist * step
+            self.tilt_rad += dtl / dist * step
+            self._clamp()
+            return None
+        self.pan_rad, self.tilt_rad = m.pan_rad, m.tilt_rad
+        self._clamp()
+        self._held_since = t_s if self._held_since is None else self._held_since
+        if t_s - self._held_since + 1e-9 < m.hold_s:
+            return None
+        self._moves.pop(0)
+        self._held_since = None
+        if not self._moves and self.cue is not None:
+            done, self.cue, self.cue_started_s = self.cue, None, None
+            return done
+        return None
+
+    def _clamp(self) -> None:
+        self.pan_rad = float(np.clip(self.pan_rad, *PAN_LIMITS_RAD))
+        self.tilt_rad = float(np.clip(self.tilt_rad, *TILT_LIMITS_RAD))
