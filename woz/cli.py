@@ -72,5 +72,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # `python -m woz.cli`: run the imported module, so its classes are the ones raised
+    from woz.cli import main as _main
+
+    sys.exit(_main())

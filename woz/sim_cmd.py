@@ -12,7 +12,8 @@ from .cli import UserError, _Parser, add_command
 
 def register(sub: argparse._SubParsersAction) -> None:
     sim = sub.add_parser(
-        "sim", help="the synthetic world: simulated robot, Kinect-like camera and participants",
+        "sim",
+        help="the synthetic world: simulated robot, Kinect-like camera and participants",
         description="Record thesis scenarios in the synthetic world as normal session files, with ground truth.",
     )
     s = sim.add_subparsers(title="sim commands", metavar="COMMAND", required=True, parser_class=_Parser)
@@ -22,8 +23,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, type=Path, help="session file to create (.mcap)")
     p.add_argument("--seconds", type=float, default=30.0, help="length of the session (default 30)")
     p.add_argument("--seed", type=int, default=0, help="random seed: the same seed gives the same session")
-    p.add_argument("--population", choices=("train", "val", "test"), default="test",
-                   help="which identities appear (default test: people no estimator was trained on)")
+    p.add_argument(
+        "--population",
+        choices=("train", "val", "test"),
+        default="test",
+        help="which identities appear (default test: people no estimator was trained on)",
+    )
     p.add_argument("--people", type=int, default=None, help="people in the scene at once (default: the scenario's)")
     p.add_argument("--condition", default=None, help="the scenario's condition (default: drawn from the seed)")
     p.add_argument("--participant", default="", help="participant id for the metadata")

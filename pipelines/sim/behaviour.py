@@ -74,8 +74,9 @@ class Agent:
         """Advance the head towards the current gaze target; returns the pose and the target."""
         p = self.place(t_s)
         name = self.gaze(t_s)
-        pose = PersonPose(p.x_m, p.y_m, p.body_yaw_rad, self.head_yaw_rad, self.head_pitch_rad, 0.0, p.posture,
-                          p.gait_phase_rad)
+        pose = PersonPose(
+            p.x_m, p.y_m, p.body_yaw_rad, self.head_yaw_rad, self.head_pitch_rad, 0.0, p.posture, p.gait_phase_rad
+        )
         head = anatomy(self.body, pose).head_center_m
         share = self.head_share if self.head_share is not None else self.body.head_turn_fraction
         goal_yaw, goal_pitch = head_goal(head, p.body_yaw_rad, np.array(targets[name].position_m), share)
@@ -83,12 +84,17 @@ class Agent:
         cap = HEAD_MAX_SPEED_RAD_S * dt_s
         self.head_yaw_rad += float(np.clip(alpha * wrap(goal_yaw - self.head_yaw_rad), -cap, cap))
         self.head_pitch_rad += float(np.clip(alpha * (goal_pitch - self.head_pitch_rad), -cap, cap))
-        return (PersonPose(p.x_m, p.y_m, p.body_yaw_rad, self.head_yaw_rad, self.head_pitch_rad, 0.0, p.posture,
-                           p.gait_phase_rad), name)
+        return (
+            PersonPose(
+                p.x_m, p.y_m, p.body_yaw_rad, self.head_yaw_rad, self.head_pitch_rad, 0.0, p.posture, p.gait_phase_rad
+            ),
+            name,
+        )
 
 
-def head_goal(head_m: NDArray[np.float64], body_yaw_rad: float, target_m: NDArray[np.float64],
-              share: float) -> tuple[float, float]:
+def head_goal(
+    head_m: NDArray[np.float64], body_yaw_rad: float, target_m: NDArray[np.float64], share: float
+) -> tuple[float, float]:
     """Head yaw (relative to the torso) and pitch (+ = down) that a person uses to look at a target."""
     v = target_m - head_m
     gaze_yaw = wrap(np.arctan2(v[1], v[0]) - body_yaw_rad)
@@ -109,8 +115,14 @@ def stay(x: float, y: float, yaw: float, posture: Posture = "standing") -> Calla
     return lambda t: Place(x, y, yaw, posture)
 
 
-def walk(points: list[tuple[float, float]], t0: float, speed_m_s: float, wander_m: float = 0.0, seed: int = 0,
-         end_yaw: float | None = None) -> tuple[Callable[[float], Place], float]:
+def walk(
+    points: list[tuple[float, float]],
+    t0: float,
+    speed_m_s: float,
+    wander_m: float = 0.0,
+    seed: int = 0,
+    end_yaw: float | None = None,
+) -> tuple[Callable[[float], Place], float]:
     """A walk through waypoints starting at t0; returns (place function, arrival time).
 
     ``wander_m`` adds a smooth lateral sway, as real walking paths have."""
@@ -132,8 +144,13 @@ def walk(points: list[tuple[float, float]], t0: float, speed_m_s: float, wander_
         xy = xy + sway * np.array([-d[1], d[0]])
         moving = 0.0 < s < total
         yaw = float(np.arctan2(d[1], d[0])) if moving or end_yaw is None else end_yaw
-        return Place(float(xy[0]), float(xy[1]), yaw, "walking" if moving else "standing",
-                     2 * np.pi * stride_hz * (t - t0) if moving else 0.0)
+        return Place(
+            float(xy[0]),
+            float(xy[1]),
+            yaw,
+            "walking" if moving else "standing",
+            2 * np.pi * stride_hz * (t - t0) if moving else 0.0,
+        )
 
     return place, t0 + total / speed_m_s
 
@@ -150,8 +167,14 @@ def schedule(segments: list[tuple[float, str]], default: str) -> Callable[[float
     return gaze
 
 
-def alternate(rng: np.random.Generator, t0: float, t1: float, weights: dict[str, float], mean_dwell_s: float,
-              min_dwell_s: float = 0.25) -> list[tuple[float, str]]:
+def alternate(
+    rng: np.random.Generator,
+    t0: float,
+    t1: float,
+    weights: dict[str, float],
+    mean_dwell_s: float,
+    min_dwell_s: float = 0.25,
+) -> list[tuple[float, str]]:
     """Random gaze segments in [t0, t1): targets drawn by weight, dwell times exponential."""
     names = list(weights)
     p = np.array([weights[n] for n in names], np.float64)

@@ -85,8 +85,9 @@ class Surfaces:
     def add_plane(self, normal: NDArray[np.float64], material: int, person: int) -> int:
         return self.add(np.zeros((3, 3)), -np.asarray(normal), material, person)
 
-    def resolve(self, ids: NDArray[np.int32], t: NDArray[np.float32], x: NDArray[np.float32],
-                y: NDArray[np.float32]) -> tuple[NDArray[np.float32], NDArray[np.int16], NDArray[np.int16]]:
+    def resolve(
+        self, ids: NDArray[np.int32], t: NDArray[np.float32], x: NDArray[np.float32], y: NDArray[np.float32]
+    ) -> tuple[NDArray[np.float32], NDArray[np.int16], NDArray[np.int16]]:
         """(unit normal, material, person) of hits on surfaces ``ids`` at depth t, ray (x, y, 1)."""
         A = np.stack(self.A)[ids]
         Ac = np.stack(self.Ac)[ids]
@@ -143,8 +144,14 @@ class RayGrid:
         return v0, v1, u0, u1
 
 
-def cast(r: Raster, grid: RayGrid, prims: list[Primitive], T_camera_base: NDArray[np.float64], surfaces: Surfaces,
-         person: int = -1) -> None:
+def cast(
+    r: Raster,
+    grid: RayGrid,
+    prims: list[Primitive],
+    T_camera_base: NDArray[np.float64],
+    surfaces: Surfaces,
+    person: int = -1,
+) -> None:
     """Draw primitives (given in the base frame) into the z-buffer."""
     Rcb, tcb = T_camera_base[:3, :3], T_camera_base[:3, 3]
     for p in prims:
@@ -156,8 +163,12 @@ def cast(r: Raster, grid: RayGrid, prims: list[Primitive], T_camera_base: NDArra
             _box(r, grid, c, R, p, surfaces, person)
 
 
-def _ellipsoid_bbox(grid: RayGrid, c: NDArray[np.float64], R: NDArray[np.float64], radii: NDArray[np.float64],
-                    ) -> tuple[int, int, int, int] | None:
+def _ellipsoid_bbox(
+    grid: RayGrid,
+    c: NDArray[np.float64],
+    R: NDArray[np.float64],
+    radii: NDArray[np.float64],
+) -> tuple[int, int, int, int] | None:
     """Tight pixel box of an ellipsoid's silhouette, from its dual quadric (a conic's tangents)."""
     if c[2] - radii.max() <= NEAR_M:
         return grid.bbox(c, float(radii.max()))
@@ -179,8 +190,15 @@ def _ellipsoid_bbox(grid: RayGrid, c: NDArray[np.float64], R: NDArray[np.float64
     return v0, v1, u0, u1
 
 
-def _ellipsoid(r: Raster, grid: RayGrid, c: NDArray[np.float64], R: NDArray[np.float64], p: Ellipsoid,
-               surfaces: Surfaces, person: int) -> None:
+def _ellipsoid(
+    r: Raster,
+    grid: RayGrid,
+    c: NDArray[np.float64],
+    R: NDArray[np.float64],
+    p: Ellipsoid,
+    surfaces: Surfaces,
+    person: int,
+) -> None:
     box = _ellipsoid_bbox(grid, c, R, p.radii_m)
     if box is None:
         return
@@ -225,8 +243,9 @@ def _ellipsoid(r: Raster, grid: RayGrid, c: NDArray[np.float64], R: NDArray[np.f
     r.write((iy[front] + v0) * grid.k.width + (ix[front] + u0), t[front], ids if isinstance(ids, int) else ids[front])
 
 
-def _box(r: Raster, grid: RayGrid, c: NDArray[np.float64], R: NDArray[np.float64], p: Box, surfaces: Surfaces,
-         person: int) -> None:
+def _box(
+    r: Raster, grid: RayGrid, c: NDArray[np.float64], R: NDArray[np.float64], p: Box, surfaces: Surfaces, person: int
+) -> None:
     box = grid.bbox(c, float(np.linalg.norm(p.half_m)))
     if box is None:
         return

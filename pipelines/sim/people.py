@@ -149,8 +149,14 @@ def anatomy(body: BodyShape, pose: PersonPose) -> Anatomy:
     return Anatomy(head, R_h, shoulder, R_t)
 
 
-def _ell(center: NDArray[np.float64], R: NDArray[np.float64], radii: tuple[float, float, float], mat: int,
-         cut: tuple[tuple[float, float, float], float] | None = None, open: bool = False) -> Ellipsoid:
+def _ell(
+    center: NDArray[np.float64],
+    R: NDArray[np.float64],
+    radii: tuple[float, float, float],
+    mat: int,
+    cut: tuple[tuple[float, float, float], float] | None = None,
+    open: bool = False,
+) -> Ellipsoid:
     if cut is None:
         return Ellipsoid(center, R, np.array(radii), mat)
     return Ellipsoid(center, R, np.array(radii), mat, np.array(cut[0], np.float64), cut[1], open)
@@ -181,28 +187,63 @@ def primitives(body: BodyShape, pose: PersonPose, mat0: int) -> list[Primitive]:
     # head: ellipsoid whose front is cut flat (the face plane), nose, chin
     face_at = hd * (1.0 - 0.22 * body.face_flatness)
     prims.append(_ell(a.head_center_m, Rh, (hd, hw, hh), skin, ((1, 0, 0), face_at)))
-    prims.append(_ell(a.head_center_m + Rh @ [face_at - 0.004, 0, -0.015], Rh,
-                      (body.nose_length_m, 0.011, 0.022), skin))
+    prims.append(
+        _ell(a.head_center_m + Rh @ [face_at - 0.004, 0, -0.015], Rh, (body.nose_length_m, 0.011, 0.022), skin)
+    )
     prims.append(_ell(a.head_center_m + Rh @ [hd * 0.45, 0, -hh * 0.72], Rh, (hd * 0.5, hw * 0.62, body.chin_m), skin))
     # hair: a shell over the back and top of the head, never over the face
     if body.hair_volume_m > 0.002 or body.hair_length > 0:
         v = body.hair_volume_m
-        prims.append(_ell(a.head_center_m + Rh @ [-0.012, 0, 0.012], Rh, (hd + v, hw + v * 0.8, hh + v),
-                          hair_m, ((1, 0, 0.55), hd * 0.35), open=True))
+        prims.append(
+            _ell(
+                a.head_center_m + Rh @ [-0.012, 0, 0.012],
+                Rh,
+                (hd + v, hw + v * 0.8, hh + v),
+                hair_m,
+                ((1, 0, 0.55), hd * 0.35),
+                open=True,
+            )
+        )
         if body.hair_length >= 0.5:
-            prims.append(_ell(a.head_center_m + Rh @ [-hd * 0.55, 0, -hh * 1.0], Rh,
-                              (0.05 + v, hw * 0.95, 0.06 + 0.09 * body.hair_length), hair_m))
+            prims.append(
+                _ell(
+                    a.head_center_m + Rh @ [-hd * 0.55, 0, -hh * 1.0],
+                    Rh,
+                    (0.05 + v, hw * 0.95, 0.06 + 0.09 * body.hair_length),
+                    hair_m,
+                )
+            )
     if body.glasses:
-        prims.append(Box(a.head_center_m + Rh @ [face_at + 0.012, 0, 0.02], Rh, np.array([0.004, hw * 0.92, 0.02]),
-                         mat0 + GLASSES))
+        prims.append(
+            Box(
+                a.head_center_m + Rh @ [face_at + 0.012, 0, 0.02],
+                Rh,
+                np.array([0.004, hw * 0.92, 0.02]),
+                mat0 + GLASSES,
+            )
+        )
     if body.hat:
-        prims.append(_ell(a.head_center_m + Rh @ [-0.005, 0, 0.02], Rh, (hd + 0.02, hw + 0.02, hh + 0.02),
-                          mat0 + HAT, ((0, 0, -1), -hh * 0.25), open=True))
+        prims.append(
+            _ell(
+                a.head_center_m + Rh @ [-0.005, 0, 0.02],
+                Rh,
+                (hd + 0.02, hw + 0.02, hh + 0.02),
+                mat0 + HAT,
+                ((0, 0, -1), -hh * 0.25),
+                open=True,
+            )
+        )
 
     # neck and shoulders
     sh = a.shoulder_center_m
-    prims.append(_ell(sh + up * (body.neck_length_m / 2 + 0.02), Rt,
-                      (body.neck_radius_m, body.neck_radius_m, body.neck_length_m / 2 + 0.04), skin))
+    prims.append(
+        _ell(
+            sh + up * (body.neck_length_m / 2 + 0.02),
+            Rt,
+            (body.neck_radius_m, body.neck_radius_m, body.neck_length_m / 2 + 0.04),
+            skin,
+        )
+    )
     half = body.shoulder_width_m / 2
     ends = []
     for side in (1, -1):
@@ -219,7 +260,7 @@ def primitives(body: BodyShape, pose: PersonPose, mat0: int) -> list[Primitive]:
     for i, (side, tip) in enumerate(zip((1, -1), ends, strict=True)):
         s = swing if i == 0 else -swing
         elbow = tip + (-up * np.cos(s) + fwd * np.sin(s)) * 0.29 * (H / 1.75) + left * side * 0.02
-        fore = (-up * np.cos(s * 1.4) + fwd * np.sin(s * 1.4 + (0.5 if seated else 0.1)))
+        fore = -up * np.cos(s * 1.4) + fwd * np.sin(s * 1.4 + (0.5 if seated else 0.1))
         hand = elbow + fore / np.linalg.norm(fore) * 0.27 * (H / 1.75)
         prims.append(_limb(tip, elbow, body.arm_radius_m, shirt))
         prims.append(_limb(elbow, hand, body.arm_radius_m * 0.85, skin))

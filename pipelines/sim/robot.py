@@ -45,16 +45,19 @@ class SimRobot:
         self.rest_pan_rad, self.rest_tilt_rad = pan_rad, tilt_rad
         self._moves.append(Move(pan_rad, tilt_rad))
 
-    def joint_attention(self, name: str, object_pan_rad: float, t_s: float, lower_rad: float = np.radians(25),
-                        hold_s: float = 1.0) -> bool:
+    def joint_attention(
+        self, name: str, object_pan_rad: float, t_s: float, lower_rad: float = np.radians(25), hold_s: float = 1.0
+    ) -> bool:
         """Start a JA glance at an object (pan angle in the robot's frame) and back.
 
         Returns False (and does nothing) if a cue is already running."""
         if self.cue is not None:
             return False
         self.cue, self.cue_started_s = name, t_s
-        self._moves += [Move(object_pan_rad, self.rest_tilt_rad + lower_rad, hold_s),
-                        Move(self.rest_pan_rad, self.rest_tilt_rad)]
+        self._moves += [
+            Move(object_pan_rad, self.rest_tilt_rad + lower_rad, hold_s),
+            Move(self.rest_pan_rad, self.rest_tilt_rad),
+        ]
         return True
 
     @property

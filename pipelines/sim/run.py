@@ -81,8 +81,9 @@ def sensor_frame(T_base_camera: np.ndarray) -> np.ndarray:
     return T
 
 
-def truth(agent: Agent, pose, gaze_name: str, scn: Scenario, rig: CameraRig, T_base_camera: np.ndarray,
-          t_ns: int) -> PersonTruth:
+def truth(
+    agent: Agent, pose, gaze_name: str, scn: Scenario, rig: CameraRig, T_base_camera: np.ndarray, t_ns: int
+) -> PersonTruth:
     """Ground truth of one person as seen by one camera."""
     an = anatomy(agent.body, pose)
     cam = T_base_camera[:3, 3]
@@ -94,16 +95,32 @@ def truth(agent: Agent, pose, gaze_name: str, scn: Scenario, rig: CameraRig, T_b
     theta = wrap_rad(np.arctan2(facing[1], facing[0]) - np.arctan2(to_sensor[1], to_sensor[0]))
     p_cam = np.linalg.inv(T_base_camera) @ np.append(an.head_center_m, 1.0)
     k = rig.intrinsics
-    in_view = bool(p_cam[2] > 0.4 and 0 <= k.fx * p_cam[0] / p_cam[2] + k.cx < k.width
-                   and 0 <= k.fy * p_cam[1] / p_cam[2] + k.cy < k.height)
+    in_view = bool(
+        p_cam[2] > 0.4
+        and 0 <= k.fx * p_cam[0] / p_cam[2] + k.cx < k.width
+        and 0 <= k.fy * p_cam[1] / p_cam[2] + k.cy < k.height
+    )
     category = scn.targets[gaze_name].category
     return PersonTruth(
-        t_ns=t_ns, person_id=agent.track_id, identity=agent.body.identity, split=agent.body.split,
-        camera=rig.name, x_m=float(torso[0]), y_m=float(torso[1]), head_x_m=float(head[0]),
-        head_y_m=float(head[1]), head_z_m=float(head[2]), yaw_rad=float(theta),
-        beta_rad=float(wrap_rad(pose.head_yaw_rad)), pitch_rad=float(pose.head_pitch_rad),
-        roll_rad=float(pose.head_roll_rad), gaze_target=category, looking=category == "robot", in_view=in_view,
-        posture=pose.posture, role="passer_by" if agent.role == "passer_by" else "participant",
+        t_ns=t_ns,
+        person_id=agent.track_id,
+        identity=agent.body.identity,
+        split=agent.body.split,
+        camera=rig.name,
+        x_m=float(torso[0]),
+        y_m=float(torso[1]),
+        head_x_m=float(head[0]),
+        head_y_m=float(head[1]),
+        head_z_m=float(head[2]),
+        yaw_rad=float(theta),
+        beta_rad=float(wrap_rad(pose.head_yaw_rad)),
+        pitch_rad=float(pose.head_pitch_rad),
+        roll_rad=float(pose.head_roll_rad),
+        gaze_target=category,
+        looking=category == "robot",
+        in_view=in_view,
+        posture=pose.posture,
+        role="passer_by" if agent.role == "passer_by" else "participant",
     )
 
 
@@ -136,7 +153,8 @@ class Simulation:
         scn = self.scenario
         return [
             Transform(T0_NS, "base_link", f"{rig.name}_depth_optical_frame", rig.T_base_camera())
-            for i, rig in enumerate(scn.rigs) if not (scn.robot_mounted and i == 0)
+            for i, rig in enumerate(scn.rigs)
+            if not (scn.robot_mounted and i == 0)
         ]
 
     def cue(self, name: str, source: Literal["operator", "script", "gate"] = "operator") -> list[Message]:
@@ -176,8 +194,9 @@ class Simulation:
             if a.active(t_s):
                 poses[a.body_index], gazes[a.track_id] = a.update(t_s, dt, scn.targets)
                 active.append(a)
-        self._looking = {a.track_id: scn.targets[gazes[a.track_id]].category == "robot" for a in active
-                         if a.role == "participant"}
+        self._looking = {
+            a.track_id: scn.targets[gazes[a.track_id]].category == "robot" for a in active if a.role == "participant"
+        }
         for i, rig in enumerate(scn.rigs):
             moving = scn.robot_mounted and i == 0
             T = rig.T_base_camera(scn.robot.pan_rad, scn.robot.tilt_rad) if moving else rig.T_base_camera()
@@ -191,7 +210,7 @@ class Simulation:
                 msgs.append(truth(a, poses[a.body_index], gazes[a.track_id], scn, rig, T, t_ns))
         if scn.robot_mounted:
             msgs.append(RobotState(t_ns, JOINTS, (scn.robot.pan_rad, scn.robot.tilt_rad)))
-        events = list(scn.events[self._event_i:])
+        events = list(scn.events[self._event_i :])
         due = [e for e in events if e.t_s <= t_s]
         self._event_i += len(due)
         for e in due + scn.tick(t_s):
@@ -219,9 +238,15 @@ def record(cfg: SimConfig, out: str | Path, progress: Progress | None = None, pa
     """Write a simulated session to ``out``; returns the number of frames."""
     sim = Simulation(cfg)
     scn = sim.scenario
-    meta = SessionMetadata(participant_id=participant_id, protocol=cfg.scenario, condition=scn.condition,
-                           seed=cfg.seed, source=f"sim:{cfg.scenario}", start_time_ns=T0_NS,
-                           extra={"population": cfg.population, "cameras": ",".join(r.name for r in scn.rigs)})
+    meta = SessionMetadata(
+        participant_id=participant_id,
+        protocol=cfg.scenario,
+        condition=scn.condition,
+        seed=cfg.seed,
+        source=f"sim:{cfg.scenario}",
+        start_time_ns=T0_NS,
+        extra={"population": cfg.population, "cameras": ",".join(r.name for r in scn.rigs)},
+    )
     config = {"sim": {**asdict(cfg), "condition": scn.condition, "people": scn.people}}
     out = Path(out)
     if out.exists():

@@ -63,8 +63,14 @@ class Scenario:
     default_people: ClassVar[int] = 1
     conditions: ClassVar[tuple[str, ...]] = ("default",)
 
-    def __init__(self, bodies: list[BodyShape], seed: int, seconds: float, people: int | None = None,
-                 condition: str | None = None) -> None:
+    def __init__(
+        self,
+        bodies: list[BodyShape],
+        seed: int,
+        seconds: float,
+        people: int | None = None,
+        condition: str | None = None,
+    ) -> None:
         if condition is not None and condition not in self.conditions:
             raise ValueError(f"{self.name}: condition must be one of {', '.join(self.conditions)}")
         self.rng = np.random.default_rng([seed, sum(map(ord, self.name))])
@@ -110,8 +116,15 @@ class Scenario:
         self._next_body += 1
         return i, self._bodies[i]
 
-    def add_agent(self, place: Callable[[float], Place], gaze: Callable[[float], str], enter_s: float = 0.0,
-                  exit_s: float = float("inf"), role: str = "participant", head_share: float | None = None) -> Agent:
+    def add_agent(
+        self,
+        place: Callable[[float], Place],
+        gaze: Callable[[float], str],
+        enter_s: float = 0.0,
+        exit_s: float = float("inf"),
+        role: str = "participant",
+        head_share: float | None = None,
+    ) -> Agent:
         i, body = self.body()
         a = Agent(len(self.agents) + 1, body, i, place, gaze, enter_s, exit_s, role, head_share)
         self.agents.append(a)
@@ -125,8 +138,9 @@ class Scenario:
         """Walls behind the participant and to both sides (a meeting room, an office)."""
         self.static.append(box(_M, "wall", (depth_m + 0.05, 0.0, 1.4), (0.05, half_width_m, 1.4)))
         for side in (1, -1):
-            self.static.append(box(_M, "wall", (depth_m / 2, side * (half_width_m + 0.05), 1.4),
-                                   (depth_m / 2 + 0.5, 0.05, 1.4)))
+            self.static.append(
+                box(_M, "wall", (depth_m / 2, side * (half_width_m + 0.05), 1.4), (depth_m / 2 + 0.5, 0.05, 1.4))
+            )
 
     def face(self, x_m: float, y_m: float = 0.0, head_z_m: float = 1.6) -> tuple[float, float]:
         """Robot head (pan, tilt) that looks a person at (x, y) in the eyes."""
@@ -149,8 +163,9 @@ class Scenario:
                 x = float(self.rng.uniform(2.6, 4.5))
                 y0 = float(self.rng.choice([-3.2, 3.2]))
                 speed = float(self.rng.uniform(0.9, 1.4))
-                place, arrive = walk([(x, y0), (x + self.rng.uniform(-0.4, 0.4), -y0)], t, speed, 0.05,
-                                     int(self.rng.integers(1 << 30)))
+                place, arrive = walk(
+                    [(x, y0), (x + self.rng.uniform(-0.4, 0.4), -y0)], t, speed, 0.05, int(self.rng.integers(1 << 30))
+                )
                 look_at_robot = float(self.rng.uniform(0.2, 0.8)) * (arrive - t) + t
                 ahead = self.target(f"ahead{len(self.agents) + 1}", (x, -2 * y0, 1.6))  # where they are going
                 gaze = schedule([(t, ahead), (look_at_robot, "robot"), (look_at_robot + 0.8, ahead)], ahead)
@@ -163,8 +178,10 @@ class Scenario:
 
 class HyeTraining(Scenario):
     name = "hye-training"
-    summary = ("Thesis §5.2.2 training acquisition: roller chair at lateral offsets 0/0.5/1 m, head turned to "
-               "one of 15 wall signs (β = -35:5:35° seen from 1 m), rolling back from 1 m to 3 m in 4-6 s.")
+    summary = (
+        "Thesis §5.2.2 training acquisition: roller chair at lateral offsets 0/0.5/1 m, head turned to "
+        "one of 15 wall signs (β = -35:5:35° seen from 1 m), rolling back from 1 m to 3 m in 4-6 s."
+    )
     BETAS_DEG = tuple(range(-35, 40, 5))
     WALL_X = -5.0  # signs "behind the Kinect", 6 m from a subject 1 m in front of it
 
@@ -178,6 +195,7 @@ class HyeTraining(Scenario):
             offset = float(self.rng.choice([0.0, 0.5, 1.0])) * float(self.rng.choice([-1, 1]))
             beta = int(self.rng.choice(self.BETAS_DEG))
             dur = float(self.rng.uniform(4.0, 6.0))
+
             def place(tt: float, t0: float = t, dur: float = dur, offset: float = offset) -> Place:
                 f = float(np.clip((tt - t0 - 1.0) / dur, 0, 1))  # sit 1 s, then roll back from 1 m to 3 m
                 return Place(1.0 + 2.0 * f, offset, np.pi, "seated")
@@ -190,8 +208,10 @@ class HyeTraining(Scenario):
 
 class HyeEvalWalk(Scenario):
     name = "hye-eval-walk"
-    summary = ("Thesis §5.2.3 evaluation walk: three sensors 0.5 m apart in a 1.7 m walkway; the participant walks "
-               "from 3 m to 1 m in 3-5 s with the head held on one of 7 signs (β = -30:10:30°).")
+    summary = (
+        "Thesis §5.2.3 evaluation walk: three sensors 0.5 m apart in a 1.7 m walkway; the participant walks "
+        "from 3 m to 1 m in 3-5 s with the head held on one of 7 signs (β = -30:10:30°)."
+    )
     BETAS_DEG = (-30, -20, -10, 0, 10, 20, 30)
     WALL_X = -5.0
 
@@ -209,8 +229,9 @@ class HyeEvalWalk(Scenario):
             beta = int(self.rng.choice(self.BETAS_DEG))
             speed = 2.0 / float(self.rng.uniform(3.0, 5.0))
             y = float(self.rng.normal(0.0, 0.05))
-            place, arrive = walk([(3.0, y), (1.0, y)], t + 0.8, speed, 0.06, int(self.rng.integers(1 << 30)),
-                                 end_yaw=np.pi)
+            place, arrive = walk(
+                [(3.0, y), (1.0, y)], t + 0.8, speed, 0.06, int(self.rng.integers(1 << 30)), end_yaw=np.pi
+            )
             self.add_agent(place, schedule([], f"sign{beta:+d}"), t, arrive + 0.8, head_share=1.0)
             self.events.append(Event(t, "trial", f"{trial}", f"sign_beta_deg={beta:+d}"))
             t = arrive + 1.5
@@ -219,8 +240,10 @@ class HyeEvalWalk(Scenario):
 
 class JaDrinks(Scenario):
     name = "ja-drinks"
-    summary = ("Thesis ch.4: participant at a table with two drinks; stages IS, IW (2 s), GL (JA cue), PG (2 s), AC; "
-               "gaze moves between the objects, the robot and elsewhere, with a bias to the chosen drink.")
+    summary = (
+        "Thesis ch.4: participant at a table with two drinks; stages IS, IW (2 s), GL (JA cue), PG (2 s), AC; "
+        "gaze moves between the objects, the robot and elsewhere, with a bias to the chosen drink."
+    )
     conditions = ("C", "JAL", "JAR")
 
     def build(self) -> None:
@@ -264,8 +287,10 @@ class JaDrinks(Scenario):
 
 class ElevatorFoyer(Scenario):
     name = "elevator-foyer"
-    summary = ("Thesis §5.1: passers-by wait 5-90 s near a stationary robot by the elevators and look at it "
-               "(looks per person mean 3.5, sd 2.4; look length mean 2.1 s; time looking mean 24 %).")
+    summary = (
+        "Thesis §5.1: passers-by wait 5-90 s near a stationary robot by the elevators and look at it "
+        "(looks per person mean 3.5, sd 2.4; look length mean 2.1 s; time looking mean 24 %)."
+    )
     default_people = 2
 
     def _participants_at_once(self) -> int:
@@ -298,24 +323,36 @@ class ElevatorFoyer(Scenario):
                 return Place(spot[0], spot[1], face, "standing")
             return place_out(tt)
 
-        # looks at the robot: count ~ negative binomial (mean 3.5, sd 2.4), lengths lognormal (mean 2.1 s)
-        n_looks = max(1, int(rng.negative_binomial(6.0, 6.0 / 9.5)))
-        lengths = rng.lognormal(np.log(1.25), 0.9, n_looks)
-        starts = np.sort(rng.uniform(t, t_out - 1.0, n_looks))
+        # Looks at the robot (thesis: only people who looked at least once): count ~ negative binomial
+        # (truncated mean 3.5, sd 2.3), lengths ~ lognormal (mean 2.1 s, sd ~3.4 s, capped at 30 s),
+        # laid out without overlap over the visit, the time between them split at random.
+        n = 0
+        while n < 1:
+            n = int(rng.negative_binomial(4.0, 4.0 / 7.2))
+        sig = 1.285
+        lengths = np.minimum(rng.lognormal(np.log(2.1) - sig**2 / 2, sig, n), 30.0)
+        span = t_out - t - 1.0
+        if lengths.sum() > 0.8 * span:
+            lengths *= 0.8 * span / lengths.sum()
+        gaps = rng.dirichlet(np.ones(n + 1)) * (span - lengths.sum())
         seg: list[tuple[float, str]] = [(t, "hallway")]
-        for s, length in zip(starts, lengths, strict=True):
-            seg.append((float(s), "robot"))
-            seg.append((float(s + length), str(rng.choice(["elevator", "phone", "hallway"], p=[0.5, 0.3, 0.2]))))
-        seg.sort()
+        s = t + 0.5
+        for gap, length in zip(gaps[:-1], lengths, strict=True):
+            s += float(gap)
+            seg.append((s, "robot"))
+            seg.append((s + float(length), str(rng.choice(["elevator", "phone", "hallway"], p=[0.5, 0.3, 0.2]))))
+            s += float(length)
         self.add_agent(place, schedule(seg, "hallway"), t, t_out, "participant")
         return t_out
 
 
 class BoxChoice(Scenario):
     name = "box-choice"
-    summary = ("Thesis ch.6: person on a circle 1.2 m in front of the robot, boxes ~35° left and right; Stage 1 "
-               "directed looks; Choice 1; JA cue (or Control); Choice 2. The cue's influence depends on whether the "
-               "person was Looking when it was issued (Positive when Looking, Reverse when not, by default).")
+    summary = (
+        "Thesis ch.6: person on a circle 1.2 m in front of the robot, boxes ~35° left and right; Stage 1 "
+        "directed looks; Choice 1; JA cue (or Control); Choice 2. The cue's influence depends on whether the "
+        "person was Looking when it was issued (Positive when Looking, Reverse when not, by default)."
+    )
     conditions = ("JA", "Control")
     # P(switch to the JA box | Choice 1 = !JA) and P(switch away | Choice 1 = JA), by Looking at cue time.
     # Defaults point the way of the thesis' findings (§6.2.7; its counts are not in the text: assumed).
@@ -346,12 +383,24 @@ class BoxChoice(Scenario):
     def _trial(self, t: float) -> float:
         rng = self.rng
         first = self.jabox if rng.random() < self.P_FIRST_JA else "right_object"
-        times = {"enter": t, "robot_turns": t + 2.0, "s1_left": t + 3.5, "s1_right": t + 9.5, "s2_choose": t + 15.5,
-                 "cue": t + 24.5, "s2_second": t + 26.5, "close": t + 34.5, "leave": t + 37.0}
+        times = {
+            "enter": t,
+            "robot_turns": t + 2.0,
+            "s1_left": t + 3.5,
+            "s1_right": t + 9.5,
+            "s2_choose": t + 15.5,
+            "cue": t + 24.5,
+            "s2_second": t + 26.5,
+            "close": t + 34.5,
+            "leave": t + 37.0,
+        }
         seg: list[tuple[float, str]] = [(t, "robot")]
         seg += [(times["s1_left"], "robot"), (times["s1_left"] + 2.0, "left_object"), (times["s1_left"] + 4.0, "robot")]
-        seg += [(times["s1_right"], "robot"), (times["s1_right"] + 2.0, "right_object"),
-                (times["s1_right"] + 4.0, "robot")]
+        seg += [
+            (times["s1_right"], "robot"),
+            (times["s1_right"] + 2.0, "right_object"),
+            (times["s1_right"] + 4.0, "robot"),
+        ]
         other = "right_object" if first == self.jabox else self.jabox
         seg += [(times["s2_choose"], "robot")]
         seg += alternate(rng, times["s2_choose"] + 5.0, times["cue"] - 0.5, {first: 0.5, other: 0.3, "robot": 0.2}, 0.7)
@@ -370,8 +419,11 @@ class BoxChoice(Scenario):
             Event(times["s2_second"], "stage", "choice2"),
             Event(times["close"], "stage", "close"),
         ]
-        self._script += [(times["robot_turns"], "face", a), (times["close"] - 0.02, "choice2", a),
-                         (times["leave"], "away", a)]
+        self._script += [
+            (times["robot_turns"], "face", a),
+            (times["close"] - 0.02, "choice2", a),
+            (times["leave"], "away", a),
+        ]
         if self.condition == "JA":
             self.cues.append(Cue(times["cue"], "ja_left"))
         return times["leave"]
@@ -386,8 +438,14 @@ class BoxChoice(Scenario):
                 self.robot.look_at(np.radians(30), np.radians(10))
             else:
                 looked = a.memo.get("looked")
-                out.append(Event(t_s, "choice", f"choice2={self.final_choice(a)}",
-                                 "" if looked is None else f"looking_at_cue={looked}"))
+                out.append(
+                    Event(
+                        t_s,
+                        "choice",
+                        f"choice2={self.final_choice(a)}",
+                        "" if looked is None else f"looking_at_cue={looked}",
+                    )
+                )
         return out
 
     def on_cue(self, t_s: float, cue: str, looking: dict[int, bool]) -> None:
@@ -410,8 +468,10 @@ class BoxChoice(Scenario):
 
 class PiCorridor(Scenario):
     name = "pi-corridor"
-    summary = ("Thesis ch.7: passers-by walking a corridor past a passenger-information device (Static / Dynamic / "
-               "Responsive), shifting laterally at the Entry, Pass and Final points in response to it.")
+    summary = (
+        "Thesis ch.7: passers-by walking a corridor past a passenger-information device (Static / Dynamic / "
+        "Responsive), shifting laterally at the Entry, Pass and Final points in response to it."
+    )
     conditions = ("Static", "Dynamic", "Responsive")
     default_people = 2
     # mean lateral shift (m, toward the device's arrows: +y) reached by the Pass point; differences follow the
@@ -447,13 +507,14 @@ class PiCorridor(Scenario):
         t_dev = t + 3.0 / speed
         gaze = schedule([(t, "end"), (t_dev - 1.2, "robot"), (t_dev - 0.2, "end")], "end")
         a = self.add_agent(place, gaze, t, arrive, "participant")
-        self.events += [Event(t + 1.5 / speed, "note", f"person{a.track_id} entry_y_m={y0:+.2f}"),
-                        Event(t_dev, "note", f"person{a.track_id} pass_y_m={y_p:+.2f}"),
-                        Event(t + 6.0 / speed, "note", f"person{a.track_id} final_y_m={y_p:+.2f}")]
+        self.events += [
+            Event(t + 1.5 / speed, "note", f"person{a.track_id} entry_y_m={y0:+.2f}"),
+            Event(t_dev, "note", f"person{a.track_id} pass_y_m={y_p:+.2f}"),
+            Event(t + 6.0 / speed, "note", f"person{a.track_id} final_y_m={y_p:+.2f}"),
+        ]
         return arrive
 
 
 SCENARIOS: dict[str, type[Scenario]] = {
     s.name: s for s in (HyeTraining, HyeEvalWalk, JaDrinks, ElevatorFoyer, BoxChoice, PiCorridor)
 }
-

@@ -50,8 +50,13 @@ class Material:
     """Probability that a pixel of this material returns depth (hair: low)."""
 
 
-def box(name_to_mat: dict[str, int], mat: str, center: tuple[float, float, float], half: tuple[float, float, float],
-        yaw_rad: float = 0.0) -> Box:
+def box(
+    name_to_mat: dict[str, int],
+    mat: str,
+    center: tuple[float, float, float],
+    half: tuple[float, float, float],
+    yaw_rad: float = 0.0,
+) -> Box:
     return Box(np.array(center, np.float64), rot_z(yaw_rad), np.array(half, np.float64), name_to_mat[mat])
 
 
@@ -67,8 +72,13 @@ class Frame:
 class World:
     """Static primitives and materials plus the people of a scenario, rendered per camera."""
 
-    def __init__(self, materials: list[Material], static: list[Primitive], bodies: list[BodyShape],
-                 model: SensorModel | None = None) -> None:
+    def __init__(
+        self,
+        materials: list[Material],
+        static: list[Primitive],
+        bodies: list[BodyShape],
+        model: SensorModel | None = None,
+    ) -> None:
         self.model = model or SensorModel()
         self.bodies = bodies
         mats = list(materials)
@@ -119,16 +129,21 @@ class World:
             self._cache[key] = _Static(r.z_m, *self._shade(normal, material, unit))
         return self._cache[key]
 
-    def _shade(self, normal: NDArray[np.float32], material: NDArray[np.int16], unit: NDArray[np.float32],
-               ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.uint8]]:
+    def _shade(
+        self,
+        normal: NDArray[np.float32],
+        material: NDArray[np.int16],
+        unit: NDArray[np.float32],
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.uint8]]:
         """(cosine of incidence, keep probability, shaded RGB) for pixels of given normal/material."""
         cos = -np.einsum("...c,...c->...", normal, unit)
         mat = np.where(material < 0, len(self.materials), material)
         shade = np.float32(0.3) + np.float32(0.7) * np.clip(cos, 0, 1)
         return cos, self._keep[mat], (self._palette[mat] * shade[..., None]).astype(np.uint8)
 
-    def render(self, rig: CameraRig, T_base_camera: NDArray[np.float64], poses: dict[int, PersonPose],
-               noise: NoisePool) -> Frame:
+    def render(
+        self, rig: CameraRig, T_base_camera: NDArray[np.float64], poses: dict[int, PersonPose], noise: NoisePool
+    ) -> Frame:
         """Render the people ``poses`` (by index into ``bodies``) with the static scene."""
         grid, unit = self._grid(rig)
         st = self._static(rig, T_base_camera)
@@ -142,8 +157,9 @@ class World:
         idx = np.flatnonzero(r.surface >= 0)  # only pixels the people cover differ from the cached scene
         if idx.size:
             w = rig.intrinsics.width
-            n, mat, who = surfaces.resolve(r.surface.ravel()[idx], r.z_m.ravel()[idx], grid.x[idx % w],
-                                           grid.y[idx // w])
+            n, mat, who = surfaces.resolve(
+                r.surface.ravel()[idx], r.z_m.ravel()[idx], grid.x[idx % w], grid.y[idx // w]
+            )
             c, kp, col = self._shade(n, mat, unit.reshape(-1, 3)[idx])
             cos.ravel()[idx], keep.ravel()[idx], person.ravel()[idx] = c, kp, who
             rgb.reshape(-1, 3)[idx] = col
