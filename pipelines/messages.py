@@ -16,7 +16,7 @@ import dataclasses
 import types
 import typing
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cache, cached_property
 from typing import Any, ClassVar, Literal, get_args, get_origin
 
 import numpy as np
@@ -212,6 +212,12 @@ def _check_value(name: str, hint: Any, value: Any) -> Any:
     raise TypeError(f"unsupported field annotation {hint!r}")  # a programming error, not bad data
 
 
+@cache
+def _field_hints(cls: type) -> tuple[tuple[str, Any], ...]:
+    hints = typing.get_type_hints(cls)
+    return tuple((f.name, hints[f.name]) for f in dataclasses.fields(cls))
+
+
 @dataclass(frozen=True)
 class JsonMessage:
     """Base of messages stored as JSON. Field values are type-checked on construction."""
@@ -220,9 +226,8 @@ class JsonMessage:
     default_topic: ClassVar[str]
 
     def __post_init__(self) -> None:
-        hints = typing.get_type_hints(type(self))
-        for f in dataclasses.fields(self):
-            object.__setattr__(self, f.name, _check_value(f.name, hints[f.name], getattr(self, f.name)))
+        for name, hint in _field_hints(type(self)):
+            object.__setattr__(self, name, _check_value(name, hint, getattr(self, name)))
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}

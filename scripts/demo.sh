@@ -1,17 +1,20 @@
 #!/usr/bin/env bash
 # Set up gazewoz on a fresh machine and run the main job.
-# Until the WoZ console (`gazewoz demo`) lands, the main job is the session layer end to end:
-# import a real RGB-D recording (ROS 1 bag) into a session, inspect it, verify every message.
+# Until the WoZ console (`gazewoz demo`) lands, the main job is the data path end to end:
+# record a thesis study (box choice, JA condition) in the synthetic world, inspect and verify
+# the session; then, if a real RGB-D recording is at hand, import it as a session too.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-bag="${1:-../shared/data/ros1-person-2m/2019-05-03-12-42-18.bag}"
-if [ ! -e "$bag" ]; then
-  echo "demo: no recording at $bag; pass a ROS 1 .bag or rosbag2 directory: bash scripts/demo.sh PATH" >&2
-  exit 2
-fi
 mkdir -p out
-out="out/$(basename "${bag%.bag}").mcap"
-rm -f "$out"
-.venv/bin/gazewoz session import "$bag" --out "$out"
-.venv/bin/gazewoz session info "$out" --verify
+sim="out/demo-box-choice.mcap"
+rm -f "$sim"
+.venv/bin/gazewoz sim record box-choice --condition JA --seconds 40 --seed 1 --out "$sim"
+.venv/bin/gazewoz session info "$sim" --verify
+bag="${1:-../shared/data/ros1-person-2m/2019-05-03-12-42-18.bag}"
+if [ -e "$bag" ]; then
+  real="out/$(basename "${bag%.bag}").mcap"
+  rm -f "$real"
+  .venv/bin/gazewoz session import "$bag" --out "$real"
+  .venv/bin/gazewoz session info "$real" --verify
+fi

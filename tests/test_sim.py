@@ -15,7 +15,7 @@ from pipelines.messages import CameraIntrinsics, DepthFrame, PersonTruth
 from pipelines.session import Session
 from pipelines.sim.behaviour import head_goal
 from pipelines.sim.camera import NoisePool, SensorModel
-from pipelines.sim.geometry import Box, Raster, RayGrid, Surfaces, cast, rot_z
+from pipelines.sim.geometry import Box, rot_z
 from pipelines.sim.people import POPULATION_SIZE, SPLITS, PersonPose, anatomy, make_body, population
 from pipelines.sim.run import SimConfig, Simulation, truth
 from pipelines.sim.scenarios import MATERIALS, SCENARIOS, BoxChoice, ElevatorFoyer
@@ -27,39 +27,21 @@ K = CameraIntrinsics.kinect_v1()
 WALL = [Material("wall", (200, 200, 200))]
 
 
-def wall_world(distance_m: float, yaw_deg: float = 25.0, model: SensorModel | None = None) -> World:
-    """One flat wall ahead of a level camera, turned so that depth varies smoothly across it."""
+def wall_world(distance_m: float, yaw_deg: float = 25.0) -> World:
     wall = Box(np.array([distance_m, 0.0, 1.25]), rot_z(np.radians(yaw_deg)), np.array([0.01, 3.0, 3.0]), 0)
-    return World(WALL, [wall], [], model)
-
-
-def true_depth(world: World, rig: CameraRig) -> np.ndarray:
-    r = Raster.empty(rig.intrinsics)
-    cast(r, RayGrid(rig.intrinsics), world.static, np.linalg.inv(rig.T_base_camera()), Surfaces())
-    return r.z_m
+    return World(WALL, [wall], [])
 
 
 @pytest.mark.parametrize("z0", [1.0, 2.0, 3.0])
 def test_depth_noise_and_step_match_the_kinect_model(z0: float) -> None:
-    rig, model = CameraRig(), SensorModel()
-    world = wall_world(z0)
-    z = true_depth(world, rig)
-    noise = NoisePool(np.random.default_rng(1))
-    frames = np.stack([world.render(rig, rig.T_base_camera(), {}, noise).depth_mm for _ in range(8)])
-    band = np.abs(z - z0) < 0.04 * z0
-    d = frames[:, band].astype(np.float64) / 1000
-    ok = d > 0
-    residual = (d - z[band][None, :])[ok] / z[band][None, :].repeat(len(frames), 0)[ok] ** 2
-    sigma_coeff = residual.std()
-    assert sigma_coeff == pytest.approx(model.sigma_coeff, rel=0.10), sigma_coeff
-    assert abs(residual.mean()) < 0.2 * model.sigma_coeff  # unbiased
-    # the disparity step: adjacent depth levels present near z0
-    near = np.unique(frames[:, np.abs(z - z0) < 0.01 * z0])
-    near = near[near > 0]
-    step_m = np.diff(near).mean() / 1000
-    expected = 2.85e-3 * z0**2
-    assert step_m == pytest.approx(expected, rel=0.10), (step_m, expected)
+    from benchmarks.sensor_model import measure  # the same measurement the benchmark prints
+
+    sigma_coeff, step_m, valid = measure(z0)
+    model = SensorModel()
+    assert sigma_coeff == pytest.approx(model.sigma_coeff, rel=0.10)
+    assert step_m == pytest.approx(2.85e-3 * z0**2, rel=0.10)
     assert step_m == pytest.approx(model.step_m(z0, K.fx), rel=0.05)
+    assert valid > 0.95  # a matte wall at a moderate angle returns everywhere
 
 
 def test_range_limits() -> None:

@@ -167,9 +167,10 @@ def _limb(a: NDArray[np.float64], b: NDArray[np.float64], radius: float, mat: in
     axis = b - a
     length = float(np.linalg.norm(axis))
     z = axis / length
-    x = np.cross(z, [0, 0, 1.0]) if abs(z[2]) < 0.99 else np.array([1.0, 0, 0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
+    # x = z cross up (or any perpendicular for a vertical limb), y = z cross x; written out: np.cross is slow
+    x = np.array([z[1], -z[0], 0.0]) if abs(z[2]) < 0.99 else np.array([1.0, 0.0, 0.0])
+    x /= np.sqrt(x @ x)
+    y = np.array([z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]])
     return _ell((a + b) / 2, np.column_stack([x, y, z]), (radius, radius, length / 2 + radius * 0.5), mat)
 
 
