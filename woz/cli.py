@@ -42,6 +42,12 @@ def add_command(sub: argparse._SubParsersAction, name: str, func: Command) -> ar
     return p
 
 
+def add_group(sub: argparse._SubParsersAction, name: str, summary: str, description: str) -> argparse._SubParsersAction:
+    """A command group (``gazewoz NAME COMMAND``) whose commands are added with ``add_command``."""
+    group = sub.add_parser(name, help=summary, description=description)
+    return group.add_subparsers(title=f"{name} commands", metavar="COMMAND", required=True, parser_class=_Parser)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import session_cmd, sim_cmd
 

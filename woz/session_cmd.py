@@ -9,16 +9,16 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from .cli import _Parser, add_command
+from .cli import add_command, add_group
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    session = sub.add_parser(
+    s = add_group(
+        sub,
         "session",
-        help="inspect, import and recover session files (.mcap)",
-        description="Session files: one ROS 2 MCAP file per recorded, simulated or imported session.",
+        "inspect, import and recover session files (.mcap)",
+        "Session files: one ROS 2 MCAP file per recorded, simulated or imported session.",
     )
-    s = session.add_subparsers(title="session commands", metavar="COMMAND", required=True, parser_class=_Parser)
 
     p = add_command(s, "info", info)
     p.add_argument("file", metavar="FILE", type=Path, help="session file (.mcap)")

@@ -7,16 +7,16 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from .cli import UserError, _Parser, add_command
+from .cli import UserError, add_command, add_group
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    sim = sub.add_parser(
+    s = add_group(
+        sub,
         "sim",
-        help="the synthetic world: simulated robot, Kinect-like camera and participants",
-        description="Record thesis scenarios in the synthetic world as normal session files, with ground truth.",
+        "the synthetic world: simulated robot, Kinect-like camera and participants",
+        "Record thesis scenarios in the synthetic world as normal session files, with ground truth.",
     )
-    s = sim.add_subparsers(title="sim commands", metavar="COMMAND", required=True, parser_class=_Parser)
     add_command(s, "list", list_)
     p = add_command(s, "record", record)
     p.add_argument("scenario", metavar="SCENARIO", help="scenario name (see: gazewoz sim list)")
