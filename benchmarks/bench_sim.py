@@ -34,8 +34,9 @@ def bench_render(seconds: float) -> tuple[float, float]:
         s = i / 30
         poses = {
             0: PersonPose(1.5, 0.1 * np.sin(s), np.pi, head_yaw_rad=0.6 * np.sin(s * 1.3)),
-            1 % n_bodies: PersonPose(3.0, -1.5 + (s * 0.8) % 3.0, np.pi / 2, head_yaw_rad=-0.5, posture="walking",
-                                     gait_phase_rad=s * 5),
+            1 % n_bodies: PersonPose(
+                3.0, -1.5 + (s * 0.8) % 3.0, np.pi / 2, head_yaw_rad=-0.5, posture="walking", gait_phase_rad=s * 5
+            ),
         }
         t0 = time.perf_counter()
         world.render(rig, T, poses, noise)

@@ -191,3 +191,18 @@ def test_transform_topic_override(tmp_path: Path) -> None:
         w.write(Transform(T0_NS, "odom", "base_link", np.eye(4)), topic="/tf")
     with Session.open(tmp_path / "s.mcap") as s:
         assert s.topics == ["/tf"] and s.static_transforms() == []
+
+
+def test_atomic_writer_leaves_nothing_on_failure_and_live_keeps_everything(tmp_path: Path) -> None:
+    for atomic in (True, False):
+        p = tmp_path / f"{atomic}.mcap"
+        with pytest.raises(RuntimeError), SessionWriter(p, atomic=atomic) as w:
+            w.write(ProtocolEvent(T0_NS, "note", "before the failure"), block=True)
+            if atomic:
+                assert not p.exists() and (tmp_path / f".{p.name}.partial").exists()
+            raise RuntimeError("producer failed")
+        if atomic:
+            assert list(tmp_path.iterdir()) == []
+        else:
+            with Session.open(p) as s:  # a live recording is finished, nothing recorded is lost
+                assert [m.value for m in s.messages()] == ["before the failure"]

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from pipelines.angles import circular_error_rad
-from pipelines.messages import CameraIntrinsics, DepthFrame, PersonTruth
+from pipelines.messages import CameraIntrinsics, ColorFrame, DepthFrame, PersonTruth
 from pipelines.session import Session
 from pipelines.sim.behaviour import head_goal
 from pipelines.sim.camera import NoisePool, SensorModel
@@ -280,3 +280,23 @@ def test_person_geometry_is_plausible() -> None:
         assert b.height_m - 0.2 < an.head_center_m[2] < b.height_m
         seated = anatomy(b, PersonPose(2.0, 0.0, np.pi, posture="seated"))
         assert 1.0 < seated.head_center_m[2] < an.head_center_m[2] - 0.25
+
+
+def test_recorded_sessions_are_identical_for_the_same_seed(tmp_path: Path) -> None:
+    from pipelines.sim.run import record
+
+    paths = []
+    for name, seed in (("a", 3), ("b", 3), ("c", 4)):
+        paths.append(tmp_path / f"{name}.mcap")
+        record(SimConfig("ja-drinks", seconds=1.0, seed=seed), paths[-1])
+
+    def content(p: Path) -> list:
+        with Session.open(p) as s:
+            return [
+                (type(m).__name__, m.t_ns, m.depth_mm.tobytes() if isinstance(m, DepthFrame) else repr(m))
+                for m in s.messages()
+                if hasattr(m, "t_ns") and not isinstance(m, ColorFrame)
+            ]
+
+    a, b, c = (content(p) for p in paths)
+    assert a == b and a != c

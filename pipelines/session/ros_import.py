@@ -8,7 +8,6 @@ and its CameraInfo share a frame); flags override each choice.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -163,8 +162,6 @@ def import_recording(
     if out.exists():
         raise SessionError(f"{out}: already exists; choose another --out")
     reader = _open_reader(src)
-    tmp = out.with_name(f".{out.name}.partial")
-    tmp.unlink(missing_ok=True)
     try:
         chosen = detect_topics(reader, topics)
         meta = metadata or SessionMetadata(source=f"import:{src.name}")
@@ -183,7 +180,9 @@ def import_recording(
         n_total = sum(c.msgcount for c in wanted)
         counts = {"depth": 0, "color": 0, "tf": 0}
         config = {"import": {"source": str(src), "camera": camera, **{k: v for k, v in vars(chosen).items()}}}
-        with SessionWriter(tmp, meta, config=config, compression=compression, jpeg_quality=jpeg_quality) as w:
+        with SessionWriter(
+            out, meta, config=config, compression=compression, jpeg_quality=jpeg_quality, atomic=True
+        ) as w:
             stream: Iterable[Any] = reader.messages(connections=wanted)
             if progress is not None:
                 stream = progress(stream, n_total)
@@ -214,10 +213,6 @@ def import_recording(
                     raise SessionError(f"{src}: bad {conn.msgtype} message on {conn.topic} ({e})") from None
             if counts["depth"] == 0:
                 raise SessionError(f"{src}: depth topic {chosen.depth} holds no messages")
-        os.replace(tmp, out)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     finally:
         reader.close()
     return ImportReport(out, chosen, counts["depth"], counts["color"], counts["tf"])

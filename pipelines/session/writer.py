@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import queue
 import threading
 import time
@@ -81,6 +82,9 @@ class SessionWriter:
         queue_size: messages that may wait for the writer thread before new ones are dropped.
         jpeg_quality: colour frames given as arrays are stored as JPEG of this quality;
             0 stores them as raw rgb8 Images.
+        atomic: for offline writers (import, simulation): write under a hidden partial name and
+            rename on a successful close, so that a failed run leaves nothing that looks valid.
+            Live recordings are not atomic: what a crash leaves is what ``recover`` salvages.
     """
 
     def __init__(
@@ -94,18 +98,24 @@ class SessionWriter:
         chunk_size_bytes: int = 2 << 20,
         queue_size: int = 256,
         jpeg_quality: int = 90,
+        atomic: bool = False,
     ) -> None:
         if not 0 < chunk_duration_s <= 1.0:
             raise ValueError("chunk_duration_s must be in (0, 1]")
         if not 0 <= jpeg_quality <= 100:
             raise ValueError("jpeg_quality must be in [0, 100]")
         self.path = Path(path)
+        self._file = self.path.with_name(f".{self.path.name}.partial") if atomic else self.path
+        if atomic:
+            if self.path.exists():
+                raise SessionError(f"{self.path}: already exists; recordings are never overwritten")
+            self._file.unlink(missing_ok=True)  # a leftover of an earlier failed run
         self.metadata = metadata or SessionMetadata()
         self._jpeg_quality = jpeg_quality
         self._chunk_s = chunk_duration_s
         try:
             self._out = McapOut(
-                self.path,
+                self._file,
                 compression=compression,
                 chunk_size_bytes=chunk_size_bytes,
                 library=f"gazewoz {software_version()}",
@@ -190,16 +200,34 @@ class SessionWriter:
             },
         )
         self._out.finish()
+        if self._file != self.path:
+            os.replace(self._file, self.path)
         if stats.dropped_total:
             log.warning("%s: %d messages dropped: %s", self.path.name, stats.dropped_total, stats.dropped)
         self._stats = stats
         return stats
 
+    def abort(self) -> None:
+        """Stop without finishing: an atomic writer leaves nothing behind, a live one what it wrote."""
+        if self._stats is not None:
+            return
+        self._closed = True
+        self._queue.put(_STOP)
+        self._thread.join()
+        self._out.abandon()
+        if self._file != self.path:
+            self._file.unlink(missing_ok=True)
+        self._stats = RecorderStats(dict(self._written), dict(self._dropped), dict(self._encode_errors))
+
     def __enter__(self) -> SessionWriter:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        # A live recording is finished even when its producer fails: nothing recorded is lost.
+        if exc_type is not None and self._file != self.path:
+            self.abort()
+        else:
+            self.close()
 
     # -- writer thread ----------------------------------------------------------------------
 

@@ -28,10 +28,10 @@ from ..messages import (
     RobotState,
     Transform,
 )
-from ..session import SessionError, SessionMetadata, SessionWriter
+from ..session import SessionMetadata, SessionWriter
 from .behaviour import Agent
 from .camera import NoisePool, SensorModel
-from .people import Split, anatomy, population
+from .people import PersonPose, Split, anatomy, population
 from .robot import JOINTS
 from .scenarios import MATERIALS, SCENARIOS, Scenario
 from .world import CameraRig, World
@@ -82,7 +82,13 @@ def sensor_frame(T_base_camera: np.ndarray) -> np.ndarray:
 
 
 def truth(
-    agent: Agent, pose, gaze_name: str, scn: Scenario, rig: CameraRig, T_base_camera: np.ndarray, t_ns: int
+    agent: Agent,
+    pose: PersonPose,
+    gaze_name: str,
+    scn: Scenario,
+    rig: CameraRig,
+    T_base_camera: np.ndarray,
+    t_ns: int,
 ) -> PersonTruth:
     """Ground truth of one person as seen by one camera."""
     an = anatomy(agent.body, pose)
@@ -248,21 +254,11 @@ def record(cfg: SimConfig, out: str | Path, progress: Progress | None = None, pa
         extra={"population": cfg.population, "cameras": ",".join(r.name for r in scn.rigs)},
     )
     config = {"sim": {**asdict(cfg), "condition": scn.condition, "people": scn.people}}
-    out = Path(out)
-    if out.exists():
-        raise SessionError(f"{out}: already exists; recordings are never overwritten")
-    tmp = out.with_name(f".{out.name}.partial")
-    tmp.unlink(missing_ok=True)
     frames = sim.frames() if progress is None else progress(sim.frames(), sim.n_frames)
-    try:
-        with SessionWriter(tmp, meta, config=config) as w:
-            for m in sim.static_messages():
-                w.write(m, topic="/tf_static", block=True)
-            for step in frames:
-                for m in step.messages:
-                    w.write(m, topic="/tf" if isinstance(m, Transform) else None, block=True)
-        tmp.replace(out)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with SessionWriter(out, meta, config=config, atomic=True) as w:
+        for m in sim.static_messages():
+            w.write(m, topic="/tf_static", block=True)
+        for step in frames:
+            for m in step.messages:
+                w.write(m, topic="/tf" if isinstance(m, Transform) else None, block=True)
     return sim.frame

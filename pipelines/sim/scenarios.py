@@ -248,6 +248,7 @@ class JaDrinks(Scenario):
 
     def build(self) -> None:
         self.room()
+        self.static.append(box(_M, "occluder", (2.6, 1.3, 0.9), (0.2, 0.2, 0.9)))  # a coat stand
         self.table_with_objects(x=0.55, spacing=0.5)
         self.robot.look_at(*self.face(1.15))
         self.target("elsewhere", (1.0, 2.5, 1.2))
@@ -298,6 +299,8 @@ class ElevatorFoyer(Scenario):
 
     def build(self) -> None:
         self.static.append(box(_M, "wall", (4.6, 0.0, 1.5), (0.05, 4.0, 1.5)))  # the foyer's far wall
+        self.static.append(box(_M, "occluder", (3.2, -1.9, 1.3), (0.25, 0.25, 1.3)))  # a pillar people pass behind
+        self.static.append(box(_M, "occluder", (1.8, 1.7, 0.5), (0.3, 0.3, 0.5)))  # a planter
         self.target("elevator", (0.3, 1.4, 1.7))  # doors beside the robot, which stands by their buttons
         self.target("phone", (1.0, 0.0, 0.9))  # looking down, at a phone
         self.target("hallway", (1.5, -4.0, 1.6))
