@@ -84,12 +84,11 @@ class Agent:
         cap = HEAD_MAX_SPEED_RAD_S * dt_s
         self.head_yaw_rad += float(np.clip(alpha * wrap(goal_yaw - self.head_yaw_rad), -cap, cap))
         self.head_pitch_rad += float(np.clip(alpha * (goal_pitch - self.head_pitch_rad), -cap, cap))
-        return (
-            PersonPose(
-                p.x_m, p.y_m, p.body_yaw_rad, self.head_yaw_rad, self.head_pitch_rad, 0.0, p.posture, p.gait_phase_rad
-            ),
-            name,
+        roll = self.body.head_roll_bias_rad + 0.12 * self.head_yaw_rad  # a habitual tilt, more when turned
+        pose = PersonPose(
+            p.x_m, p.y_m, p.body_yaw_rad, self.head_yaw_rad, self.head_pitch_rad, roll, p.posture, p.gait_phase_rad
         )
+        return pose, name
 
 
 def head_goal(

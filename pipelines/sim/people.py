@@ -52,6 +52,7 @@ class BodyShape:
     torso_depth_m: float
     arm_radius_m: float
     head_turn_fraction: float  # share of a horizontal gaze shift done by the head (rest: eyes)
+    head_roll_bias_rad: float  # how this person habitually tilts the head
     skin_rgb: tuple[int, int, int]
     hair_rgb: tuple[int, int, int]
     shirt_rgb: tuple[int, int, int]
@@ -92,6 +93,7 @@ def make_body(identity: int, seed: int = 0) -> BodyShape:
         torso_depth_m=u(0.2, 0.3),
         arm_radius_m=u(0.035, 0.05),
         head_turn_fraction=float(np.clip(rng.normal(0.6, 0.2), 0.2, 0.95)),
+        head_roll_bias_rad=float(np.radians(rng.normal(0.0, 4.0))),
         skin_rgb=tuple(int(c) for c in skin),
         hair_rgb=tuple(int(c) for c in hair),
         shirt_rgb=tuple(int(c) for c in rng.integers(30, 230, 3)),

@@ -299,8 +299,8 @@ class ElevatorFoyer(Scenario):
 
     def build(self) -> None:
         self.static.append(box(_M, "wall", (4.6, 0.0, 1.5), (0.05, 4.0, 1.5)))  # the foyer's far wall
-        self.static.append(box(_M, "occluder", (3.2, -1.9, 1.3), (0.25, 0.25, 1.3)))  # a pillar people pass behind
-        self.static.append(box(_M, "occluder", (1.8, 1.7, 0.5), (0.3, 0.3, 0.5)))  # a planter
+        self.static.append(box(_M, "occluder", (3.4, -1.1, 1.3), (0.25, 0.25, 1.3)))  # a pillar people pass behind
+        self.static.append(box(_M, "occluder", (1.7, 0.95, 0.45), (0.25, 0.25, 0.45)))  # a planter
         self.target("elevator", (0.3, 1.4, 1.7))  # doors beside the robot, which stands by their buttons
         self.target("phone", (1.0, 0.0, 0.9))  # looking down, at a phone
         self.target("hallway", (1.5, -4.0, 1.6))
