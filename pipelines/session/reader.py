@@ -249,6 +249,25 @@ class Session:
             return []
         return [m for m in self.messages([codec.TF_STATIC_TOPIC]) if isinstance(m, Transform)]
 
+    def depth_with_pose(self, camera: str = "camera") -> Iterator[tuple[DepthFrame, Transform | None]]:
+        """Every depth frame of a camera with the camera's pose at that time: from ``/tf`` (a
+        moving camera) when the recording has it for the frame, else ``/tf_static``, else None."""
+        dynamic: dict[str, list[Transform]] = {}
+        if "/tf" in self._by_topic:
+            for m in self.messages(["/tf"]):
+                if isinstance(m, Transform):
+                    dynamic.setdefault(m.child_frame, []).append(m)
+        static = {t.child_frame: t for t in self.static_transforms()}
+        for frame in self.messages([codec.depth_topic(camera)]):
+            assert isinstance(frame, DepthFrame)
+            poses = dynamic.get(frame.frame_id)
+            if poses:
+                times = [p.t_ns for p in poses]
+                i = max(0, int(np.searchsorted(times, frame.t_ns, side="right")) - 1)
+                yield frame, poses[i]
+            else:
+                yield frame, static.get(frame.frame_id)
+
     def intrinsics(self, camera: str, kind: str, t_ns: int) -> CameraIntrinsics:
         """The camera's intrinsics in force at ``t_ns``: the latest CameraInfo at or before it
         (or the first one, for images that arrived before their CameraInfo)."""

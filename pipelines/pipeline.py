@@ -1,0 +1,93 @@
+"""The Read pipeline spelled out once: depth frame -> people -> head -> features -> fusion -> L/!L.
+
+``step(models, state, frame)`` is pure and serves both the live console (one frame at a
+time) and offline processing (``run`` folds it over a session), so the two cannot disagree.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .messages import DepthFrame, Transform
+from .s1_points import to_sensor
+from .s2_people import SegmentConfig, Tracks, find_people, track
+from .s3_head import head
+from .s5_fusion import GPFusion, features
+from .s6_look import LookConfig, gaze_target, p_looking
+
+
+@dataclass(frozen=True)
+class Models:
+    """What the pipeline needs besides the frames: the fitted fusion and its configuration."""
+
+    fusion: GPFusion | None = None
+    segment: SegmentConfig = field(default_factory=SegmentConfig)
+    look: LookConfig = field(default_factory=LookConfig)
+    landmarks_m: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    """Known gaze targets in the sensor frame (the robot, when its camera is the sensor, is at 0)."""
+    stride: int = 2
+    """Depth pixels used: every stride-th row and column."""
+
+
+@dataclass(frozen=True)
+class State:
+    tracks: Tracks = field(default_factory=Tracks)
+    frame: int = 0
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One person in one frame: position, θ ± std, its components, Looking and the target."""
+
+    t_ns: int
+    frame: int
+    person: int
+    x_m: float
+    y_m: float
+    yaw_rad: float | None
+    yaw_std_rad: float | None
+    looking: bool | None
+    p_looking: float | None
+    target: str
+    fine_rad: float | None
+    fpye_rad: float | None
+    fpye_prime_rad: float | None
+    head_m: tuple[float, float, float] | None
+    hss: tuple[float, ...] | None
+
+
+def step(models: Models, state: State, depth: DepthFrame, T_base_optical: np.ndarray | None = None
+         ) -> tuple[State, list[Estimate]]:
+    """Process one depth frame (with the camera pose when known)."""
+    cloud = to_sensor(depth, T_base_optical, stride=models.stride, rng=np.random.default_rng(state.frame))
+    tracks, people = track(state.tracks, find_people(cloud, models.segment), models.segment)
+    out = []
+    for p in people:
+        h = head(p)
+        yaw = std = pl = None
+        looking = None
+        target = ""
+        if h is not None and models.fusion is not None:
+            g = features(h.fpye_rad, p.x_m, p.y_m, h.hss)[None, :]
+            mean, sd = models.fusion.predict(g, return_std=True)
+            yaw, std = float(mean[0]), float(sd[0])
+            pl = p_looking(yaw, std, models.look)
+            looking = pl >= models.look.threshold
+            target = gaze_target(h.centre_m, yaw, models.landmarks_m, models.look)
+        out.append(Estimate(
+            depth.t_ns, state.frame, p.track_id, p.x_m, p.y_m, yaw, std, looking, pl, target, None,
+            h.fpye_rad if h else None, h.fpye_prime_rad if h else None,
+            tuple(float(v) for v in h.centre_m) if h else None, tuple(float(v) for v in h.hss) if h else None,
+        ))
+    return State(tracks, state.frame + 1), out
+
+
+def run(frames: Iterator[tuple[DepthFrame, Transform | None]], models: Models) -> Iterator[Estimate]:
+    """Fold ``step`` over a stream of (depth frame, camera pose or None)."""
+    state = State()
+    for depth, pose in frames:
+        state, estimates = step(models, state, depth, None if pose is None else pose.T_parent_child)
+        yield from estimates

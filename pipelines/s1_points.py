@@ -1,0 +1,122 @@
+"""Stage 1: depth image -> 3-D points in the sensor frame, and where the floor is.
+
+The sensor frame (REP-103) has its origin at the camera, x along the horizontal projection
+of the optical axis, y left, z up. With the camera pose known (``/tf_static``) points are
+rotated by it; without, the floor plane, when visible, gives the camera's pitch, roll and
+height; otherwise the camera is assumed level (optical -y is up) and its height unknown.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .messages import DepthFrame
+
+# optical (x right, y down, z ahead) -> REP-103 (x ahead, y left, z up)
+R_SENSOR_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+@dataclass(frozen=True, eq=False)
+class Cloud:
+    """Points of one depth frame in the sensor frame, with the pixel each came from."""
+
+    xyz_m: NDArray[np.float32]  # (N, 3), sensor frame
+    pixel: NDArray[np.int32]  # (N,), flat pixel index v * width + u
+    camera_height_m: float | None
+    """Height of the camera above the floor, if known (tf or fitted floor)."""
+    floor_fitted: bool
+
+
+def deproject(depth: DepthFrame, stride: int = 1) -> tuple[NDArray[np.float32], NDArray[np.int32]]:
+    """Valid pixels as optical-frame points (N, 3) and their flat pixel indices."""
+    k = depth.intrinsics
+    d = depth.depth_mm[::stride, ::stride]
+    v, u = np.nonzero(d)
+    z = d[v, u].astype(np.float32) * np.float32(1e-3)
+    u = u * stride
+    v = v * stride
+    x = (u.astype(np.float32) - np.float32(k.cx)) * z / np.float32(k.fx)
+    y = (v.astype(np.float32) - np.float32(k.cy)) * z / np.float32(k.fy)
+    return np.stack([x, y, z], axis=1), (v * k.width + u).astype(np.int32)
+
+
+def sensor_rotation(T_base_optical: NDArray[np.float64]) -> NDArray[np.float64]:
+    """R_sensor_optical for a camera pose: keeps the camera's pitch and roll, drops its yaw."""
+    R = T_base_optical[:3, :3]
+    z_opt = R[:, 2]
+    yaw = np.arctan2(z_opt[1], z_opt[0])
+    c, s = np.cos(yaw), np.sin(yaw)
+    R_base_sensor = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return R_base_sensor.T @ R
+
+
+def fit_floor(points_opt: NDArray[np.float32], rng: np.random.Generator, iterations: int = 60,
+              tol_m: float = 0.03) -> tuple[NDArray[np.float64], float] | None:
+    """RANSAC floor plane among optical-frame points: (unit normal pointing up, camera height) or None.
+
+    Only near-horizontal planes below the camera are accepted: normal within 35° of optical -y,
+    0.3-2.5 m below it, holding at least 5 % of the points."""
+    if len(points_opt) < 500:
+        return None
+    low = points_opt[points_opt[:, 1] > 0.2]  # below the optical axis by more than 20 cm
+    if len(low) < 300:
+        return None
+    sample = low[rng.integers(0, len(low), min(len(low), 4000))].astype(np.float64)
+    # all hypotheses at once: planes through random point triples
+    P = sample[rng.integers(0, len(sample), (iterations, 3))]
+    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    norm = np.linalg.norm(n, axis=1)
+    ok = norm > 1e-9
+    n = n[ok] / norm[ok, None]
+    n[n[:, 1] > 0] *= -1  # point up, i.e. towards optical -y
+    h = -(n * P[ok, 0]).sum(axis=1)  # height of the camera (origin) above each plane
+    ok = (n[:, 1] < -np.cos(np.radians(35))) & (h > 0.3) & (h < 2.5)
+    if not ok.any():
+        return None
+    n, h = n[ok], h[ok]
+    counts = (np.abs(sample @ n.T + h) < tol_m).sum(axis=0)
+    k = int(np.argmax(counts))
+    best = (int(counts[k]), n[k], float(h[k]))
+    if best[0] < 0.05 * len(sample):
+        return None
+    _, n, h = best
+    # the floor is the lowest surface and spreads out: reject planes with much below them
+    # (a table, a person's shoulders) or whose inliers are bunched together
+    if np.count_nonzero(points_opt @ n + h < -0.08) > 0.01 * len(points_opt):
+        return None
+    inl = sample[np.abs(sample @ n + h) < tol_m]
+    if np.ptp(inl[:, 0]) < 0.8 or np.ptp(inl[:, 2]) < 0.8:
+        return None
+    # refine by least squares on the inliers
+    c = inl.astype(np.float64).mean(axis=0)
+    _, _, vt = np.linalg.svd(inl.astype(np.float64) - c, full_matrices=False)
+    n2 = vt[2] if vt[2][1] < 0 else -vt[2]
+    return n2, float(-(n2 @ c))
+
+
+def level_rotation_from_floor(n_opt: NDArray[np.float64]) -> NDArray[np.float64]:
+    """R_sensor_optical that makes the floor normal (optical frame) point along sensor +z."""
+    z_s = n_opt  # sensor up, in optical coordinates
+    x_s = np.array([0.0, 0.0, 1.0]) - z_s * z_s[2]  # optical axis made horizontal
+    x_s /= np.linalg.norm(x_s)
+    y_s = np.cross(z_s, x_s)
+    return np.stack([x_s, y_s, z_s])  # rows: sensor axes in optical coordinates
+
+
+def to_sensor(depth: DepthFrame, T_base_optical: NDArray[np.float64] | None = None, stride: int = 1,
+              rng: np.random.Generator | None = None) -> Cloud:
+    """Deproject a depth frame into the sensor frame (see module docstring for the three cases)."""
+    pts, pix = deproject(depth, stride)
+    if T_base_optical is not None:
+        R = sensor_rotation(T_base_optical)
+        return Cloud((pts @ R.T.astype(np.float32)), pix, float(T_base_optical[2, 3]), False)
+    floor = fit_floor(pts, rng or np.random.default_rng(0))
+    if floor is not None:
+        n, h = floor
+        R = level_rotation_from_floor(n)
+        return Cloud(pts @ R.T.astype(np.float32), pix, h, True)
+    return Cloud(pts @ R_SENSOR_OPTICAL.T.astype(np.float32), pix, None, False)
+

@@ -1,0 +1,87 @@
+"""Stage 3: the head and its coarse features: FPYE, FPYE' and the Head-to-Shoulder Signature.
+
+- **Head**: the points within C_y = 0.2 m of the top of the person cloud (thesis §5.2.2),
+  which makes the crop independent of the person's height.
+- **FPYE**: PCA of the head cloud; the normal of the plane of the first two components,
+  turned towards the sensor, against the direction head -> sensor gives θ_FPYE (same sign
+  convention as θ: counter-clockwise seen from above). **FPYE'** = -θ_FPYE.
+- **HSS** (our definition, 20 values): 10 horizontal slices of 5 cm from the top of the head
+  down to 0.5 m below it (head, neck, shoulders). For each slice, its width across the line of
+  sight and its depth along it, both divided by the head width (the median width of the top
+  three slices), so the signature does not depend on the person's size or distance. Empty
+  slices (occlusion, the bottom of the image) give 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .angles import wrap_rad
+from .s2_people import HEAD_SPAN_M, Person
+
+HSS_SLICES = 10
+HSS_SLICE_M = 0.05
+
+
+@dataclass(frozen=True, eq=False)
+class Head:
+    """The head of one person: its points, centre and coarse yaw features (sensor frame)."""
+
+    cloud: NDArray[np.float32]  # (N, 3)
+    centre_m: NDArray[np.float64]  # (3,)
+    fpye_rad: float
+    hss: NDArray[np.float64]  # (20,)
+
+    @property
+    def fpye_prime_rad(self) -> float:
+        return float(wrap_rad(-self.fpye_rad))
+
+
+def head_points(person: Person) -> NDArray[np.float32]:
+    return person.cloud[person.cloud[:, 2] > person.top_z_m - HEAD_SPAN_M]
+
+
+def fpye_rad(head: NDArray[np.float32]) -> float:
+    """Face Plane Yaw Estimation: yaw of the PCA plane's normal against the line head -> sensor."""
+    c = head.mean(axis=0, dtype=np.float64)
+    _, _, vt = np.linalg.svd(head.astype(np.float64) - c, full_matrices=False)
+    n = vt[2]
+    to_sensor = -c  # the sensor is at the origin
+    if n @ to_sensor < 0:
+        n = -n
+    return float(wrap_rad(np.arctan2(n[1], n[0]) - np.arctan2(to_sensor[1], to_sensor[0])))
+
+
+def _across_along(pts: NDArray[np.float32], centre: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+    d = centre[:2] / (np.linalg.norm(centre[:2]) or 1.0)  # horizontal line of sight
+    return pts[:, :2] @ np.array([-d[1], d[0]]), pts[:, :2] @ d
+
+
+def hss(person: Person, centre: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The 20-value Head-to-Shoulder Signature (see the module docstring)."""
+    z = person.cloud[:, 2]
+    widths, depths = np.zeros(HSS_SLICES), np.zeros(HSS_SLICES)
+    for i in range(HSS_SLICES):
+        hi = person.top_z_m - i * HSS_SLICE_M
+        sl = person.cloud[(z <= hi) & (z > hi - HSS_SLICE_M)]
+        if len(sl) < 8:
+            continue
+        across, along = _across_along(sl, centre)
+        widths[i] = np.subtract(*np.percentile(across, [97, 3]))
+        depths[i] = np.subtract(*np.percentile(along, [97, 3]))
+    scale = np.median(widths[:3][widths[:3] > 0]) if (widths[:3] > 0).any() else 0.0
+    if scale <= 0:
+        return np.zeros(2 * HSS_SLICES)
+    return np.concatenate([widths, depths]) / scale
+
+
+def head(person: Person) -> Head | None:
+    """The head and its coarse features, or None when too little of it was seen."""
+    pts = head_points(person)
+    if len(pts) < 40:
+        return None
+    centre = pts.mean(axis=0, dtype=np.float64)
+    return Head(pts, centre, fpye_rad(pts), hss(person, centre))

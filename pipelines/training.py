@@ -1,0 +1,83 @@
+"""Training data for the fusion: pipeline features paired with ground truth, and fitting.
+
+A sample is one detected person in one frame of a session whose ground truth is known (the
+simulator's ``/gazewoz/sim/truth``): the 24-D feature vector of ``s5_fusion.features``, the
+true θ to that camera, and the person's identity, so that cross-validation can be grouped
+by person and evaluation kept to people the model never saw.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .messages import PersonTruth
+from .pipeline import Models, State, step
+from .s5_fusion import FEATURES_24, GPFusion, features
+from .session import Session
+
+MATCH_GATE_M = 0.35
+
+
+@dataclass(frozen=True, eq=False)
+class Dataset:
+    """Features and ground truth, one row per detected person per frame."""
+
+    X: NDArray[np.float64]  # (N, 24), columns FEATURES_24
+    yaw_rad: NDArray[np.float64]  # true θ to the camera
+    identity: NDArray[np.int64]
+    x_m: NDArray[np.float64]  # true position (sensor frame)
+    y_m: NDArray[np.float64]
+    beta_rad: NDArray[np.float64]
+    pitch_rad: NDArray[np.float64]
+    looking: NDArray[np.bool_]
+    feature_names: tuple[str, ...] = tuple(FEATURES_24)
+
+    def __len__(self) -> int:
+        return len(self.yaw_rad)
+
+    @classmethod
+    def concat(cls, parts: list[Dataset]) -> Dataset:
+        if not parts:
+            raise ValueError("no samples")
+        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in
+                     ("X", "yaw_rad", "identity", "x_m", "y_m", "beta_rad", "pitch_rad", "looking")))
+
+
+def samples(session: Session, camera: str | None = None) -> Iterator[tuple[NDArray[np.float64], PersonTruth]]:
+    """(features, truth) for every detected person that matches a ground-truth person."""
+    truths: dict[tuple[int, str], list[PersonTruth]] = {}
+    for m in session.messages(["/gazewoz/sim/truth"]):
+        assert isinstance(m, PersonTruth)
+        truths.setdefault((m.t_ns, m.camera), []).append(m)
+    models = Models()
+    for cam in [camera] if camera else session.cameras():
+        state = State()
+        for depth, pose in session.depth_with_pose(cam):
+            state, estimates = step(models, state, depth, None if pose is None else pose.T_parent_child)
+            here = [t for t in truths.get((depth.t_ns, cam), []) if t.in_view]
+            for e in estimates:
+                if e.fpye_rad is None or e.hss is None or not here:
+                    continue
+                t = min(here, key=lambda t: np.hypot(t.x_m - e.x_m, t.y_m - e.y_m))
+                if np.hypot(t.x_m - e.x_m, t.y_m - e.y_m) <= MATCH_GATE_M:
+                    yield features(e.fpye_rad, e.x_m, e.y_m, np.array(e.hss)), t
+
+
+def collect(sessions: Iterable[Session]) -> Dataset:
+    rows: list[tuple[NDArray[np.float64], PersonTruth]] = [r for s in sessions for r in samples(s)]
+    if not rows:
+        raise ValueError("no person in these sessions matched a ground-truth person")
+    t = [r[1] for r in rows]
+    return Dataset(
+        np.stack([r[0] for r in rows]), np.array([u.yaw_rad for u in t]), np.array([u.identity for u in t]),
+        np.array([u.x_m for u in t]), np.array([u.y_m for u in t]), np.array([u.beta_rad for u in t]),
+        np.array([u.pitch_rad for u in t]), np.array([u.looking for u in t]),
+    )
+
+
+def fit_fusion(data: Dataset, **params: object) -> GPFusion:
+    return GPFusion(**params).fit(data.X, data.yaw_rad)  # type: ignore[arg-type]
