@@ -59,8 +59,9 @@ class Estimate:
     hss: tuple[float, ...] | None
 
 
-def step(models: Models, state: State, depth: DepthFrame, T_base_optical: np.ndarray | None = None
-         ) -> tuple[State, list[Estimate]]:
+def step(
+    models: Models, state: State, depth: DepthFrame, T_base_optical: np.ndarray | None = None
+) -> tuple[State, list[Estimate]]:
     """Process one depth frame (with the camera pose when known)."""
     cloud = to_sensor(depth, T_base_optical, stride=models.stride, rng=np.random.default_rng(state.frame))
     tracks, people = track(state.tracks, find_people(cloud, models.segment), models.segment)
@@ -77,11 +78,25 @@ def step(models: Models, state: State, depth: DepthFrame, T_base_optical: np.nda
             pl = p_looking(yaw, std, models.look)
             looking = pl >= models.look.threshold
             target = gaze_target(h.centre_m, yaw, models.landmarks_m, models.look)
-        out.append(Estimate(
-            depth.t_ns, state.frame, p.track_id, p.x_m, p.y_m, yaw, std, looking, pl, target, None,
-            h.fpye_rad if h else None, h.fpye_prime_rad if h else None,
-            tuple(float(v) for v in h.centre_m) if h else None, tuple(float(v) for v in h.hss) if h else None,
-        ))
+        out.append(
+            Estimate(
+                depth.t_ns,
+                state.frame,
+                p.track_id,
+                p.x_m,
+                p.y_m,
+                yaw,
+                std,
+                looking,
+                pl,
+                target,
+                None,
+                h.fpye_rad if h else None,
+                h.fpye_prime_rad if h else None,
+                tuple(float(v) for v in h.centre_m) if h else None,
+                tuple(float(v) for v in h.hss) if h else None,
+            )
+        )
     return State(tracks, state.frame + 1), out
 
 

@@ -53,8 +53,9 @@ def sensor_rotation(T_base_optical: NDArray[np.float64]) -> NDArray[np.float64]:
     return R_base_sensor.T @ R
 
 
-def fit_floor(points_opt: NDArray[np.float32], rng: np.random.Generator, iterations: int = 60,
-              tol_m: float = 0.03) -> tuple[NDArray[np.float64], float] | None:
+def fit_floor(
+    points_opt: NDArray[np.float32], rng: np.random.Generator, iterations: int = 60, tol_m: float = 0.03
+) -> tuple[NDArray[np.float64], float] | None:
     """RANSAC floor plane among optical-frame points: (unit normal pointing up, camera height) or None.
 
     Only near-horizontal planes below the camera are accepted: normal within 35° of optical -y,
@@ -106,8 +107,12 @@ def level_rotation_from_floor(n_opt: NDArray[np.float64]) -> NDArray[np.float64]
     return np.stack([x_s, y_s, z_s])  # rows: sensor axes in optical coordinates
 
 
-def to_sensor(depth: DepthFrame, T_base_optical: NDArray[np.float64] | None = None, stride: int = 1,
-              rng: np.random.Generator | None = None) -> Cloud:
+def to_sensor(
+    depth: DepthFrame,
+    T_base_optical: NDArray[np.float64] | None = None,
+    stride: int = 1,
+    rng: np.random.Generator | None = None,
+) -> Cloud:
     """Deproject a depth frame into the sensor frame (see module docstring for the three cases)."""
     pts, pix = deproject(depth, stride)
     if T_base_optical is not None:
@@ -119,4 +124,3 @@ def to_sensor(depth: DepthFrame, T_base_optical: NDArray[np.float64] | None = No
         R = level_rotation_from_floor(n)
         return Cloud(pts @ R.T.astype(np.float32), pix, h, True)
     return Cloud(pts @ R_SENSOR_OPTICAL.T.astype(np.float32), pix, None, False)
-

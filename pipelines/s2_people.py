@@ -91,8 +91,9 @@ def find_people(cloud: Cloud, cfg: SegmentConfig = SegmentConfig()) -> list[Pers
     return people
 
 
-def _person(pts: NDArray[np.float32], pix: NDArray[np.int32], camera_height_m: float | None,
-            cfg: SegmentConfig) -> Person | None:
+def _person(
+    pts: NDArray[np.float32], pix: NDArray[np.int32], camera_height_m: float | None, cfg: SegmentConfig
+) -> Person | None:
     ext = np.ptp(pts[:, :2], axis=0)
     if ext.max() > cfg.max_footprint_m:
         return None
@@ -123,8 +124,9 @@ class Tracks:
     next_id: int = 1
 
 
-def track(state: Tracks, people: list[Person], cfg: SegmentConfig = SegmentConfig(),
-          max_missed: int = 15) -> tuple[Tracks, list[Person]]:
+def track(
+    state: Tracks, people: list[Person], cfg: SegmentConfig = SegmentConfig(), max_missed: int = 15
+) -> tuple[Tracks, list[Person]]:
     """Give people the ids of the nearest live tracks (greedy, gated); new tracks otherwise."""
     free = dict(state.positions)
     assigned: list[Person] = []

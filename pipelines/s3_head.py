@@ -5,11 +5,11 @@
 - **FPYE**: PCA of the head cloud; the normal of the plane of the first two components,
   turned towards the sensor, against the direction head -> sensor gives θ_FPYE (same sign
   convention as θ: counter-clockwise seen from above). **FPYE'** = -θ_FPYE.
-- **HSS** (our definition, 20 values): 10 horizontal slices of 5 cm from the top of the head
-  down to 0.5 m below it (head, neck, shoulders). For each slice, its width across the line of
-  sight and its depth along it, both divided by the head width (the median width of the top
-  three slices), so the signature does not depend on the person's size or distance. Empty
-  slices (occlusion, the bottom of the image) give 0.
+- **HSS** (our definition, 20 values): 10 horizontal slices from the top of the head down
+  past the shoulders, each a third of the head width thick (~5 cm; the head width is the
+  extent of the top 12 cm across the line of sight). For each slice its width across the line
+  of sight and its depth along it, both divided by the head width, so that the signature does
+  not depend on the person's size or distance. Empty slices (occlusion, the image's edge) give 0.
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ from .angles import wrap_rad
 from .s2_people import HEAD_SPAN_M, Person
 
 HSS_SLICES = 10
-HSS_SLICE_M = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,19 +62,23 @@ def _across_along(pts: NDArray[np.float32], centre: NDArray[np.float64]) -> tupl
 def hss(person: Person, centre: NDArray[np.float64]) -> NDArray[np.float64]:
     """The 20-value Head-to-Shoulder Signature (see the module docstring)."""
     z = person.cloud[:, 2]
+    top = person.cloud[z > person.top_z_m - 0.12]
+    if len(top) < 8:
+        return np.zeros(2 * HSS_SLICES)
+    head_width = float(np.subtract(*np.percentile(_across_along(top, centre)[0], [97, 3])))
+    if head_width <= 0.02:
+        return np.zeros(2 * HSS_SLICES)
+    thickness = head_width / 3  # ~5 cm for a 15 cm head: the slices scale with the person
     widths, depths = np.zeros(HSS_SLICES), np.zeros(HSS_SLICES)
     for i in range(HSS_SLICES):
-        hi = person.top_z_m - i * HSS_SLICE_M
-        sl = person.cloud[(z <= hi) & (z > hi - HSS_SLICE_M)]
+        hi = person.top_z_m - i * thickness
+        sl = person.cloud[(z <= hi) & (z > hi - thickness)]
         if len(sl) < 8:
             continue
         across, along = _across_along(sl, centre)
         widths[i] = np.subtract(*np.percentile(across, [97, 3]))
         depths[i] = np.subtract(*np.percentile(along, [97, 3]))
-    scale = np.median(widths[:3][widths[:3] > 0]) if (widths[:3] > 0).any() else 0.0
-    if scale <= 0:
-        return np.zeros(2 * HSS_SLICES)
-    return np.concatenate([widths, depths]) / scale
+    return np.concatenate([widths, depths]) / head_width
 
 
 def head(person: Person) -> Head | None:

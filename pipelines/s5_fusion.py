@@ -51,8 +51,14 @@ class GPFusion(RegressorMixin, BaseEstimator):
         Seed of the subsampling and of the optimiser restarts.
     """
 
-    def __init__(self, length_scale: float = 3.0, noise_level: float = 0.01, max_samples: int = 2500,
-                 n_restarts_optimizer: int = 1, random_state: int = 0) -> None:
+    def __init__(
+        self,
+        length_scale: float = 3.0,
+        noise_level: float = 0.01,
+        max_samples: int = 2500,
+        n_restarts_optimizer: int = 1,
+        random_state: int = 0,
+    ) -> None:
         self.length_scale = length_scale
         self.noise_level = noise_level
         self.max_samples = max_samples
@@ -69,14 +75,19 @@ class GPFusion(RegressorMixin, BaseEstimator):
         self.scale_ = X.std(axis=0)
         self.scale_[self.scale_ < 1e-9] = 1.0
         kernel = ConstantKernel(1.0) * RBF(self.length_scale) + WhiteKernel(self.noise_level)
-        self.gp_ = GaussianProcessRegressor(kernel=kernel, normalize_y=False, random_state=self.random_state,
-                                            n_restarts_optimizer=self.n_restarts_optimizer)
+        self.gp_ = GaussianProcessRegressor(
+            kernel=kernel,
+            normalize_y=False,
+            random_state=self.random_state,
+            n_restarts_optimizer=self.n_restarts_optimizer,
+        )
         self.gp_.fit((X - self.mean_) / self.scale_, np.column_stack([np.sin(y), np.cos(y)]))
         self.kernel_ = self.gp_.kernel_
         return self
 
-    def predict(self, X: NDArray[np.float64], return_std: bool = False
-                ) -> NDArray[np.float64] | tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def predict(
+        self, X: NDArray[np.float64], return_std: bool = False
+    ) -> NDArray[np.float64] | tuple[NDArray[np.float64], NDArray[np.float64]]:
         check_is_fitted(self)
         X = validate_data(self, X, reset=False)
         Z = (X - self.mean_) / self.scale_
@@ -91,6 +102,11 @@ class GPFusion(RegressorMixin, BaseEstimator):
         c_std = std[:, 1] if std.ndim == 2 else std
         sigma = np.sqrt((np.cos(theta) * s_std) ** 2 + (np.sin(theta) * c_std) ** 2) / r
         return theta, sigma
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.regressor_tags.poor_score = True  # score is minus the circular error, not an R² above 0.5
+        return tags
 
     def score(self, X: NDArray[np.float64], y: NDArray[np.float64], sample_weight: None = None) -> float:
         """Negative mean circular error (radians): higher is better, as scikit-learn expects."""

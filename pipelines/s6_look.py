@@ -35,8 +35,12 @@ def p_looking(yaw_rad: float, std_rad: float, cfg: LookConfig = LookConfig()) ->
     return float(norm.cdf((b - yaw_rad) / s) - norm.cdf((-b - yaw_rad) / s))
 
 
-def gaze_target(head_m: np.ndarray, yaw_rad: float, landmarks_m: dict[str, tuple[float, float, float]],
-                cfg: LookConfig = LookConfig()) -> str:
+def gaze_target(
+    head_m: np.ndarray,
+    yaw_rad: float,
+    landmarks_m: dict[str, tuple[float, float, float]],
+    cfg: LookConfig = LookConfig(),
+) -> str:
     """Nearest landmark to the facing direction (sensor frame; the sensor, i.e. the robot, is at 0)."""
     if not landmarks_m:
         return ""

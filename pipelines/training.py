@@ -43,8 +43,12 @@ class Dataset:
     def concat(cls, parts: list[Dataset]) -> Dataset:
         if not parts:
             raise ValueError("no samples")
-        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in
-                     ("X", "yaw_rad", "identity", "x_m", "y_m", "beta_rad", "pitch_rad", "looking")))
+        return cls(
+            *(
+                np.concatenate([getattr(p, f) for p in parts])
+                for f in ("X", "yaw_rad", "identity", "x_m", "y_m", "beta_rad", "pitch_rad", "looking")
+            )
+        )
 
 
 def samples(session: Session, camera: str | None = None) -> Iterator[tuple[NDArray[np.float64], PersonTruth]]:
@@ -73,9 +77,14 @@ def collect(sessions: Iterable[Session]) -> Dataset:
         raise ValueError("no person in these sessions matched a ground-truth person")
     t = [r[1] for r in rows]
     return Dataset(
-        np.stack([r[0] for r in rows]), np.array([u.yaw_rad for u in t]), np.array([u.identity for u in t]),
-        np.array([u.x_m for u in t]), np.array([u.y_m for u in t]), np.array([u.beta_rad for u in t]),
-        np.array([u.pitch_rad for u in t]), np.array([u.looking for u in t]),
+        np.stack([r[0] for r in rows]),
+        np.array([u.yaw_rad for u in t]),
+        np.array([u.identity for u in t]),
+        np.array([u.x_m for u in t]),
+        np.array([u.y_m for u in t]),
+        np.array([u.beta_rad for u in t]),
+        np.array([u.pitch_rad for u in t]),
+        np.array([u.looking for u in t]),
     )
 
 
