@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .messages import PersonTruth
+from .messages import DepthFrame, PersonTruth
 from .pipeline import Models, State, step
 from .s5_fusion import FEATURES_24, GPFusion, features
 from .session import Session
@@ -51,30 +51,41 @@ class Dataset:
         )
 
 
-def samples(session: Session, camera: str | None = None) -> Iterator[tuple[NDArray[np.float64], PersonTruth]]:
-    """(features, truth) for every detected person that matches a ground-truth person."""
+Frame = tuple[DepthFrame, "NDArray[np.float64] | None", list[PersonTruth]]
+
+
+def session_frames(session: Session) -> Iterator[Frame]:
+    """(depth frame, camera pose, ground truth of that frame and camera) for every camera."""
     truths: dict[tuple[int, str], list[PersonTruth]] = {}
     for m in session.messages(["/gazewoz/sim/truth"]):
         assert isinstance(m, PersonTruth)
         truths.setdefault((m.t_ns, m.camera), []).append(m)
-    models = Models()
-    for cam in [camera] if camera else session.cameras():
-        state = State()
+    for cam in session.cameras():
         for depth, pose in session.depth_with_pose(cam):
-            state, estimates = step(models, state, depth, None if pose is None else pose.T_parent_child)
-            here = [t for t in truths.get((depth.t_ns, cam), []) if t.in_view]
-            for e in estimates:
-                if e.fpye_rad is None or e.hss is None or not here:
-                    continue
-                t = min(here, key=lambda t: np.hypot(t.x_m - e.x_m, t.y_m - e.y_m))
-                if np.hypot(t.x_m - e.x_m, t.y_m - e.y_m) <= MATCH_GATE_M:
-                    yield features(e.fpye_rad, e.x_m, e.y_m, np.array(e.hss)), t
+            yield depth, None if pose is None else pose.T_parent_child, truths.get((depth.t_ns, cam), [])
 
 
-def collect(sessions: Iterable[Session]) -> Dataset:
-    rows: list[tuple[NDArray[np.float64], PersonTruth]] = [r for s in sessions for r in samples(s)]
+def samples(frames: Iterable[Frame]) -> Iterator[tuple[NDArray[np.float64], PersonTruth]]:
+    """(features, truth) for every detected person that matches a ground-truth person."""
+    models = Models()
+    states: dict[str, State] = {}
+    for depth, pose, truths in frames:
+        state, estimates = step(models, states.get(depth.camera, State()), depth, pose)
+        states[depth.camera] = state
+        here = [t for t in truths if t.in_view]
+        for e in estimates:
+            if e.fpye_rad is None or e.hss is None or not here:
+                continue
+            t = min(here, key=lambda t: np.hypot(t.x_m - e.x_m, t.y_m - e.y_m))
+            if np.hypot(t.x_m - e.x_m, t.y_m - e.y_m) <= MATCH_GATE_M:
+                yield features(e.fpye_rad, e.x_m, e.y_m, np.array(e.hss)), t
+
+
+def collect(frames: Iterable[Frame]) -> Dataset:
+    """A dataset from frames with ground truth (``session_frames``, or a running simulation)."""
+    rows = list(samples(frames))
     if not rows:
-        raise ValueError("no person in these sessions matched a ground-truth person")
+        raise ValueError("no detected person matched a ground-truth person")
     t = [r[1] for r in rows]
     return Dataset(
         np.stack([r[0] for r in rows]),

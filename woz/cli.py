@@ -49,7 +49,7 @@ def add_group(sub: argparse._SubParsersAction, name: str, summary: str, descript
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import session_cmd, sim_cmd
+    from . import hye_cmd, session_cmd, sim_cmd
 
     parser = _Parser(prog="gazewoz", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     from pipelines.session import software_version
@@ -58,6 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(title="commands", metavar="COMMAND", required=True, parser_class=_Parser)
     session_cmd.register(sub)
     sim_cmd.register(sub)
+    hye_cmd.register(sub)
     return parser
 
 

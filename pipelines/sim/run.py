@@ -229,6 +229,17 @@ class Simulation:
         while self.frame < self.n_frames:
             yield self.step()
 
+    def truth_frames(self) -> Iterator[tuple[DepthFrame, np.ndarray | None, list[PersonTruth]]]:
+        """Every frame as (depth, camera pose, ground truth for that camera), for training."""
+        for st in self.frames():
+            poses = {m.child_frame: m.T_parent_child for m in st.messages if isinstance(m, Transform)}
+            truths = [m for m in st.messages if isinstance(m, PersonTruth)]
+            for m in st.messages:
+                if isinstance(m, DepthFrame):
+                    rig = next(r for r in self.scenario.rigs if r.name == m.camera)
+                    pose = poses.get(m.frame_id, rig.T_base_camera())
+                    yield m, pose, [t for t in truths if t.camera == m.camera]
+
     def live(self) -> Iterator[SimStep]:
         """Frames paced to real time (the live source of the WoZ console); runs until closed."""
         start = time.monotonic()

@@ -1,0 +1,104 @@
+"""Read pipeline benchmark: speed per frame, and accuracy on held-out synthetic people.
+
+    .venv/bin/python benchmarks/bench_read.py [--model pipelines/models/hye_gp.joblib] [--seconds 90]
+
+Speed (issue #4 target: <= 10 ms median on one core for a 640x480 frame with one person),
+also as a ratio to the bare cost of deprojecting the same frame to points, in the same run.
+Accuracy: the evaluation walk (hye-eval-walk) of the *test* identities: mean absolute error
+of θ at 0 / 0.5 / 1 m lateral offsets near θ = 0, Looking accuracy inside the interaction
+zone (x 1.2-3 m), and the error with the head pitched down (box-choice, looking at the boxes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pipelines.angles import circular_error_rad
+from pipelines.messages import DepthFrame, PersonTruth
+from pipelines.pipeline import Models, State, step
+from pipelines.s1_points import deproject
+from pipelines.s5_fusion import FEATURES_24
+from pipelines.session.model_io import load_model
+from pipelines.sim.run import SimConfig, Simulation
+
+DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "pipelines" / "models" / "hye_gp.joblib"
+
+
+def speed(models: Models, reps: int = 200) -> tuple[float, float]:
+    sim = Simulation(SimConfig("hye-eval-walk", seconds=10, seed=1))
+    frame = pose = None
+    for depth, T, truths in sim.truth_frames():
+        if depth.camera == "sensor1" and any(t.in_view for t in truths) and sim.frame > 45:
+            frame, pose = depth, T
+            break
+    assert frame is not None
+    t_step, t_dep = [], []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        step(models, State(), frame, pose)
+        t1 = time.perf_counter()
+        deproject(frame, 1)
+        t2 = time.perf_counter()
+        t_step.append(t1 - t0)
+        t_dep.append(t2 - t1)
+    return float(np.median(t_step) * 1e3), float(np.median(t_step) / np.median(t_dep))
+
+
+def evaluate(models: Models, scenario: str, seconds: float, seed: int) -> list[tuple[PersonTruth, float, float]]:
+    """(truth, estimated θ, p_looking) for every matched person-frame."""
+    sim = Simulation(SimConfig(scenario, seconds=seconds, seed=seed, population="test"))
+    states: dict[str, State] = {}
+    out = []
+    for depth, pose, truths in sim.truth_frames():
+        states[depth.camera], est = step(models, states.get(depth.camera, State()), depth, pose)
+        for e in est:
+            here = [t for t in truths if t.in_view and t.role == "participant"]
+            if e.yaw_rad is None or not here:
+                continue
+            t = min(here, key=lambda t: np.hypot(t.x_m - e.x_m, t.y_m - e.y_m))
+            if np.hypot(t.x_m - e.x_m, t.y_m - e.y_m) < 0.35:
+                out.append((t, e.yaw_rad, e.p_looking))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", type=Path, default=DEFAULT_MODEL)
+    ap.add_argument("--seconds", type=float, default=90.0, help="simulated seconds of evaluation walk")
+    args = ap.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    model, card = load_model(args.model, list(FEATURES_24))
+    models = Models(fusion=model)
+    ms, ratio = speed(models)
+    print(f"# Read pipeline, model {args.model.name} ({card.get('kernel', '')}), pinned to one core\n")
+    print(f"speed: {ms:.2f} ms median per 640x480 frame with one person = {ratio:.1f}x deprojecting it\n")
+    rows = evaluate(models, "hye-eval-walk", args.seconds, seed=11)
+    t = np.array([[r[0].y_m, np.degrees(r[0].yaw_rad), r[0].x_m, r[0].looking] for r in rows])
+    err = np.degrees(circular_error_rad(np.array([r[1] for r in rows]), np.radians(t[:, 1])))
+    print("| offset | θ band | frames | MAE ° |")
+    print("|---|---|---|---|")
+    for off in (0.0, 0.5, 1.0):
+        for name, lo, hi in (("θ≈0 (±3°)", -3, 3), ("-10..10°", -10, 10), ("all", -90, 90)):
+            sel = (np.abs(t[:, 0] - off) < 0.2) & (t[:, 1] >= lo) & (t[:, 1] <= hi)
+            if sel.any():
+                print(f"| {off:.1f} m | {name} | {sel.sum()} | {err[sel].mean():.1f} |")
+    zone = (t[:, 2] >= 1.2) & (t[:, 2] <= 3.0)
+    pl = np.array([r[2] for r in rows])
+    acc = ((pl >= 0.5) == t[:, 3].astype(bool))[zone].mean()
+    print(f"\nLooking accuracy, x 1.2-3 m: {acc:.1%} of {zone.sum()} frames (looking in {t[zone, 3].mean():.0%})")
+    down = evaluate(models, "box-choice", 40.0, seed=5)
+    pitch = np.array([np.degrees(r[0].pitch_rad) for r in down])
+    e2 = np.degrees(circular_error_rad(np.array([r[1] for r in down]), np.array([r[0].yaw_rad for r in down])))
+    for name, sel in (("head level (|pitch| < 10°)", np.abs(pitch) < 10), ("pitched down > 20°", pitch > 20)):
+        if sel.any():
+            print(f"box-choice, {name}: MAE {e2[sel].mean():.1f}° over {sel.sum()} frames")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,92 @@
+"""gazewoz hye collect / train / estimate, end to end through the command line."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import joblib
+import pytest
+
+from .conftest import ROOT
+from .synthetic import make_session
+
+COLUMNS = ("t_ns,frame,person,x_m,y_m,yaw_deg,yaw_std_deg,looking,p_looking,target,fine_deg,fpye_deg,"
+           "fpye_prime_deg").split(",")
+
+
+def gazewoz(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "woz", *args], cwd=ROOT, capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("hye")
+    r = gazewoz("hye", "collect", "--simulate", "hye-training", "--seconds", "8", "--seeds", "1",
+                "--population", "train", "--out", str(d / "ds.npz"))
+    assert r.returncode == 0, r.stderr
+    r = gazewoz("hye", "train", str(d / "ds.npz"), "--out", str(d / "m.joblib"), "--max-samples", "200")
+    assert r.returncode == 0, r.stderr
+    return d / "m.joblib"
+
+
+def test_model_card_describes_the_model(model: Path) -> None:
+    card = json.loads(model.with_suffix(".json").read_text())
+    assert card["features"][:4] == ["fpye_rad", "fpye_prime_rad", "x_m", "y_m"] and len(card["features"]) == 24
+    assert card["training_identities"] and all(0 <= i < 40 for i in card["training_identities"])  # train split
+    assert {"numpy", "scikit-learn", "scipy", "python"} <= set(card["versions"])
+    assert "RBF" in card["kernel"] and "WhiteKernel" in card["kernel"]
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        r = csv.DictReader(f)
+        assert r.fieldnames == COLUMNS
+        return list(r)
+
+
+def test_estimate_a_simulated_session(model: Path, tmp_path: Path) -> None:
+    s = tmp_path / "walk.mcap"
+    assert gazewoz("sim", "record", "hye-eval-walk", "--seconds", "4", "--seed", "2", "--out", str(s)).returncode == 0
+    (tmp_path / "lm.json").write_text(json.dumps({"robot": [0, 0, 0]}))
+    r = gazewoz("hye", "estimate", str(s), "--out", str(tmp_path / "e.csv"), "--model", str(model),
+                "--camera", "sensor2", "--landmarks", str(tmp_path / "lm.json"))
+    assert r.returncode == 0, r.stderr
+    rows = _rows(tmp_path / "e.csv")
+    assert len(rows) > 30
+    for row in rows:
+        assert row["looking"] in ("0", "1") and 0.0 <= float(row["p_looking"]) <= 1.0
+        assert row["target"] in ("robot", "other") and row["fine_deg"] == ""
+        assert float(row["fpye_prime_deg"]) == pytest.approx(-float(row["fpye_deg"]), abs=0.02)
+        assert float(row["yaw_std_deg"]) > 0
+    assert 0.3 < sum(float(r["y_m"]) for r in rows) / len(rows) < 0.7  # sensor2 sits 0.5 m to the side
+
+
+def test_estimate_a_real_ros1_bag_with_the_shipped_model(shared_data: Path, tmp_path: Path) -> None:
+    bag = shared_data / "ros1-person-2m" / "2019-05-03-12-42-18.bag"
+    r = gazewoz("hye", "estimate", str(bag), "--out", str(tmp_path / "e.csv"))
+    assert r.returncode == 0, r.stderr
+    rows = _rows(tmp_path / "e.csv")
+    man = [row for row in rows if abs(float(row["y_m"])) < 0.4]
+    assert len(man) == 1 and 1.6 < float(man[0]["x_m"]) < 2.2 and man[0]["yaw_deg"] != ""
+
+
+def test_bad_inputs_one_line_exit_2(model: Path, tmp_path: Path) -> None:
+    joblib.dump({"format": 0, "model": None}, tmp_path / "old.joblib")
+    (tmp_path / "junk.mcap").write_bytes(b"not a session")
+    cases = [
+        (("hye", "estimate", str(tmp_path / "nope.mcap"), "--out", str(tmp_path / "o.csv")), "no such"),
+        (("hye", "estimate", str(tmp_path / "junk.mcap"), "--out", str(tmp_path / "o.csv")), "not an MCAP"),
+        (("hye", "estimate", str(make_session(tmp_path / "s.mcap", n_frames=2)), "--out", str(tmp_path / "o.csv"),
+          "--model", str(tmp_path / "old.joblib")), "another gazewoz version"),
+        (("hye", "train", str(tmp_path / "junk.mcap"), "--out", str(tmp_path / "m.joblib")), "not a gazewoz"),
+        (("hye", "collect", "--out", str(tmp_path / "d.npz")), "one of the two"),
+    ]
+    for args, needle in cases:
+        r = gazewoz(*args)
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and needle in r.stderr, r.stderr
+    assert not (tmp_path / "o.csv").exists() and not list(tmp_path.glob(".*partial"))

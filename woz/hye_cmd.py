@@ -1,0 +1,229 @@
+"""``gazewoz hye ...``: the head-yaw estimation framework (Read): datasets, models, estimates."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from .cli import UserError, add_command, add_group
+
+DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "pipelines" / "models" / "hye_gp.joblib"
+CSV_COLUMNS = [
+    "t_ns",
+    "frame",
+    "person",
+    "x_m",
+    "y_m",
+    "yaw_deg",
+    "yaw_std_deg",
+    "looking",
+    "p_looking",
+    "target",
+    "fine_deg",
+    "fpye_deg",
+    "fpye_prime_deg",
+]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    s = add_group(
+        sub,
+        "hye",
+        "head-yaw estimation (Read): datasets, models, estimates",
+        "The thesis' head-yaw estimation framework: person and head segmentation, FPYE, HSS, fusion.",
+    )
+    p = add_command(s, "collect", collect)
+    p.add_argument("inputs", metavar="SESSION", nargs="*", type=Path, help="sessions with ground truth (.mcap)")
+    p.add_argument("--simulate", metavar="SCENARIO", help="simulate this scenario instead of reading sessions")
+    p.add_argument("--seconds", type=float, default=60.0, help="with --simulate: seconds per seed (default 60)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="with --simulate: seeds (default 0)")
+    p.add_argument(
+        "--population",
+        choices=("train", "val", "test"),
+        default="train",
+        help="with --simulate: identities (default train)",
+    )
+    p.add_argument("--out", required=True, type=Path, help="dataset file to write (.npz)")
+
+    p = add_command(s, "train", train)
+    p.add_argument("dataset", metavar="DATASET", type=Path, help="dataset from `gazewoz hye collect` (.npz)")
+    p.add_argument("--out", required=True, type=Path, help="model file to write (.joblib; a .json card beside it)")
+    p.add_argument("--max-samples", type=int, default=1000, help="GP training samples kept (default 1000)")
+
+    p = add_command(s, "estimate", estimate)
+    p.add_argument("input", metavar="INPUT", type=Path, help="session (.mcap), ROS 1 .bag or rosbag2 directory")
+    p.add_argument("--out", required=True, type=Path, help="CSV file to write")
+    p.add_argument("--model", type=Path, default=None, help="model file (default: the one shipped)")
+    p.add_argument("--camera", default=None, help="camera of a session to read (default: the first)")
+    p.add_argument(
+        "--landmarks",
+        type=Path,
+        default=None,
+        help='JSON {"robot": [x, y, z], "left_object": [...], ...} in the sensor frame, for `target`',
+    )
+    p.add_argument("--depth-topic", help="for bags: depth image topic (default: detected)")
+    p.add_argument("--depth-info-topic", help="for bags: its CameraInfo (default: same frame_id)")
+
+
+def collect(args: argparse.Namespace) -> int:
+    """Build a training set: pipeline features of every detected person paired with ground truth.
+
+    Reads sessions that carry ground truth (/gazewoz/sim/truth), or simulates a scenario in
+    memory with --simulate (the thesis' training acquisition is `hye-training`). Each row keeps
+    the person's identity, so that evaluation can be done on people the model never saw.
+    """
+    from tqdm import tqdm
+
+    from pipelines.session import Session
+    from pipelines.session.model_io import save_dataset
+    from pipelines.sim.run import SimConfig, Simulation
+    from pipelines.training import Dataset, session_frames
+    from pipelines.training import collect as collect_frames
+
+    if bool(args.simulate) == bool(args.inputs):
+        raise UserError("give sessions or --simulate SCENARIO (one of the two)")
+    parts = []
+    if args.simulate:
+        for seed in args.seeds:
+            try:
+                sim = Simulation(SimConfig(args.simulate, args.seconds, seed, args.population))
+            except ValueError as e:
+                raise UserError(str(e)) from None
+            frames = tqdm(
+                sim.truth_frames(),
+                total=sim.n_frames * len(sim.scenario.rigs),
+                unit="frame",
+                desc=f"{args.simulate} seed {seed}",
+                leave=False,
+                disable=None,
+            )
+            parts.append(collect_frames(frames))
+    for path in args.inputs:
+        with Session.open(path) as s:
+            if "/gazewoz/sim/truth" not in s.topics:
+                raise UserError(f"{path}: has no ground truth (/gazewoz/sim/truth)")
+            parts.append(
+                collect_frames(tqdm(session_frames(s), unit="frame", desc=path.name, leave=False, disable=None))
+            )
+    data = Dataset.concat(parts)
+    save_dataset(data, args.out)
+    print(f"collected {len(data)} samples of {len(set(data.identity.tolist()))} identities -> {args.out}")
+    return 0
+
+
+def train(args: argparse.Namespace) -> int:
+    """Fit the GP fusion on a dataset and write the model with its JSON model card."""
+    import numpy as np
+
+    from pipelines.s5_fusion import FEATURES_24
+    from pipelines.session.model_io import load_dataset, save_model
+    from pipelines.training import Dataset, fit_fusion
+
+    data = load_dataset(Dataset, args.dataset)
+    model = fit_fusion(data, max_samples=args.max_samples)
+    card = {
+        "kind": "GPFusion (24-D: FPYE, FPYE', x, y, 20 x HSS)",
+        "features": list(FEATURES_24),
+        "hyperparameters": model.get_params(),
+        "kernel": str(model.kernel_),
+        "training_samples": int(min(len(data), args.max_samples)),
+        "dataset": str(args.dataset),
+        "training_identities": sorted({int(i) for i in np.unique(data.identity)}),
+    }
+    save_model(model, args.out, card)
+    print(
+        f"trained on {card['training_samples']} samples of {len(card['training_identities'])} identities "
+        f"({card['kernel']}) -> {args.out}"
+    )
+    return 0
+
+
+@contextlib.contextmanager
+def _session(args: argparse.Namespace) -> Iterator[Any]:
+    """The input as a session: a .mcap directly, a bag through an import into a temporary file."""
+    from pipelines.session import Session
+    from pipelines.session.ros_import import ImportTopics, import_recording
+
+    if args.input.is_file() and args.input.suffix == ".mcap":
+        with Session.open(args.input) as s:
+            yield s
+        return
+    with tempfile.TemporaryDirectory(prefix="gazewoz-") as tmp:
+        topics = ImportTopics(depth=args.depth_topic, depth_info=args.depth_info_topic)
+        rep = import_recording(args.input, Path(tmp) / "input.mcap", topics=topics)
+        with Session.open(rep.out) as s:
+            yield s
+
+
+def _cell(v: Any, fmt: str) -> str:
+    return "" if v is None else format(v, fmt)
+
+
+def estimate(args: argparse.Namespace) -> int:
+    """Estimate head yaw, Looking and gaze target of every person in every depth frame, to CSV.
+
+    Columns: t_ns, frame, person, x_m, y_m, yaw_deg, yaw_std_deg, looking (1/0), p_looking,
+    target (robot / left_object / right_object / other; empty without --landmarks), fine_deg,
+    fpye_deg, fpye_prime_deg. An empty cell means not available (e.g. fine_deg until the fine
+    estimator lands). A frame with nobody in it gives no row.
+    """
+    import numpy as np
+    from tqdm import tqdm
+
+    from pipelines.pipeline import Models, run
+    from pipelines.s5_fusion import FEATURES_24
+    from pipelines.session.model_io import load_model
+
+    landmarks: dict[str, tuple[float, float, float]] = {}
+    if args.landmarks:
+        try:
+            landmarks = {str(k): tuple(float(x) for x in v) for k, v in json.loads(args.landmarks.read_text()).items()}
+        except (OSError, ValueError, TypeError) as e:
+            raise UserError(f"{args.landmarks}: not a landmarks JSON file ({e})") from None
+    tmp = args.out.with_name(f".{args.out.name}.partial")
+    rows = 0
+    with _session(args) as s:
+        model, _card = load_model(args.model or DEFAULT_MODEL, list(FEATURES_24))
+        cameras = s.cameras()
+        if not cameras:
+            raise UserError(f"{args.input}: no depth stream")
+        camera = args.camera or cameras[0]
+        if camera not in cameras:
+            raise UserError(f"{args.input}: no camera {camera!r} (has {', '.join(cameras)})")
+        frames = tqdm(s.depth_with_pose(camera), total=len(s.depth(camera)), unit="frame", leave=False, disable=None)
+        deg = np.degrees
+        try:
+            with open(tmp, "w", newline="") as f:
+                w = csv.writer(f)
+                w.writerow(CSV_COLUMNS)
+                for e in run(frames, Models(fusion=model, landmarks_m=landmarks)):
+                    w.writerow(
+                        [
+                            e.t_ns,
+                            e.frame,
+                            e.person,
+                            f"{e.x_m:.3f}",
+                            f"{e.y_m:.3f}",
+                            _cell(None if e.yaw_rad is None else deg(e.yaw_rad), ".2f"),
+                            _cell(None if e.yaw_std_rad is None else deg(e.yaw_std_rad), ".2f"),
+                            "" if e.looking is None else int(e.looking),
+                            _cell(e.p_looking, ".3f"),
+                            e.target,
+                            _cell(None if e.fine_rad is None else deg(e.fine_rad), ".2f"),
+                            _cell(None if e.fpye_rad is None else deg(e.fpye_rad), ".2f"),
+                            _cell(None if e.fpye_prime_rad is None else deg(e.fpye_prime_rad), ".2f"),
+                        ]
+                    )
+                    rows += 1
+            os.replace(tmp, args.out)
+        finally:
+            tmp.unlink(missing_ok=True)
+    print(f"{rows} person-frames from {args.input} ({camera}) -> {args.out}")
+    return 0
