@@ -69,19 +69,24 @@ def find_people(cloud: Cloud, cfg: SegmentConfig = SegmentConfig()) -> list[Pers
     if len(pts) < cfg.min_points:
         return []
     ij = np.floor(pts[:, :2] / cfg.cell_m).astype(np.int64)
-    lo = ij.min(axis=0)
-    ij -= lo
+    ij -= ij.min(axis=0)
     shape = ij.max(axis=0) + 1
-    occ = np.zeros(shape, np.int32)
-    np.add.at(occ, (ij[:, 0], ij[:, 1]), 1)
+    flat = ij[:, 0] * shape[1] + ij[:, 1]
+    occ = np.bincount(flat, minlength=int(shape[0] * shape[1])).reshape(shape)
     labels, n = ndimage.label(occ >= 2, structure=np.ones((3, 3)))
     if n == 0:
         return []
-    point_label = labels[ij[:, 0], ij[:, 1]]
+    # cheap rejections first: clusters whose footprint is bigger than a person (walls, furniture)
+    max_cells = int(np.ceil(cfg.max_footprint_m / cfg.cell_m)) + 1
+    size_ok = np.zeros(n + 1, bool)
+    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
+        size_ok[k] = sl is not None and all(x.stop - x.start <= max_cells for x in sl)
+    point_label = labels.ravel()[flat]
+    point_label[~size_ok[point_label]] = 0
     order = np.argsort(point_label, kind="stable")
     bounds = np.searchsorted(point_label[order], np.arange(1, n + 2))
     people = []
-    for k in range(n):
+    for k in np.flatnonzero(size_ok[1:]):
         idx = order[bounds[k] : bounds[k + 1]]
         if len(idx) < cfg.min_points:
             continue

@@ -8,14 +8,12 @@ tolerance), else "other".
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import norm
 
 from .angles import circular_error_rad
-
-TARGETS = ("robot", "left_object", "right_object")
 
 
 @dataclass(frozen=True)
@@ -31,8 +29,8 @@ class LookConfig:
 def p_looking(yaw_rad: float, std_rad: float, cfg: LookConfig = LookConfig()) -> float:
     """P(|θ| <= band) for θ ~ N(yaw, std^2)."""
     b = np.radians(cfg.band_deg)
-    s = max(float(std_rad), 1e-4)
-    return float(norm.cdf((b - yaw_rad) / s) - norm.cdf((-b - yaw_rad) / s))
+    s = max(float(std_rad), 1e-4) * math.sqrt(2)
+    return 0.5 * (math.erf((b - yaw_rad) / s) - math.erf((-b - yaw_rad) / s))
 
 
 def gaze_target(

@@ -14,8 +14,9 @@ import pytest
 from .conftest import ROOT
 from .synthetic import make_session
 
-COLUMNS = ("t_ns,frame,person,x_m,y_m,yaw_deg,yaw_std_deg,looking,p_looking,target,fine_deg,fpye_deg,"
-           "fpye_prime_deg").split(",")
+COLUMNS = (
+    "t_ns,frame,person,x_m,y_m,yaw_deg,yaw_std_deg,looking,p_looking,target,fine_deg,fpye_deg,fpye_prime_deg"
+).split(",")
 
 
 def gazewoz(*args: str) -> subprocess.CompletedProcess[str]:
@@ -25,8 +26,20 @@ def gazewoz(*args: str) -> subprocess.CompletedProcess[str]:
 @pytest.fixture(scope="module")
 def model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("hye")
-    r = gazewoz("hye", "collect", "--simulate", "hye-training", "--seconds", "8", "--seeds", "1",
-                "--population", "train", "--out", str(d / "ds.npz"))
+    r = gazewoz(
+        "hye",
+        "collect",
+        "--simulate",
+        "hye-training",
+        "--seconds",
+        "8",
+        "--seeds",
+        "1",
+        "--population",
+        "train",
+        "--out",
+        str(d / "ds.npz"),
+    )
     assert r.returncode == 0, r.stderr
     r = gazewoz("hye", "train", str(d / "ds.npz"), "--out", str(d / "m.joblib"), "--max-samples", "200")
     assert r.returncode == 0, r.stderr
@@ -52,8 +65,19 @@ def test_estimate_a_simulated_session(model: Path, tmp_path: Path) -> None:
     s = tmp_path / "walk.mcap"
     assert gazewoz("sim", "record", "hye-eval-walk", "--seconds", "4", "--seed", "2", "--out", str(s)).returncode == 0
     (tmp_path / "lm.json").write_text(json.dumps({"robot": [0, 0, 0]}))
-    r = gazewoz("hye", "estimate", str(s), "--out", str(tmp_path / "e.csv"), "--model", str(model),
-                "--camera", "sensor2", "--landmarks", str(tmp_path / "lm.json"))
+    r = gazewoz(
+        "hye",
+        "estimate",
+        str(s),
+        "--out",
+        str(tmp_path / "e.csv"),
+        "--model",
+        str(model),
+        "--camera",
+        "sensor2",
+        "--landmarks",
+        str(tmp_path / "lm.json"),
+    )
     assert r.returncode == 0, r.stderr
     rows = _rows(tmp_path / "e.csv")
     assert len(rows) > 30
@@ -80,8 +104,18 @@ def test_bad_inputs_one_line_exit_2(model: Path, tmp_path: Path) -> None:
     cases = [
         (("hye", "estimate", str(tmp_path / "nope.mcap"), "--out", str(tmp_path / "o.csv")), "no such"),
         (("hye", "estimate", str(tmp_path / "junk.mcap"), "--out", str(tmp_path / "o.csv")), "not an MCAP"),
-        (("hye", "estimate", str(make_session(tmp_path / "s.mcap", n_frames=2)), "--out", str(tmp_path / "o.csv"),
-          "--model", str(tmp_path / "old.joblib")), "another gazewoz version"),
+        (
+            (
+                "hye",
+                "estimate",
+                str(make_session(tmp_path / "s.mcap", n_frames=2)),
+                "--out",
+                str(tmp_path / "o.csv"),
+                "--model",
+                str(tmp_path / "old.joblib"),
+            ),
+            "another gazewoz version",
+        ),
         (("hye", "train", str(tmp_path / "junk.mcap"), "--out", str(tmp_path / "m.joblib")), "not a gazewoz"),
         (("hye", "collect", "--out", str(tmp_path / "d.npz")), "one of the two"),
     ]
