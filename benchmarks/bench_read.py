@@ -6,7 +6,7 @@ Speed (issue #4 target: <= 10 ms median on one core for a 640x480 frame with one
 also as a ratio to the bare cost of deprojecting the same frame to points, in the same run.
 Accuracy: the evaluation walk (hye-eval-walk) of the *test* identities: mean absolute error
 of θ at 0 / 0.5 / 1 m lateral offsets near θ = 0, Looking accuracy inside the interaction
-zone (x 1.2-3 m), and the error with the head pitched down (box-choice, looking at the boxes).
+zone (x 1.2-3 m) of the elevator foyer, where people do look at the robot, and the error with the head pitched down (box-choice, looking at the boxes).
 """
 
 from __future__ import annotations
@@ -88,11 +88,14 @@ def main() -> None:
             sel = (np.abs(t[:, 0] - off) < 0.2) & (t[:, 1] >= lo) & (t[:, 1] <= hi)
             if sel.any():
                 print(f"| {off:.1f} m | {name} | {sel.sum()} | {err[sel].mean():.1f} |")
-    zone = (t[:, 2] >= 1.2) & (t[:, 2] <= 3.0)
-    pl = np.array([r[2] for r in rows])
-    acc = ((pl >= 0.5) == t[:, 3].astype(bool))[zone].mean()
-    print(f"\nLooking accuracy, x 1.2-3 m: {acc:.1%} of {zone.sum()} frames (looking in {t[zone, 3].mean():.0%})")
-    down = evaluate(models, "box-choice", 40.0, seed=5)
+    # Looking: where people really look at the robot now and then (the walk's signs are not the robot)
+    look = evaluate(models, "elevator-foyer", args.seconds, seed=12)
+    lt = np.array([[r[0].x_m, r[0].looking, r[2]] for r in look])
+    zone = (lt[:, 0] >= 1.2) & (lt[:, 0] <= 3.0)
+    acc = ((lt[:, 2] >= 0.5) == lt[:, 1].astype(bool))[zone].mean()
+    print(f"\nLooking accuracy, elevator-foyer, x 1.2-3 m: {acc:.1%} of {zone.sum()} frames "
+          f"(truly Looking in {lt[zone, 1].mean():.0%})")
+    down = evaluate(models, "box-choice", 4 * 38.0, seed=5)  # four trials: four people, head- and eye-movers
     pitch = np.array([np.degrees(r[0].pitch_rad) for r in down])
     e2 = np.degrees(circular_error_rad(np.array([r[1] for r in down]), np.array([r[0].yaw_rad for r in down])))
     for name, sel in (("head level (|pitch| < 10°)", np.abs(pitch) < 10), ("pitched down > 20°", pitch > 20)):
