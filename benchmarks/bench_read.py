@@ -6,7 +6,8 @@ Speed (issue #4 target: <= 10 ms median on one core for a 640x480 frame with one
 also as a ratio to the bare cost of deprojecting the same frame to points, in the same run.
 Accuracy: the evaluation walk (hye-eval-walk) of the *test* identities: mean absolute error
 of θ at 0 / 0.5 / 1 m lateral offsets near θ = 0, Looking accuracy inside the interaction
-zone (x 1.2-3 m) of the elevator foyer, where people do look at the robot, and the error with the head pitched down (box-choice, looking at the boxes).
+zone (x 1.2-3 m) of the elevator foyer, where people do look at the robot, and the error with
+the head pitched down (box-choice, looking at the boxes).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from pipelines.angles import circular_error_rad
-from pipelines.messages import DepthFrame, PersonTruth
+from pipelines.messages import PersonTruth
 from pipelines.pipeline import Models, State, step
 from pipelines.s1_points import deproject
 from pipelines.s5_fusion import FEATURES_24
@@ -93,8 +94,10 @@ def main() -> None:
     lt = np.array([[r[0].x_m, r[0].looking, r[2]] for r in look])
     zone = (lt[:, 0] >= 1.2) & (lt[:, 0] <= 3.0)
     acc = ((lt[:, 2] >= 0.5) == lt[:, 1].astype(bool))[zone].mean()
-    print(f"\nLooking accuracy, elevator-foyer, x 1.2-3 m: {acc:.1%} of {zone.sum()} frames "
-          f"(truly Looking in {lt[zone, 1].mean():.0%})")
+    print(
+        f"\nLooking accuracy, elevator-foyer, x 1.2-3 m: {acc:.1%} of {zone.sum()} frames "
+        f"(truly Looking in {lt[zone, 1].mean():.0%})"
+    )
     down = evaluate(models, "box-choice", 4 * 38.0, seed=5)  # four trials: four people, head- and eye-movers
     pitch = np.array([np.degrees(r[0].pitch_rad) for r in down])
     e2 = np.degrees(circular_error_rad(np.array([r[1] for r in down]), np.array([r[0].yaw_rad for r in down])))
