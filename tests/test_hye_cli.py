@@ -32,7 +32,7 @@ def model(tmp_path_factory: pytest.TempPathFactory) -> Path:
         "--simulate",
         "hye-training",
         "--seconds",
-        "8",
+        "24",
         "--seeds",
         "1",
         "--population",
@@ -124,3 +124,38 @@ def test_bad_inputs_one_line_exit_2(model: Path, tmp_path: Path) -> None:
         assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
         assert len(r.stderr.strip().splitlines()) == 1 and needle in r.stderr, r.stderr
     assert not (tmp_path / "o.csv").exists() and not list(tmp_path.glob(".*partial"))
+
+
+def test_evaluate_writes_tables_and_heatmaps(model: Path, tmp_path: Path) -> None:
+    import cv2
+
+    ds = model.parent / "ds.npz"
+    r = gazewoz(
+        "hye",
+        "evaluate",
+        "--train",
+        str(ds),
+        "--eval",
+        str(ds),
+        "--model",
+        str(model),
+        "--out-dir",
+        str(tmp_path / "ev"),
+    )
+    assert r.returncode == 0, r.stderr
+    assert "were in the model's training set" in r.stdout  # evaluating on training people is flagged
+    with open(tmp_path / "ev" / "table51.csv", newline="") as f:
+        t51 = list(csv.reader(f))
+    assert t51[0] == ["features", "cv_rms_deg"] and len(t51) == 4 and all(float(x[1]) >= 0 for x in t51[1:])
+    with open(tmp_path / "ev" / "table52.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["method"] for r in rows} == {"FPYE", "FPYE'", "GP fusion"} and {r["band"] for r in rows} == {
+        "θ=0",
+        "-10..0",
+        "0..10",
+        "-10..10",
+    }
+    for name in ("fpye", "fpye_prime", "gp_fusion"):
+        img = cv2.imread(str(tmp_path / "ev" / f"heatmap_{name}.png"))
+        assert img is not None and img.shape[0] > 300
+    assert "Table 5.2" in (tmp_path / "ev" / "tables.md").read_text()

@@ -57,6 +57,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, type=Path, help="model file to write (.joblib; a .json card beside it)")
     p.add_argument("--max-samples", type=int, default=1000, help="GP training samples kept (default 1000)")
 
+    p = add_command(s, "evaluate", evaluate)
+    p.add_argument(
+        "--train",
+        type=Path,
+        help="dataset for Table 5.1's cross-validation (default: simulate 60 s of hye-training, train identities)",
+    )
+    p.add_argument(
+        "--eval",
+        type=Path,
+        help="held-out dataset for Table 5.2 and the heatmaps (default: simulate hye-eval-walk, test identities)",
+    )
+    p.add_argument("--seconds", type=float, default=90.0, help="simulated seconds of the default evaluation walk")
+    p.add_argument("--model", type=Path, default=None, help="model for the GP column (default: the one shipped)")
+    p.add_argument("--out-dir", required=True, type=Path, help="folder for the CSV, markdown and PNG files")
+
     p = add_command(s, "estimate", estimate)
     p.add_argument("input", metavar="INPUT", type=Path, help="session (.mcap), ROS 1 .bag or rosbag2 directory")
     p.add_argument("--out", required=True, type=Path, help="CSV file to write")
@@ -142,6 +157,158 @@ def train(args: argparse.Namespace) -> int:
         f"trained on {card['training_samples']} samples of {len(card['training_identities'])} identities "
         f"({card['kernel']}) -> {args.out}"
     )
+    return 0
+
+
+def _simulated(scenario: str, seconds: float, seed: int, population: str) -> Any:
+    from tqdm import tqdm
+
+    from pipelines.sim.run import SimConfig, Simulation
+    from pipelines.training import collect as collect_frames
+
+    sim = Simulation(SimConfig(scenario, seconds, seed, population))  # type: ignore[arg-type]
+    return collect_frames(
+        tqdm(
+            sim.truth_frames(),
+            total=sim.n_frames * len(sim.scenario.rigs),
+            unit="frame",
+            desc=scenario,
+            leave=False,
+            disable=None,
+        )
+    )
+
+
+def _heatmap_png(grid: Any, beta_edges: Any, x_edges: Any, title: str, path: Path, vmax: float = 30.0) -> None:
+    """A Fig. 5.16-style heatmap: β across, x_person down, colour = MAE (0 to vmax °), grey = no estimate."""
+    import cv2
+    import numpy as np
+
+    cw, ch, left, top = 48, 36, 70, 50
+    h, w = grid.shape
+    img = np.full((top + h * ch + 60, left + w * cw + 20, 3), 255, np.uint8)
+    vals = np.clip(np.nan_to_num(grid, nan=0) / vmax * 255, 0, 255).astype(np.uint8)
+    colours = cv2.applyColorMap(vals.reshape(-1, 1), cv2.COLORMAP_TURBO).reshape(h, w, 3)
+    for i in range(h):
+        for j in range(w):
+            y0, x0 = top + i * ch, left + j * cw
+            c = (200, 200, 200) if np.isnan(grid[i, j]) else tuple(int(v) for v in colours[i, j])
+            cv2.rectangle(img, (x0, y0), (x0 + cw - 1, y0 + ch - 1), c, -1)
+            if not np.isnan(grid[i, j]):
+                cv2.putText(img, f"{grid[i, j]:.0f}", (x0 + 8, y0 + 24), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+        x_mid = (x_edges[i] + x_edges[i + 1]) / 2
+        cv2.putText(img, f"{x_mid:.2f}", (8, top + i * ch + 24), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1)
+    for j in range(w):
+        cv2.putText(
+            img,
+            f"{beta_edges[j]:+.0f}",
+            (left + j * cw + 4, top + h * ch + 18),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.4,
+            (0, 0, 0),
+            1,
+        )
+    cv2.putText(
+        img,
+        f"{title}: MAE deg (0-{vmax:.0f}), grey = no estimate",
+        (8, 22),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.5,
+        (0, 0, 0),
+        1,
+    )
+    cv2.putText(
+        img,
+        "beta (deg) ->   rows: x_person (m)",
+        (left, top + h * ch + 44),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.45,
+        (0, 0, 0),
+        1,
+    )
+    if not cv2.imwrite(str(path), img):
+        raise UserError(f"{path}: cannot write")
+
+
+def evaluate(args: argparse.Namespace) -> int:
+    """Reproduce thesis Table 5.1 and Table 5.2 and the error heatmaps on held-out synthetic people.
+
+    Table 5.1: 5-fold cross-validated RMS of the GP fusion per feature subset, folds grouped by
+    person. Table 5.2: mean absolute error at 0 / 0.5 / 1 m offsets in the θ = 0, -10..0, 0..10
+    and -10..10° bands for FPYE, FPYE' and GP fusion, on identities the model never saw.
+    Heatmaps: β across, x_person down. Writes table51.csv, table52.csv, tables.md and
+    heatmap_*.png into --out-dir. The fine estimator and Bayesian fusion are not built yet, so
+    their columns are absent rather than invented.
+    """
+    import numpy as np
+
+    from pipelines.angles import circular_error_rad
+    from pipelines.evaluation import band_table, cv_rms, heatmap
+    from pipelines.s5_fusion import FEATURES_24
+    from pipelines.session.model_io import load_dataset, load_model
+    from pipelines.training import Dataset
+
+    model, card = load_model(args.model or DEFAULT_MODEL, list(FEATURES_24))
+    train_ds = load_dataset(Dataset, args.train) if args.train else _simulated("hye-training", 60, 0, "train")
+    eval_ds = load_dataset(Dataset, args.eval) if args.eval else _simulated("hye-eval-walk", args.seconds, 11, "test")
+    seen = set(card.get("training_identities", [])) & set(eval_ds.identity.tolist())
+    if seen:
+        print(f"warning: {len(seen)} evaluation identities were in the model's training set")
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        t51 = cv_rms(train_ds.X, train_ds.yaw_rad, train_ds.identity)
+    except ValueError as e:
+        raise UserError(f"{args.train or 'the training set'}: {e}") from None
+    methods = {"FPYE": eval_ds.X[:, 0], "FPYE'": eval_ds.X[:, 1], "GP fusion": model.predict(eval_ds.X)}
+    rows = band_table(eval_ds.yaw_rad, eval_ds.y_m, methods)
+    with open(args.out_dir / "table51.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["features", "cv_rms_deg"])
+        w.writerows([k, f"{v:.2f}"] for k, v in t51.items())
+    with open(args.out_dir / "table52.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["method", "offset_m", "band", "n", "mae_deg"])
+        w.writerows([r.method, r.offset_m, r.band, r.n, f"{r.mae_deg:.2f}"] for r in rows)
+    bands = list(dict.fromkeys(r.band for r in rows))
+    md = [
+        "# Head-yaw evaluation",
+        "",
+        f"Training set: {len(train_ds)} samples of "
+        f"{len(np.unique(train_ds.identity))} identities; evaluation: {len(eval_ds)} samples of "
+        f"{len(np.unique(eval_ds.identity))} held-out identities; model: {card.get('kernel', '')}.",
+        "",
+        "## Table 5.1: 5-fold CV RMS (°), folds grouped by person",
+        "",
+        "| features | RMS ° |",
+        "|---|---|",
+    ]
+    md += [f"| {k} | {v:.1f} |" for k, v in t51.items()]
+    md += [
+        "",
+        "## Table 5.2: MAE (°) by lateral offset and θ band",
+        "",
+        "| offset | band | " + " | ".join(methods) + " | n |",
+        "|---|---|" + "---|" * (len(methods) + 1),
+    ]
+    for off in sorted({r.offset_m for r in rows}):
+        for band in bands:
+            cells = {r.method: r for r in rows if r.offset_m == off and r.band == band}
+            vals = " | ".join("–" if np.isnan(cells[m].mae_deg) else f"{cells[m].mae_deg:.1f}" for m in methods)
+            md.append(f"| {off:.1f} m | {band} | {vals} | {next(iter(cells.values())).n} |")
+    beta_edges, x_edges = np.arange(-37.5, 40, 5.0), np.arange(1.0, 3.26, 0.25)
+    for name, est in methods.items():
+        err = np.degrees(circular_error_rad(est, eval_ds.yaw_rad))
+        slug = name.lower().replace("'", "_prime").replace(" ", "_")
+        _heatmap_png(
+            heatmap(err, eval_ds.beta_rad, eval_ds.x_m, beta_edges, x_edges),
+            beta_edges,
+            x_edges,
+            name,
+            args.out_dir / f"heatmap_{slug}.png",
+        )
+        md.append(f"\n![{name}](heatmap_{slug}.png)")
+    (args.out_dir / "tables.md").write_text("\n".join(md) + "\n")
+    print("\n".join(md[4:]))
     return 0
 
 

@@ -1,0 +1,95 @@
+"""Evaluation in the manner of thesis Tables 5.1 and 5.2 and Figs. 5.16/5.18.
+
+- ``cv_rms``: 5-fold cross-validated RMS error of the GP fusion for feature subsets, folds
+  grouped by person (a person is never on both sides of a split). Table 5.1.
+- ``band_table``: mean absolute error by lateral offset (0 / 0.5 / 1 m) and θ band
+  (θ = 0, -10..0, 0..10, -10..10°) for each method. Table 5.2.
+- ``heatmap``: error by β (x) and the person's distance x_person (y); NaN where a method did not
+  operate or no sample fell. Figs. 5.16/5.18.
+
+Errors are circular (degrees). Methods missing from this build (the fine estimator, Bayesian
+fusion) are simply absent from the inputs; nothing is made up for them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from sklearn.model_selection import GroupKFold
+
+from .angles import circular_error_rad
+from .s5_fusion import GPFusion
+
+OFFSETS_M = (0.0, 0.5, 1.0)
+BANDS_DEG = {"θ=0": (-2.5, 2.5), "-10..0": (-10.0, 0.0), "0..10": (0.0, 10.0), "-10..10": (-10.0, 10.0)}
+SUBSETS = {
+    "24-D (FPYE, FPYE', x, y, HSS)": slice(0, 24),
+    "4-D (no HSS)": slice(0, 4),
+    "2-D (angles only)": slice(0, 2),
+}
+
+
+def cv_rms(
+    X: NDArray[np.float64],
+    yaw_rad: NDArray[np.float64],
+    groups: NDArray[np.int64],
+    folds: int = 5,
+    max_samples: int = 600,
+) -> dict[str, float]:
+    """Cross-validated RMS circular error (degrees) per feature subset, folds grouped by person."""
+    out = {}
+    k = min(folds, len(np.unique(groups)))
+    if k < 2:
+        raise ValueError("cross-validation grouped by person needs at least two identities")
+    for name, cols in SUBSETS.items():
+        errs = []
+        for tr, te in GroupKFold(n_splits=k).split(X, yaw_rad, groups):
+            m = GPFusion(max_samples=max_samples, n_restarts_optimizer=0).fit(X[tr, cols], yaw_rad[tr])
+            errs.append(circular_error_rad(m.predict(X[te, cols]), yaw_rad[te]))
+        e = np.degrees(np.concatenate(errs))
+        out[name] = float(np.sqrt(np.mean(e**2)))
+    return out
+
+
+@dataclass(frozen=True)
+class BandRow:
+    method: str
+    offset_m: float
+    band: str
+    n: int
+    mae_deg: float  # NaN where the method has no estimate there
+
+
+def band_table(
+    yaw_rad: NDArray[np.float64], offset_m: NDArray[np.float64], methods: dict[str, NDArray[np.float64]]
+) -> list[BandRow]:
+    """MAE per method, offset and θ band; estimates may be NaN where a method did not operate."""
+    theta = np.degrees(yaw_rad)
+    rows = []
+    for name, est in methods.items():
+        err = np.degrees(circular_error_rad(est, yaw_rad))
+        for off in OFFSETS_M:
+            at = np.abs(np.abs(offset_m) - off) < 0.2
+            for band, (lo, hi) in BANDS_DEG.items():
+                sel = at & (theta >= lo) & (theta <= hi) & np.isfinite(err)
+                rows.append(BandRow(name, off, band, int(sel.sum()), float(err[sel].mean()) if sel.any() else np.nan))
+    return rows
+
+
+def heatmap(
+    err_deg: NDArray[np.float64],
+    beta_rad: NDArray[np.float64],
+    x_m: NDArray[np.float64],
+    beta_edges_deg: NDArray[np.float64],
+    x_edges_m: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """Mean error per (x bin, β bin) cell; NaN where empty or where the method never operated."""
+    bi = np.digitize(np.degrees(beta_rad), beta_edges_deg) - 1
+    xi = np.digitize(x_m, x_edges_m) - 1
+    grid = np.full((len(x_edges_m) - 1, len(beta_edges_deg) - 1), np.nan)
+    ok = (bi >= 0) & (bi < grid.shape[1]) & (xi >= 0) & (xi < grid.shape[0]) & np.isfinite(err_deg)
+    for i, j in set(zip(xi[ok].tolist(), bi[ok].tolist(), strict=True)):
+        grid[i, j] = err_deg[ok & (xi == i) & (bi == j)].mean()
+    return grid
