@@ -38,9 +38,10 @@ class State:
     frame: int = 0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Estimate:
-    """One person in one frame: position, θ ± std, its components, Looking and the target."""
+    """One person in one frame: position, θ ± std, its components, Looking and the target
+    (and, for visual debugging, the person's and head's points: references, not copies)."""
 
     t_ns: int
     frame: int
@@ -57,6 +58,8 @@ class Estimate:
     fpye_prime_rad: float | None
     head_m: tuple[float, float, float] | None
     hss: tuple[float, ...] | None
+    person_cloud: np.ndarray | None = None  # (N, 3) sensor frame
+    head_cloud: np.ndarray | None = None
 
 
 def step(
@@ -95,6 +98,8 @@ def step(
                 h.fpye_prime_rad if h else None,
                 tuple(float(v) for v in h.centre_m) if h else None,
                 tuple(float(v) for v in h.hss) if h else None,
+                p.cloud,
+                h.cloud if h else None,
             )
         )
     return State(tracks, state.frame + 1), out

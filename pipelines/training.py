@@ -54,13 +54,15 @@ class Dataset:
 Frame = tuple[DepthFrame, "NDArray[np.float64] | None", list[PersonTruth]]
 
 
-def session_frames(session: Session) -> Iterator[Frame]:
-    """(depth frame, camera pose, ground truth of that frame and camera) for every camera."""
+def session_frames(session: Session, cameras: list[str] | None = None) -> Iterator[Frame]:
+    """(depth frame, camera pose, ground truth of that frame and camera) for every camera
+    (or the ones named); the ground truth is empty for sessions without it."""
     truths: dict[tuple[int, str], list[PersonTruth]] = {}
-    for m in session.messages(["/gazewoz/sim/truth"]):
-        assert isinstance(m, PersonTruth)
-        truths.setdefault((m.t_ns, m.camera), []).append(m)
-    for cam in session.cameras():
+    if "/gazewoz/sim/truth" in session.topics:
+        for m in session.messages(["/gazewoz/sim/truth"]):
+            assert isinstance(m, PersonTruth)
+            truths.setdefault((m.t_ns, m.camera), []).append(m)
+    for cam in cameras or session.cameras():
         for depth, pose in session.depth_with_pose(cam):
             yield depth, None if pose is None else pose.T_parent_child, truths.get((depth.t_ns, cam), [])
 

@@ -72,6 +72,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", type=Path, default=None, help="model for the GP column (default: the one shipped)")
     p.add_argument("--out-dir", required=True, type=Path, help="folder for the CSV, markdown and PNG files")
 
+    p = add_command(s, "debug", debug)
+    p.add_argument("input", metavar="INPUT", type=Path, help="session (.mcap), ROS 1 .bag or rosbag2 directory")
+    p.add_argument("--out", required=True, type=Path, help="Rerun recording to write (.rrd); open it with `rerun`")
+    p.add_argument("--model", type=Path, default=None, help="model file (default: the one shipped)")
+    p.add_argument("--camera", default=None, help="camera of a session to read (default: the first)")
+    p.add_argument("--max-frames", type=int, default=None, help="stop after this many frames")
+    p.add_argument("--depth-topic", help="for bags: depth image topic (default: detected)")
+    p.add_argument("--depth-info-topic", help="for bags: its CameraInfo (default: same frame_id)")
+
     p = add_command(s, "estimate", estimate)
     p.add_argument("input", metavar="INPUT", type=Path, help="session (.mcap), ROS 1 .bag or rosbag2 directory")
     p.add_argument("--out", required=True, type=Path, help="CSV file to write")
@@ -333,6 +342,55 @@ def _cell(v: Any, fmt: str) -> str:
     return "" if v is None else format(v, fmt)
 
 
+def _camera(args: argparse.Namespace, session: Any) -> str:
+    cameras = session.cameras()
+    if not cameras:
+        raise UserError(f"{args.input}: no depth stream")
+    camera = args.camera or cameras[0]
+    if camera not in cameras:
+        raise UserError(f"{args.input}: no camera {camera!r} (has {', '.join(cameras)})")
+    return camera
+
+
+def debug(args: argparse.Namespace) -> int:
+    """Log a recording through the pipeline to Rerun, for visual debugging of the estimator.
+
+    Per frame: the depth image, the scene's points, each person's and head's points, and
+    FPYE / FPYE' / fused (and, for simulated sessions, true) yaw arrows from the head; as time
+    series θ, θ ± std, FPYE, FPYE' and the ground truth. Open the file with `rerun FILE.rrd`.
+    """
+    from tqdm import tqdm
+
+    from pipelines.pipeline import Models, State, step
+    from pipelines.s1_points import to_sensor
+    from pipelines.s5_fusion import FEATURES_24
+    from pipelines.session.model_io import load_model
+    from pipelines.training import session_frames
+    from viewer.rerun_log import log_debug
+
+    with _session(args) as s:
+        model, _card = load_model(args.model or DEFAULT_MODEL, list(FEATURES_24))
+        camera = _camera(args, s)
+        models = Models(fusion=model)
+        total = len(s.depth(camera)) if args.max_frames is None else min(args.max_frames, len(s.depth(camera)))
+
+        def frames() -> Iterator[Any]:
+            state = State()
+            for i, (depth, pose, truths) in enumerate(session_frames(s, [camera])):
+                if i >= total:
+                    return
+                state, est = step(models, state, depth, pose)
+                yield depth, to_sensor(depth, pose, stride=4).xyz_m, est, truths
+
+        n = log_debug(
+            args.out,
+            tqdm(frames(), total=total, unit="frame", leave=False, disable=None),
+            recording_id=f"{args.input.name}:{camera}",
+        )
+    print(f"logged {n} frames of {args.input} ({camera}) -> {args.out}; open it with: rerun {args.out}")
+    return 0
+
+
 def estimate(args: argparse.Namespace) -> int:
     """Estimate head yaw, Looking and gaze target of every person in every depth frame, to CSV.
 
@@ -358,12 +416,7 @@ def estimate(args: argparse.Namespace) -> int:
     rows = 0
     with _session(args) as s:
         model, _card = load_model(args.model or DEFAULT_MODEL, list(FEATURES_24))
-        cameras = s.cameras()
-        if not cameras:
-            raise UserError(f"{args.input}: no depth stream")
-        camera = args.camera or cameras[0]
-        if camera not in cameras:
-            raise UserError(f"{args.input}: no camera {camera!r} (has {', '.join(cameras)})")
+        camera = _camera(args, s)
         frames = tqdm(s.depth_with_pose(camera), total=len(s.depth(camera)), unit="frame", leave=False, disable=None)
         deg = np.degrees
         try:
