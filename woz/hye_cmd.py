@@ -73,25 +73,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out-dir", required=True, type=Path, help="folder for the CSV, markdown and PNG files")
 
     p = add_command(s, "debug", debug)
-    p.add_argument("input", metavar="INPUT", type=Path, help="session (.mcap), ROS 1 .bag or rosbag2 directory")
+    _input_args(p)
     p.add_argument("--out", required=True, type=Path, help="Rerun recording to write (.rrd); open it with `rerun`")
-    p.add_argument("--model", type=Path, default=None, help="model file (default: the one shipped)")
-    p.add_argument("--camera", default=None, help="camera of a session to read (default: the first)")
     p.add_argument("--max-frames", type=int, default=None, help="stop after this many frames")
-    p.add_argument("--depth-topic", help="for bags: depth image topic (default: detected)")
-    p.add_argument("--depth-info-topic", help="for bags: its CameraInfo (default: same frame_id)")
 
     p = add_command(s, "estimate", estimate)
-    p.add_argument("input", metavar="INPUT", type=Path, help="session (.mcap), ROS 1 .bag or rosbag2 directory")
+    _input_args(p)
     p.add_argument("--out", required=True, type=Path, help="CSV file to write")
-    p.add_argument("--model", type=Path, default=None, help="model file (default: the one shipped)")
-    p.add_argument("--camera", default=None, help="camera of a session to read (default: the first)")
     p.add_argument(
         "--landmarks",
         type=Path,
         default=None,
         help='JSON {"robot": [x, y, z], "left_object": [...], ...} in the sensor frame, for `target`',
     )
+
+
+def _input_args(p: argparse.ArgumentParser) -> None:
+    """What reading a recording through the pipeline needs (estimate, debug)."""
+    p.add_argument("input", metavar="INPUT", type=Path, help="session (.mcap), ROS 1 .bag or rosbag2 directory")
+    p.add_argument("--model", type=Path, default=None, help="model file (default: the one shipped)")
+    p.add_argument("--camera", default=None, help="camera of a session to read (default: the first)")
     p.add_argument("--depth-topic", help="for bags: depth image topic (default: detected)")
     p.add_argument("--depth-info-topic", help="for bags: its CameraInfo (default: same frame_id)")
 
