@@ -20,10 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from pipelines.angles import circular_error_rad
-from pipelines.messages import PersonTruth
 from pipelines.pipeline import Models, State, step
 from pipelines.s1_points import deproject
-from pipelines.s5_fusion import FEATURES_24
+from pipelines.s5_fusion import FEATURES_24, YawTrack, filter_yaw
 from pipelines.session.model_io import load_model
 from pipelines.sim.run import SimConfig, Simulation
 
@@ -50,8 +49,8 @@ def speed(models: Models, reps: int = 200) -> tuple[float, float]:
     return float(np.median(t_step) * 1e3), float(np.median(t_step) / np.median(t_dep))
 
 
-def evaluate(models: Models, scenario: str, seconds: float, seed: int) -> list[tuple[PersonTruth, float, float]]:
-    """(truth, estimated θ, p_looking) for every matched person-frame."""
+def evaluate(models: Models, scenario: str, seconds: float, seed: int) -> list[tuple]:
+    """(truth, estimated θ, p_looking, std, camera, track) for every matched person-frame."""
     sim = Simulation(SimConfig(scenario, seconds=seconds, seed=seed, population="test"))
     states: dict[str, State] = {}
     out = []
@@ -63,8 +62,20 @@ def evaluate(models: Models, scenario: str, seconds: float, seed: int) -> list[t
                 continue
             t = min(here, key=lambda t: np.hypot(t.x_m - e.x_m, t.y_m - e.y_m))
             if np.hypot(t.x_m - e.x_m, t.y_m - e.y_m) < 0.35:
-                out.append((t, e.yaw_rad, e.p_looking))
+                out.append((t, e.yaw_rad, e.p_looking, e.yaw_std_rad, depth.camera, e.person))
     return out
+
+
+def lag_frames(rows: list[tuple], est: list[float] | np.ndarray, max_lag: int = 4) -> int:
+    """The shift (frames) that best aligns estimates with the truth of earlier frames, per track."""
+    seqs: dict[tuple[str, int], list[tuple[float, float]]] = {}
+    for r, e in zip(rows, est, strict=True):
+        seqs.setdefault((r[4], r[5]), []).append((r[0].yaw_rad, float(e)))
+    errs = []
+    for k in range(max_lag + 1):
+        e = [circular_error_rad(s[i][1], s[i - k][0]) for s in seqs.values() for i in range(max_lag, len(s))]
+        errs.append(float(np.mean(e)))
+    return int(np.argmin(errs))
 
 
 def main() -> None:
@@ -89,6 +100,20 @@ def main() -> None:
             sel = (np.abs(t[:, 0] - off) < 0.2) & (t[:, 1] >= lo) & (t[:, 1] <= hi)
             if sel.any():
                 print(f"| {off:.1f} m | {name} | {sel.sum()} | {err[sel].mean():.1f} |")
+    # the temporal filter, applied to each track's θ sequence exactly as step() does with it on
+    filtered = np.empty(len(rows))
+    tracks: dict[tuple[str, int], YawTrack | None] = {}
+    for i, r in enumerate(rows):
+        key = (r[4], r[5])
+        tracks[key] = filter_yaw(tracks.get(key), r[0].t_ns, r[1], r[3])
+        filtered[i] = tracks[key].yaw_rad
+    ferr = np.degrees(circular_error_rad(filtered, np.radians(t[:, 1])))
+    band = (t[:, 1] >= -10) & (t[:, 1] <= 10)
+    print(
+        f"\ntemporal filter, -10..10° band: MAE {err[band].mean():.1f}° unfiltered, {ferr[band].mean():.1f}° filtered; "
+        f"all: {err.mean():.1f}° -> {ferr.mean():.1f}°; lag (frames, by best shift against the truth): "
+        f"unfiltered {lag_frames(rows, [r[1] for r in rows])}, filtered {lag_frames(rows, filtered)}"
+    )
     # Looking: where people really look at the robot now and then (the walk's signs are not the robot)
     look = evaluate(models, "elevator-foyer", args.seconds, seed=12)
     lt = np.array([[r[0].x_m, r[0].looking, r[2]] for r in look])

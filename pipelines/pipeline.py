@@ -15,7 +15,7 @@ from .messages import DepthFrame, Transform
 from .s1_points import to_sensor
 from .s2_people import SegmentConfig, Tracks, find_people, track
 from .s3_head import head
-from .s5_fusion import GPFusion, features
+from .s5_fusion import GPFusion, YawTrack, features, filter_yaw
 from .s6_look import LookConfig, gaze_target, p_looking
 
 
@@ -30,12 +30,15 @@ class Models:
     """Known gaze targets in the sensor frame (the robot, when its camera is the sensor, is at 0)."""
     stride: int = 2
     """Depth pixels used: every stride-th row and column."""
+    temporal_filter: bool = False
+    """Smooth each track's θ with a constant-rate Kalman filter (no added lag on steady turns)."""
 
 
 @dataclass(frozen=True)
 class State:
     tracks: Tracks = field(default_factory=Tracks)
     frame: int = 0
+    yaw_tracks: dict[int, YawTrack] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,6 +71,7 @@ def step(
     """Process one depth frame (with the camera pose when known)."""
     cloud = to_sensor(depth, T_base_optical, stride=models.stride, rng=np.random.default_rng(state.frame))
     tracks, people = track(state.tracks, find_people(cloud, models.segment), models.segment)
+    yaw_tracks = {tid: yt for tid, yt in state.yaw_tracks.items() if tid in tracks.positions}
     out = []
     for p in people:
         h = head(p)
@@ -78,6 +82,10 @@ def step(
             g = features(h.fpye_rad, p.x_m, p.y_m, h.hss)[None, :]
             mean, sd = models.fusion.predict(g, return_std=True)
             yaw, std = float(mean[0]), float(sd[0])
+            if models.temporal_filter:
+                yt = filter_yaw(yaw_tracks.get(p.track_id), depth.t_ns, yaw, std)
+                yaw_tracks[p.track_id] = yt
+                yaw, std = yt.yaw_rad, yt.std_rad
             pl = p_looking(yaw, std, models.look)
             looking = pl >= models.look.threshold
             target = gaze_target(h.centre_m, yaw, models.landmarks_m, models.look)
@@ -102,7 +110,7 @@ def step(
                 h.cloud if h else None,
             )
         )
-    return State(tracks, state.frame + 1), out
+    return State(tracks, state.frame + 1, yaw_tracks), out
 
 
 def run(frames: Iterator[tuple[DepthFrame, Transform | None]], models: Models) -> Iterator[Estimate]:

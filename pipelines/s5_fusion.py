@@ -15,6 +15,8 @@ is fitted; the code path is in place for when it comes.)
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 from sklearn.base import BaseEstimator, RegressorMixin
@@ -111,3 +113,49 @@ class GPFusion(RegressorMixin, BaseEstimator):
     def score(self, X: NDArray[np.float64], y: NDArray[np.float64], sample_weight: None = None) -> float:
         """Negative mean circular error (radians): higher is better, as scikit-learn expects."""
         return -float(circular_error_rad(self.predict(X), y).mean())
+
+
+@dataclass(frozen=True)
+class YawTrack:
+    """Constant-rate Kalman state of one person's θ: mean (θ, dθ/dt), covariance, time of it."""
+
+    yaw_rad: float
+    rate_rad_s: float
+    P: tuple[float, float, float]  # covariance entries (θθ, θω, ωω)
+    t_ns: int
+
+    @property
+    def std_rad(self) -> float:
+        return float(np.sqrt(self.P[0]))
+
+
+def filter_yaw(
+    track: YawTrack | None, t_ns: int, yaw_rad: float, std_rad: float, accel_std_rad_s2: float = 6.0
+) -> YawTrack:
+    """One step of a constant-rate Kalman filter on θ (circular innovation).
+
+    A constant-rate model follows a turning head without the lag of plain smoothing; the
+    acceleration noise sets how quickly it believes a new turn. A gap over 1 s restarts it."""
+    dt = (t_ns - track.t_ns) / 1e9 if track is not None else -1.0
+    R = max(std_rad, 1e-3) ** 2
+    if track is None or not 0 < dt <= 1.0:
+        return YawTrack(float(wrap_rad(yaw_rad)), 0.0, (R, 0.0, 1.0), t_ns)
+    q = accel_std_rad_s2**2
+    p00, p01, p11 = track.P
+    # predict: x = F x, P = F P F' + Q, with F = [[1, dt], [0, 1]]
+    yaw = track.yaw_rad + track.rate_rad_s * dt
+    p00, p01, p11 = (
+        p00 + 2 * dt * p01 + dt * dt * p11 + q * dt**4 / 4,
+        p01 + dt * p11 + q * dt**3 / 2,
+        p11 + q * dt * dt,
+    )
+    # update with the measurement of θ
+    innovation = float(wrap_rad(yaw_rad - yaw))
+    s = p00 + R
+    k0, k1 = p00 / s, p01 / s
+    return YawTrack(
+        float(wrap_rad(yaw + k0 * innovation)),
+        track.rate_rad_s + k1 * innovation,
+        ((1 - k0) * p00, (1 - k0) * p01, p11 - k1 * p01),
+        t_ns,
+    )

@@ -166,10 +166,29 @@ def test_debug_logs_the_pipeline_to_rerun(model: Path, tmp_path: Path) -> None:
 
     s = tmp_path / "walk.mcap"
     assert gazewoz("sim", "record", "hye-eval-walk", "--seconds", "3", "--seed", "1", "--out", str(s)).returncode == 0
-    r = gazewoz("hye", "debug", str(s), "--camera", "sensor1", "--model", str(model), "--out", str(tmp_path / "d.rrd"),
-                "--max-frames", "60")
+    r = gazewoz(
+        "hye",
+        "debug",
+        str(s),
+        "--camera",
+        "sensor1",
+        "--model",
+        str(model),
+        "--out",
+        str(tmp_path / "d.rrd"),
+        "--max-frames",
+        "60",
+    )
     assert r.returncode == 0, r.stderr
     paths = {str(ch.entity_path) for ch in RrdReader(tmp_path / "d.rrd").stream()}
-    for p in ("/camera/depth", "/world/scene", "/world/person/1", "/world/person/1/head", "/world/person/1/fused",
-              "/world/person/1/truth", "/signals/person1/theta", "/signals/person1/truth"):
+    for p in (
+        "/camera/depth",
+        "/world/scene",
+        "/world/person/1",
+        "/world/person/1/head",
+        "/world/person/1/fused",
+        "/world/person/1/truth",
+        "/signals/person1/theta",
+        "/signals/person1/truth",
+    ):
         assert p in paths, (p, sorted(paths))

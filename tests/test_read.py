@@ -173,3 +173,23 @@ def test_nobody_and_empty_frames_give_nothing() -> None:
     for depth in (np.zeros((480, 640), np.uint16), np.full((480, 640), 3000, np.uint16)):
         _, out = step(Models(), State(), DepthFrame(0, depth, k))
         assert out == []
+
+
+def test_temporal_filter_lowers_error_without_lag() -> None:
+    from pipelines.s5_fusion import filter_yaw
+
+    rng = np.random.default_rng(0)
+    t_ns = np.arange(300) * 33_333_333
+    rate = np.radians(30)  # a steady 30°/s turn, through ±180°
+    truth = (np.pi - 1.0 + rate * t_ns / 1e9 + np.pi) % (2 * np.pi) - np.pi
+    meas = truth + rng.normal(0, np.radians(5), len(t_ns))
+    track, out = None, []
+    for t, z in zip(t_ns, meas, strict=True):
+        track = filter_yaw(track, int(t), float(z), np.radians(5))
+        out.append(track.yaw_rad)
+    out = np.array(out)
+    raw_err = circular_error_rad(meas[30:], truth[30:]).mean()
+    f_err = circular_error_rad(out[30:], truth[30:]).mean()
+    assert f_err < 0.7 * raw_err
+    signed = (out[30:] - truth[30:] + np.pi) % (2 * np.pi) - np.pi
+    assert abs(signed.mean()) < rate / 30 / 2  # behind by less than half a frame on a steady turn

@@ -80,6 +80,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = add_command(s, "estimate", estimate)
     _input_args(p)
     p.add_argument("--out", required=True, type=Path, help="CSV file to write")
+    p.add_argument("--filter", action="store_true", help="smooth each person's θ over time (constant-rate Kalman)")
     p.add_argument(
         "--landmarks",
         type=Path,
@@ -424,7 +425,7 @@ def estimate(args: argparse.Namespace) -> int:
             with open(tmp, "w", newline="") as f:
                 w = csv.writer(f)
                 w.writerow(CSV_COLUMNS)
-                for e in run(frames, Models(fusion=model, landmarks_m=landmarks)):
+                for e in run(frames, Models(fusion=model, landmarks_m=landmarks, temporal_filter=args.filter)):
                     w.writerow(
                         [
                             e.t_ns,
