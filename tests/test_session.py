@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
@@ -90,6 +90,7 @@ def test_metadata_config_and_summary(session_file: Path) -> None:
 
 @settings(max_examples=60, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(offset_ns=st.integers(-2_000_000_000, 3_000_000_000))
+@example(offset_ns=1)  # 1 ns after a frame: inside a 1 ns tolerance
 def test_sample_matches_brute_force(session_file: Path, offset_ns: int) -> None:
     times = np.array(frame_times(30))
     t = T0_NS + offset_ns
@@ -100,7 +101,8 @@ def test_sample_matches_brute_force(session_file: Path, offset_ns: int) -> None:
         before = depth.sample(t, "before")
         older = times[times <= t]
         assert (before is None) if len(older) == 0 else (before.t_ns == older[-1])
-        assert depth.sample(t, tolerance_ns=1) is None or t in times
+        within = depth.sample(t, tolerance_ns=1)
+        assert (within is not None) == bool(np.abs(times - t).min() <= 1)
 
 
 def test_frame_index_access(session_file: Path) -> None:
