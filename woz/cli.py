@@ -48,6 +48,13 @@ def add_group(sub: argparse._SubParsersAction, name: str, summary: str, descript
     return group.add_subparsers(title=f"{name} commands", metavar="COMMAND", required=True, parser_class=_Parser)
 
 
+def add_population(p: argparse.ArgumentParser, default: str, help: str) -> None:
+    """``--population``: which split of the simulated identities (train / val / test)."""
+    from pipelines.sim.people import SPLITS
+
+    p.add_argument("--population", choices=tuple(SPLITS), default=default, help=help)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import hye_cmd, session_cmd, sim_cmd
 

@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from .cli import UserError, add_command, add_group
+from .cli import UserError, add_command, add_group, add_population
 
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "pipelines" / "models" / "hye_gp.joblib"
 CSV_COLUMNS = [
@@ -44,12 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--simulate", metavar="SCENARIO", help="simulate this scenario instead of reading sessions")
     p.add_argument("--seconds", type=float, default=60.0, help="with --simulate: seconds per seed (default 60)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0], help="with --simulate: seeds (default 0)")
-    p.add_argument(
-        "--population",
-        choices=("train", "val", "test"),
-        default="train",
-        help="with --simulate: identities (default train)",
-    )
+    add_population(p, "train", "with --simulate: identities (default train)")
     p.add_argument("--out", required=True, type=Path, help="dataset file to write (.npz)")
 
     p = add_command(s, "train", train)

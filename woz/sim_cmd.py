@@ -7,7 +7,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from .cli import UserError, add_command, add_group
+from .cli import UserError, add_command, add_group, add_population
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -23,12 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, type=Path, help="session file to create (.mcap)")
     p.add_argument("--seconds", type=float, default=30.0, help="length of the session (default 30)")
     p.add_argument("--seed", type=int, default=0, help="random seed: the same seed gives the same session")
-    p.add_argument(
-        "--population",
-        choices=("train", "val", "test"),
-        default="test",
-        help="which identities appear (default test: people no estimator was trained on)",
-    )
+    add_population(p, "test", "which identities appear (default test: people no estimator was trained on)")
     p.add_argument("--people", type=int, default=None, help="people in the scene at once (default: the scenario's)")
     p.add_argument("--condition", default=None, help="the scenario's condition (default: drawn from the seed)")
     p.add_argument("--participant", default="", help="participant id for the metadata")
