@@ -1,9 +1,11 @@
 """Read pipeline benchmark: speed per frame, and accuracy on held-out synthetic people.
 
-    .venv/bin/python benchmarks/bench_read.py [--model pipelines/models/hye_gp.joblib] [--seconds 90]
+    .venv/bin/python benchmarks/bench_read.py [--model pipelines/models/hye.joblib] [--seconds 90]
 
 Speed (issue #4 target: <= 10 ms median on one core for a 640x480 frame with one person),
-also as a ratio to the bare cost of deprojecting the same frame to points, in the same run.
+also as a ratio to the bare cost of deprojecting the same frame to points, in the same run:
+the walk is run frame by frame as live, so the online background model is warm, and each
+frame with one person is timed together with deprojecting it; also without the background.
 Accuracy: the evaluation walk (hye-eval-walk) of the *test* identities: mean absolute error
 of θ at 0 / 0.5 / 1 m lateral offsets near θ = 0, Looking accuracy inside the interaction
 zone (x 1.2-3 m) of the elevator foyer, where people do look at the robot, and the error with
@@ -15,6 +17,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,31 +25,30 @@ import numpy as np
 from pipelines.angles import circular_error_rad
 from pipelines.pipeline import Models, State, step
 from pipelines.s1_points import deproject
-from pipelines.s5_fusion import FEATURES_24, YawTrack, filter_yaw
-from pipelines.session.model_io import load_model
+from pipelines.s5_fusion import YawTrack, filter_yaw
 from pipelines.sim.run import SimConfig, Simulation
+from woz.hye_cmd import DEFAULT_MODEL, _load
 
-DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "pipelines" / "models" / "hye_gp.joblib"
 
-
-def speed(models: Models, reps: int = 200) -> tuple[float, float]:
-    sim = Simulation(SimConfig("hye-eval-walk", seconds=10, seed=1))
-    frame = pose = None
-    for depth, T, truths in sim.truth_frames():
-        if depth.camera == "sensor1" and any(t.in_view for t in truths) and sim.frame > 45:
-            frame, pose = depth, T
-            break
-    assert frame is not None
-    t_step, t_dep = [], []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        step(models, State(), frame, pose)
-        t1 = time.perf_counter()
-        deproject(frame, 1)
-        t2 = time.perf_counter()
-        t_step.append(t1 - t0)
-        t_dep.append(t2 - t1)
-    return float(np.median(t_step) * 1e3), float(np.median(t_step) / np.median(t_dep))
+def speed(models: Models, seconds: float = 40.0) -> tuple[float, float, int, float]:
+    """(median ms, ratio to deprojection, frames timed, share of them where θ_fine ran)."""
+    sim = Simulation(SimConfig("hye-eval-walk", seconds=seconds, seed=1))
+    frames = [(d, T) for d, T, _t in sim.truth_frames() if d.camera == "sensor1"]
+    state = State()
+    t_step, t_dep, fine = [], [], 0
+    for rep in range(2):  # the first pass warms caches; the second is timed
+        state = State()
+        for depth, pose in frames:
+            t0 = time.perf_counter()
+            state, est = step(models, state, depth, pose)
+            t1 = time.perf_counter()
+            deproject(depth, 1)
+            t2 = time.perf_counter()
+            if rep == 1 and len(est) == 1 and est[0].yaw_rad is not None and state.frame > 30:
+                t_step.append(t1 - t0)
+                t_dep.append(t2 - t1)
+                fine += est[0].fine_rad is not None
+    return float(np.median(t_step) * 1e3), float(np.median(t_step) / np.median(t_dep)), len(t_step), fine / len(t_step)
 
 
 def evaluate(models: Models, scenario: str, seconds: float, seed: int) -> list[tuple]:
@@ -78,18 +80,66 @@ def lag_frames(rows: list[tuple], est: list[float] | np.ndarray, max_lag: int = 
     return int(np.argmin(errs))
 
 
+def real_data(models: Models, shared: Path) -> None:
+    """What the pipeline gives on the real recordings of ../shared/data (one frame each)."""
+    import tempfile
+
+    from pipelines.session import Session
+    from pipelines.session.biwi import read_depth, read_pose
+    from pipelines.session.ros_import import import_recording
+
+    bags = {
+        "2019-05-03-12-42-18.bag": "frontal (~0°)",
+        "2019-05-03-12-42-30.bag": "turned ~20-40° to his left (θ > 0)",
+        "2019-05-03-12-41-38.bag": "near profile, ~70-90° to his left",
+    }
+    frames = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, seen in bags.items():
+            with Session.open(import_recording(shared / "ros1-person-2m" / name, Path(tmp) / f"{name}.mcap").out) as s:
+                frames.append((name, seen, s.depth()[0], None))
+    biwi = shared / "biwi-frame"
+    truth = np.degrees(read_pose(biwi / "frame_00100_pose.bin").theta_rad)
+    biwi_depth = read_depth(biwi / "frame_00100_depth.bin")
+    frames.append(("Biwi frame_00100", f"θ = {truth:.1f}° (ground truth)", biwi_depth, None))
+    print("| recording | head, as seen | x m | θ ° ± std | θ_fine ° | FPYE ° | FPYE' ° |")
+    print("|---|---|---|---|---|---|---|")
+    cell = lambda v: "–" if v is None else f"{np.degrees(v):+.1f}"  # noqa: E731
+    for name, seen, depth, pose in frames:
+        _, est = step(models, State(), depth, pose)
+        ahead = [e for e in est if abs(e.y_m) < 0.4]  # the man in front of the robot; others sit far left
+        for e in ahead:
+            std = "" if e.yaw_std_rad is None else f" ± {np.degrees(e.yaw_std_rad):.1f}"
+            print(
+                f"| {name} | {seen} | {e.x_m:.2f} | {cell(e.yaw_rad)}{std} | {cell(e.fine_rad)} "
+                f"| {cell(e.fpye_rad)} | {cell(e.fpye_prime_rad)} |"
+            )
+        if not ahead:
+            print(f"| {name} | {seen} | nobody found | | | | |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", type=Path, default=DEFAULT_MODEL)
     ap.add_argument("--seconds", type=float, default=90.0, help="simulated seconds of evaluation walk")
+    ap.add_argument("--shared", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "data")
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    model, card = load_model(args.model, list(FEATURES_24))
-    models = Models(fusion=model)
-    ms, ratio = speed(models)
-    print(f"# Read pipeline, model {args.model.name} ({card.get('kernel', '')}), pinned to one core\n")
-    print(f"speed: {ms:.2f} ms median per 640x480 frame with one person = {ratio:.1f}x deprojecting it\n")
+    model, fine, _card = _load(args.model)
+    models = Models(fusion=model, fine=fine)
+    print(f"# Read pipeline, model {args.model.name}, pinned to one core\n")
+    variants = {"background model on (default)": models, "background model off": replace(models, background=False)}
+    for name, m in variants.items():
+        ms, ratio, n, fine_share = speed(m)
+        print(
+            f"speed, {name}: {ms:.2f} ms median per 640x480 frame with one person = {ratio:.1f}x deprojecting it "
+            f"({n} frames, θ_fine operating in {fine_share:.0%})"
+        )
+    print()
+    if args.shared.is_dir():
+        real_data(models, args.shared)
+        print()
     rows = evaluate(models, "hye-eval-walk", args.seconds, seed=11)
     t = np.array([[r[0].y_m, np.degrees(r[0].yaw_rad), r[0].x_m, r[0].looking] for r in rows])
     err = np.degrees(circular_error_rad(np.array([r[1] for r in rows]), np.radians(t[:, 1])))

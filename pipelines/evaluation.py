@@ -7,8 +7,8 @@
 - ``heatmap``: error by β (x) and the person's distance x_person (y); NaN where a method did not
   operate or no sample fell. Figs. 5.16/5.18.
 
-Errors are circular (degrees). Methods missing from this build (the fine estimator, Bayesian
-fusion) are simply absent from the inputs; nothing is made up for them.
+Errors are circular (degrees). Where a method did not operate (θ_fine beyond its range) its
+estimate is NaN and it is left out of the cell, never filled in.
 """
 
 from __future__ import annotations
@@ -24,10 +24,12 @@ from .s5_fusion import GPFusion
 
 OFFSETS_M = (0.0, 0.5, 1.0)
 BANDS_DEG = {"θ=0": (-2.5, 2.5), "-10..0": (-10.0, 0.0), "0..10": (0.0, 10.0), "-10..10": (-10.0, 10.0)}
+# column sets of the 25-D vector (θ_fine, FPYE, FPYE', x, y, 20 x HSS), as in thesis Table 5.1
 SUBSETS = {
-    "24-D (FPYE, FPYE', x, y, HSS)": slice(0, 24),
-    "4-D (no HSS)": slice(0, 4),
-    "2-D (angles only)": slice(0, 2),
+    "25-D (θ_fine, FPYE, FPYE', x, y, HSS)": list(range(25)),
+    "24-D (no θ_fine)": list(range(1, 25)),
+    "5-D (θ_fine, FPYE, FPYE', x, y)": list(range(5)),
+    "3-D (θ_fine, FPYE, FPYE')": list(range(3)),
 }
 
 
@@ -38,16 +40,20 @@ def cv_rms(
     folds: int = 5,
     max_samples: int = 600,
 ) -> dict[str, float]:
-    """Cross-validated RMS circular error (degrees) per feature subset, folds grouped by person."""
+    """Cross-validated RMS circular error (degrees) per feature subset, folds grouped by person.
+
+    As in the thesis, on the samples where every input exists, i.e. where θ_fine operated."""
     out = {}
+    ok = np.isfinite(X).all(axis=1)
+    X, yaw_rad, groups = X[ok], yaw_rad[ok], groups[ok]
     k = min(folds, len(np.unique(groups)))
     if k < 2:
         raise ValueError("cross-validation grouped by person needs at least two identities")
     for name, cols in SUBSETS.items():
         errs = []
         for tr, te in GroupKFold(n_splits=k).split(X, yaw_rad, groups):
-            m = GPFusion(max_samples=max_samples, n_restarts_optimizer=0).fit(X[tr, cols], yaw_rad[tr])
-            errs.append(circular_error_rad(m.predict(X[te, cols]), yaw_rad[te]))
+            m = GPFusion(max_samples=max_samples, n_restarts_optimizer=0).fit(X[np.ix_(tr, cols)], yaw_rad[tr])
+            errs.append(circular_error_rad(m.predict(X[np.ix_(te, cols)]), yaw_rad[te]))
         e = np.degrees(np.concatenate(errs))
         out[name] = float(np.sqrt(np.mean(e**2)))
     return out

@@ -12,18 +12,21 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .messages import DepthFrame, Transform
-from .s1_points import to_sensor
+from .s1_points import Background, foreground, learn_background, pose_key, to_sensor
 from .s2_people import SegmentConfig, Tracks, find_people, track
 from .s3_head import head
-from .s5_fusion import GPFusion, YawTrack, features, filter_yaw
+from .s4_fine import FineConfig, FineForest, FineResult, fine_yaw
+from .s5_fusion import HyeFusion, YawTrack, features, filter_yaw
 from .s6_look import LookConfig, gaze_target, p_looking
 
 
 @dataclass(frozen=True)
 class Models:
-    """What the pipeline needs besides the frames: the fitted fusion and its configuration."""
+    """What the pipeline needs besides the frames: the fitted estimators and their configuration."""
 
-    fusion: GPFusion | None = None
+    fusion: HyeFusion | None = None
+    fine: FineForest | None = None
+    fine_cfg: FineConfig = field(default_factory=FineConfig)
     segment: SegmentConfig = field(default_factory=SegmentConfig)
     look: LookConfig = field(default_factory=LookConfig)
     landmarks_m: dict[str, tuple[float, float, float]] = field(default_factory=dict)
@@ -32,6 +35,8 @@ class Models:
     """Depth pixels used: every stride-th row and column."""
     temporal_filter: bool = False
     """Smooth each track's θ with a constant-rate Kalman filter (no added lag on steady turns)."""
+    background: bool = True
+    """Learn the static scene online and drop it before looking for people (a still camera's walls)."""
 
 
 @dataclass(frozen=True)
@@ -39,6 +44,7 @@ class State:
     tracks: Tracks = field(default_factory=Tracks)
     frame: int = 0
     yaw_tracks: dict[int, YawTrack] = field(default_factory=dict)
+    background: Background | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,7 +67,11 @@ class Estimate:
     fpye_prime_rad: float | None
     head_m: tuple[float, float, float] | None
     hss: tuple[float, ...] | None
+    fine_status: str = ""
+    """Why θ_fine is missing ("" when it operated or no fine estimator is loaded)."""
+    top_z_m: float = 0.0
     person_cloud: np.ndarray | None = None  # (N, 3) sensor frame
+    person_pixel: np.ndarray | None = None  # (N,) flat pixel index of each point
     head_cloud: np.ndarray | None = None
 
 
@@ -70,7 +80,15 @@ def step(
 ) -> tuple[State, list[Estimate]]:
     """Process one depth frame (with the camera pose when known)."""
     cloud = to_sensor(depth, T_base_optical, stride=models.stride, rng=np.random.default_rng(state.frame))
+    key = pose_key(T_base_optical)
+    if models.background:
+        cloud = foreground(state.background, depth, cloud, key)
     tracks, people = track(state.tracks, find_people(cloud, models.segment), models.segment)
+    background = (
+        learn_background(state.background, depth, models.stride, [p.pixel for p in people], key)
+        if models.background
+        else None
+    )
     yaw_tracks = {tid: yt for tid, yt in state.yaw_tracks.items() if tid in tracks.positions}
     out = []
     for p in people:
@@ -78,8 +96,11 @@ def step(
         yaw = std = pl = None
         looking = None
         target = ""
+        fine = FineResult(None, None, 0)
+        if h is not None and models.fine is not None:
+            fine = fine_yaw(models.fine, depth, p.cloud, p.pixel, p.top_z_m, h.centre_m, models.fine_cfg)
         if h is not None and models.fusion is not None:
-            g = features(h.fpye_rad, p.x_m, p.y_m, h.hss)[None, :]
+            g = features(fine.yaw_rad, h.fpye_rad, p.x_m, p.y_m, h.hss)[None, :]
             mean, sd = models.fusion.predict(g, return_std=True)
             yaw, std = float(mean[0]), float(sd[0])
             if models.temporal_filter:
@@ -101,16 +122,19 @@ def step(
                 looking,
                 pl,
                 target,
-                None,
+                fine.yaw_rad,
                 h.fpye_rad if h else None,
                 h.fpye_prime_rad if h else None,
                 tuple(float(v) for v in h.centre_m) if h else None,
                 tuple(float(v) for v in h.hss) if h else None,
+                fine.reason,
+                p.top_z_m,
                 p.cloud,
+                p.pixel,
                 h.cloud if h else None,
             )
         )
-    return State(tracks, state.frame + 1, yaw_tracks), out
+    return State(tracks, state.frame + 1, yaw_tracks, background), out
 
 
 def run(frames: Iterator[tuple[DepthFrame, Transform | None]], models: Models) -> Iterator[Estimate]:

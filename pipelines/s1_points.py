@@ -124,3 +124,73 @@ def to_sensor(
         R = level_rotation_from_floor(n)
         return Cloud(pts @ R.T.astype(np.float32), pix, h, True)
     return Cloud(pts @ R_SENSOR_OPTICAL.T.astype(np.float32), pix, None, False)
+
+
+STABLE_FRAMES = 15
+"""Frames a pixel's depth must hold before it counts as static scene (0.5 s at 30 Hz)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Background:
+    """The static scene's depth per pixel, learned online from the pixels no person covers.
+
+    Used to drop walls and furniture before clustering. It is tied to one camera pose: a moving
+    camera (a robot turning its head) starts a new one. A pixel becomes background once its
+    depth held for ``STABLE_FRAMES`` frames within the sensor's noise; a surface revealed
+    further away replaces it at once, a nearer one (a chair moved in) after as many frames."""
+
+    depth_mm: NDArray[np.int32]  # (H * W,) 0 = not known yet
+    seen: NDArray[np.int32]  # (H * W,) frames the depth has held
+    pose_key: bytes
+
+
+def _tolerance_mm(z_mm: NDArray[np.int32]) -> NDArray[np.float64]:
+    # twice the Kinect-v1 disparity step (Δz ≈ 2.85e-3 Z², see shared data README) plus 15 mm
+    return 15.0 + 5.7e-6 * z_mm.astype(np.float64) ** 2
+
+
+def pose_key(T_base_optical: NDArray[np.float64] | None) -> bytes:
+    return b"" if T_base_optical is None else np.round(T_base_optical, 3).tobytes()
+
+
+def foreground(bg: Background | None, depth: DepthFrame, cloud: Cloud, key: bytes) -> Cloud:
+    """The cloud without the points of the learned static scene (all of it when none is known)."""
+    if bg is None or bg.pose_key != key or len(bg.depth_mm) != depth.depth_mm.size:
+        return cloud
+    z = depth.depth_mm.ravel()[cloud.pixel].astype(np.int32)
+    b = bg.depth_mm[cloud.pixel]
+    static = (bg.seen[cloud.pixel] >= STABLE_FRAMES) & (np.abs(z - b) <= _tolerance_mm(z))
+    keep = ~static
+    return Cloud(cloud.xyz_m[keep], cloud.pixel[keep], cloud.camera_height_m, cloud.floor_fitted)
+
+
+def learn_background(
+    bg: Background | None, depth: DepthFrame, stride: int, people_pixels: list[NDArray[np.int32]], key: bytes
+) -> Background:
+    """Update the background with one frame, leaving out the pixels of the people found in it."""
+    k = depth.intrinsics
+    n = depth.depth_mm.size
+    if bg is None or bg.pose_key != key or len(bg.depth_mm) != n:
+        bg = Background(np.zeros(n, np.int32), np.zeros(n, np.int32), key)
+    v, u = np.mgrid[0 : k.height : stride, 0 : k.width : stride]
+    P = (v * k.width + u).ravel()
+    person = np.zeros(n, bool)
+    for pix in people_pixels:
+        person[pix] = True
+    z = depth.depth_mm.ravel()[P].astype(np.int32)
+    b, s = bg.depth_mm[P], bg.seen[P]
+    free = (z > 0) & ~person[P]
+    tol = _tolerance_mm(z)
+    close = free & (b > 0) & (np.abs(z - b) <= tol)
+    farther = free & ((b == 0) | (z > b + tol))
+    nearer = free & (b > 0) & (z < b - tol)
+    b2, s2 = b.copy(), s.copy()
+    b2[close] = b[close] + (z[close] - b[close]) // 8  # a slow running mean against noise
+    s2[close] = np.minimum(s[close] + 1, 1 << 20)
+    b2[farther], s2[farther] = z[farther], 1
+    s2[nearer] = np.maximum(s[nearer] - 1, 0)
+    moved_in = nearer & (s2 == 0)
+    b2[moved_in], s2[moved_in] = z[moved_in], 1
+    depth_mm, seen = bg.depth_mm.copy(), bg.seen.copy()
+    depth_mm[P], seen[P] = b2, s2
+    return Background(depth_mm, seen, key)

@@ -49,14 +49,26 @@ class Person:
     track_id: int = 0
 
 
+def quantiles(a: NDArray[np.floating], qs: tuple[float, ...]) -> list[float]:
+    """Nearest-rank quantiles (0-1) by partial sorting: np.percentile's price, many times a frame,
+    was a quarter of the pipeline's."""
+    k = [min(len(a) - 1, max(0, round(q * (len(a) - 1)))) for q in qs]
+    part = np.partition(a, k)
+    return [float(part[i]) for i in k]
+
+
+def extent(a: NDArray[np.floating], lo: float = 0.03, hi: float = 0.97) -> float:
+    """Robust extent: the spread between two quantiles (3 % and 97 % by default)."""
+    q = quantiles(a, (lo, hi))
+    return q[1] - q[0]
+
+
 def _width_across(pts: NDArray[np.float32]) -> float:
     """Robust extent of points across the line of sight (horizontal, perpendicular to it)."""
     c = pts[:, :2].mean(axis=0)
     d = np.linalg.norm(c)
     across = np.array([-c[1], c[0]]) / (d if d > 0 else 1.0)
-    s = pts[:, :2] @ across
-    lo, hi = np.percentile(s, [3, 97])
-    return float(hi - lo)
+    return extent(pts[:, :2] @ across)
 
 
 def find_people(cloud: Cloud, cfg: SegmentConfig = SegmentConfig()) -> list[Person]:
@@ -102,8 +114,8 @@ def _person(
     ext = np.ptp(pts[:, :2], axis=0)
     if ext.max() > cfg.max_footprint_m:
         return None
-    top = float(np.percentile(pts[:, 2], 99.5))
-    if top - float(np.percentile(pts[:, 2], 0.5)) < cfg.min_height_span_m:
+    bottom, top = quantiles(pts[:, 2], (0.005, 0.995))
+    if top - bottom < cfg.min_height_span_m:
         return None
     if camera_height_m is not None and not cfg.top_height_m[0] <= top + camera_height_m <= cfg.top_height_m[1]:
         return None

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .angles import wrap_rad
-from .s2_people import HEAD_SPAN_M, Person
+from .s2_people import HEAD_SPAN_M, Person, extent
 
 HSS_SLICES = 10
 
@@ -43,15 +43,21 @@ def head_points(person: Person) -> NDArray[np.float32]:
     return person.cloud[person.cloud[:, 2] > person.top_z_m - HEAD_SPAN_M]
 
 
-def fpye_rad(head: NDArray[np.float32]) -> float:
-    """Face Plane Yaw Estimation: yaw of the PCA plane's normal against the line head -> sensor."""
+def face_plane(head: NDArray[np.float32]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The PCA plane of the head cloud: its centre, and its axes as rows (first two in the plane,
+    the third its normal, turned towards the sensor)."""
     c = head.mean(axis=0, dtype=np.float64)
     _, _, vt = np.linalg.svd(head.astype(np.float64) - c, full_matrices=False)
+    if vt[2] @ -c < 0:  # the sensor is at the origin
+        vt[2] = -vt[2]
+    return c, vt
+
+
+def fpye_rad(head: NDArray[np.float32]) -> float:
+    """Face Plane Yaw Estimation: yaw of the PCA plane's normal against the line head -> sensor."""
+    c, vt = face_plane(head)
     n = vt[2]
-    to_sensor = -c  # the sensor is at the origin
-    if n @ to_sensor < 0:
-        n = -n
-    return float(wrap_rad(np.arctan2(n[1], n[0]) - np.arctan2(to_sensor[1], to_sensor[0])))
+    return float(wrap_rad(np.arctan2(n[1], n[0]) - np.arctan2(-c[1], -c[0])))
 
 
 def _across_along(pts: NDArray[np.float32], centre: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
@@ -62,22 +68,26 @@ def _across_along(pts: NDArray[np.float32], centre: NDArray[np.float64]) -> tupl
 def hss(person: Person, centre: NDArray[np.float64]) -> NDArray[np.float64]:
     """The 20-value Head-to-Shoulder Signature (see the module docstring)."""
     z = person.cloud[:, 2]
-    top = person.cloud[z > person.top_z_m - 0.12]
-    if len(top) < 8:
+    across, along = _across_along(person.cloud, centre)
+    top = z > person.top_z_m - 0.12
+    if np.count_nonzero(top) < 8:
         return np.zeros(2 * HSS_SLICES)
-    head_width = float(np.subtract(*np.percentile(_across_along(top, centre)[0], [97, 3])))
+    head_width = extent(across[top])
     if head_width <= 0.02:
         return np.zeros(2 * HSS_SLICES)
     thickness = head_width / 3  # ~5 cm for a 15 cm head: the slices scale with the person
+    # slice i holds top - (i+1) thickness < z <= top - i thickness: one pass, grouped by a sort
+    depth_below = person.top_z_m - z
+    sl = np.ceil(depth_below / thickness).astype(np.int64) - 1
+    sl[depth_below <= 0] = 0
+    inside = np.flatnonzero((sl >= 0) & (sl < HSS_SLICES))
+    order = inside[np.argsort(sl[inside], kind="stable")]
+    bounds = np.searchsorted(sl[order], np.arange(HSS_SLICES + 1))
     widths, depths = np.zeros(HSS_SLICES), np.zeros(HSS_SLICES)
     for i in range(HSS_SLICES):
-        hi = person.top_z_m - i * thickness
-        sl = person.cloud[(z <= hi) & (z > hi - thickness)]
-        if len(sl) < 8:
-            continue
-        across, along = _across_along(sl, centre)
-        widths[i] = np.subtract(*np.percentile(across, [97, 3]))
-        depths[i] = np.subtract(*np.percentile(along, [97, 3]))
+        idx = order[bounds[i] : bounds[i + 1]]
+        if len(idx) >= 8:
+            widths[i], depths[i] = extent(across[idx]), extent(along[idx])
     return np.concatenate([widths, depths]) / head_width
 
 

@@ -6,11 +6,19 @@ squared-exponential kernel plus white noise, hyperparameters by marginal likelih
 standardised inputs. Because θ is circular it regresses (sin θ, cos θ) and returns
 atan2 of the two, with the standard deviation propagated to the angle.
 
-θ_fine is missing wherever the fine estimator does not operate. Its principled treatment is
-to condition on what was observed: the model holds two GPs, one fitted on the samples where
-θ_fine exists (25-D), one on every sample without it (24-D), and each query is answered by
-the GP whose inputs it has. (This session ships no fine estimator yet, so only the 24-D GP
-is fitted; the code path is in place for when it comes.)
+``HyeFusion`` holds both fusion configurations of §5.2.2 on the 25-D vector, θ_fine first
+(NaN wherever the fine estimator did not operate):
+
+- **GP fusion** (default, ``method="gp"``). θ_fine missing is treated by conditioning on what
+  was observed rather than by imputing it: the model holds one GP fitted on the samples where
+  θ_fine exists (25-D) and one fitted on every sample without the θ_fine input (24-D), and a
+  query is answered by the GP whose inputs it has.
+- **Bayesian fusion** (``method="bayes"``, eqs. 5.7-5.9). The 24-D GP gives the prior
+  N(μ⁻, P⁻); θ_fine is a measurement with variance R = σ²_fine, measured on the training
+  samples (the thesis measured 0.66), or R = 1000 deg² where it does not operate. The MAP
+  posterior of two Gaussians is P⁺ = (1/P⁻ + 1/R)⁻¹, μ⁺ = P⁺ (μ⁻/P⁻ + z/R); the thesis prints
+  μ⁺ = μ⁻ + P⁺(...), which counts μ⁻ twice, so we use the standard form. On the circle the
+  measurement is first unwrapped next to the prior, z = μ⁻ + wrap(θ_fine - μ⁻).
 """
 
 from __future__ import annotations
@@ -29,11 +37,17 @@ from .s3_head import HSS_SLICES
 
 N_HSS = 2 * HSS_SLICES
 FEATURES_24 = ["fpye_rad", "fpye_prime_rad", "x_m", "y_m", *[f"hss{i}" for i in range(N_HSS)]]
+FEATURES_25 = ["fine_rad", *FEATURES_24]
+METHODS = ("gp", "bayes")
+FINE_OFF_VAR_DEG2 = 1000.0  # thesis §5.2.2: the variance given to θ_fine where it does not operate
 
 
-def features(fpye_rad: float, x_m: float, y_m: float, hss: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The 24-D fused feature vector (without θ_fine)."""
-    return np.concatenate([[fpye_rad, float(wrap_rad(-fpye_rad)), x_m, y_m], hss])
+def features(
+    fine_rad: float | None, fpye_rad: float, x_m: float, y_m: float, hss: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """The 25-D fused feature vector g, θ_fine first (NaN when the fine estimator did not operate)."""
+    fine = np.nan if fine_rad is None else fine_rad
+    return np.concatenate([[fine, fpye_rad, float(wrap_rad(-fpye_rad)), x_m, y_m], hss])
 
 
 class GPFusion(RegressorMixin, BaseEstimator):
@@ -51,6 +65,16 @@ class GPFusion(RegressorMixin, BaseEstimator):
         Restarts of the marginal-likelihood optimiser.
     random_state : int
         Seed of the subsampling and of the optimiser restarts.
+    column_weights : tuple of float or None
+        Fixed weights of the standardised inputs (None: all 1). The kernel stays isotropic; the
+        weights say how much each input counts in its one distance (see ``HyeFusion``).
+    min_noise_level : float
+        Lower bound of the white noise. Consecutive frames of one person are near duplicates, so
+        the marginal likelihood believes in less noise than there is between people.
+    base_column : int or None
+        A column that is itself an estimate of θ (an explicit mean function): the GP then learns
+        the correction θ - X[:, base_column] and adds it back, so that far from its training
+        samples it falls back on that estimate instead of on 0.
     """
 
     def __init__(
@@ -60,12 +84,18 @@ class GPFusion(RegressorMixin, BaseEstimator):
         max_samples: int = 2500,
         n_restarts_optimizer: int = 1,
         random_state: int = 0,
+        column_weights: tuple[float, ...] | None = None,
+        base_column: int | None = None,
+        min_noise_level: float = 1e-5,
     ) -> None:
         self.length_scale = length_scale
         self.noise_level = noise_level
         self.max_samples = max_samples
         self.n_restarts_optimizer = n_restarts_optimizer
         self.random_state = random_state
+        self.column_weights = column_weights
+        self.base_column = base_column
+        self.min_noise_level = min_noise_level
 
     def fit(self, X: NDArray[np.float64], y: NDArray[np.float64]) -> GPFusion:
         X, y = validate_data(self, X, y, y_numeric=True)
@@ -76,16 +106,26 @@ class GPFusion(RegressorMixin, BaseEstimator):
         self.mean_ = X.mean(axis=0)
         self.scale_ = X.std(axis=0)
         self.scale_[self.scale_ < 1e-9] = 1.0
-        kernel = ConstantKernel(1.0) * RBF(self.length_scale) + WhiteKernel(self.noise_level)
+        if self.column_weights is not None:
+            if len(self.column_weights) != X.shape[1]:
+                raise ValueError(f"column_weights has {len(self.column_weights)} values for {X.shape[1]} columns")
+            self.scale_ = self.scale_ / np.asarray(self.column_weights, np.float64)
+        kernel = ConstantKernel(1.0) * RBF(self.length_scale) + WhiteKernel(
+            max(self.noise_level, self.min_noise_level), (self.min_noise_level, 1.0)
+        )
         self.gp_ = GaussianProcessRegressor(
             kernel=kernel,
             normalize_y=False,
             random_state=self.random_state,
             n_restarts_optimizer=self.n_restarts_optimizer,
         )
-        self.gp_.fit((X - self.mean_) / self.scale_, np.column_stack([np.sin(y), np.cos(y)]))
+        r = wrap_rad(y - self._base(X))
+        self.gp_.fit((X - self.mean_) / self.scale_, np.column_stack([np.sin(r), np.cos(r)]))
         self.kernel_ = self.gp_.kernel_
         return self
+
+    def _base(self, X: NDArray[np.float64]) -> NDArray[np.float64] | float:
+        return 0.0 if self.base_column is None else X[:, self.base_column]
 
     def predict(
         self, X: NDArray[np.float64], return_std: bool = False
@@ -95,15 +135,15 @@ class GPFusion(RegressorMixin, BaseEstimator):
         Z = (X - self.mean_) / self.scale_
         if not return_std:
             sc = self.gp_.predict(Z)
-            return np.arctan2(sc[:, 0], sc[:, 1])
+            return wrap_rad(np.arctan2(sc[:, 0], sc[:, 1]) + self._base(X))
         sc, std = self.gp_.predict(Z, return_std=True)
-        theta = np.arctan2(sc[:, 0], sc[:, 1])
+        corr = np.arctan2(sc[:, 0], sc[:, 1])
         r = np.maximum(np.hypot(sc[:, 0], sc[:, 1]), 1e-3)
-        # delta method: d(theta) = (cos dS - sin dC) / r
+        # delta method: d(angle) = (cos dS - sin dC) / r
         s_std = std[:, 0] if std.ndim == 2 else std
         c_std = std[:, 1] if std.ndim == 2 else std
-        sigma = np.sqrt((np.cos(theta) * s_std) ** 2 + (np.sin(theta) * c_std) ** 2) / r
-        return theta, sigma
+        sigma = np.sqrt((np.cos(corr) * s_std) ** 2 + (np.sin(corr) * c_std) ** 2) / r
+        return wrap_rad(corr + self._base(X)), sigma
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
@@ -113,6 +153,102 @@ class GPFusion(RegressorMixin, BaseEstimator):
     def score(self, X: NDArray[np.float64], y: NDArray[np.float64], sample_weight: None = None) -> float:
         """Negative mean circular error (radians): higher is better, as scikit-learn expects."""
         return -float(circular_error_rad(self.predict(X), y).mean())
+
+
+class HyeFusion(BaseEstimator):
+    """GP fusion and Bayesian fusion of the 25-D vector (θ_fine NaN where missing); see the module.
+
+    Parameters
+    ----------
+    method : {"gp", "bayes"}
+        Which configuration ``predict`` answers with (``predict_methods`` gives both).
+    max_samples : int
+        Training samples kept by each GP.
+    min_fine_samples : int
+        Fewest samples with θ_fine needed to fit the 25-D GP (else θ_fine is used by Bayes only).
+    n_restarts_optimizer : int
+        Restarts of each GP's marginal-likelihood optimiser.
+    random_state : int
+        Seed of the subsampling and the optimisers.
+    signature_weight : float
+        Weight of each standardised HSS value in the GPs' one isotropic distance (the angles and
+        the position weigh 1). With 20 HSS values at weight 1 the signature outweighs the
+        angles 20:2 and the GP stops following them; 1/sqrt(20) lets the signature count as
+        much as one input in all.
+    """
+
+    def __init__(
+        self,
+        method: str = "gp",
+        max_samples: int = 1000,
+        min_fine_samples: int = 50,
+        n_restarts_optimizer: int = 1,
+        random_state: int = 0,
+        signature_weight: float = 1.0,
+        base: str | None = "fpye_prime_rad",
+        min_noise_level: float = 1e-5,
+        fine_base: bool = True,
+    ) -> None:
+        self.method = method
+        self.max_samples = max_samples
+        self.min_fine_samples = min_fine_samples
+        self.n_restarts_optimizer = n_restarts_optimizer
+        self.random_state = random_state
+        self.signature_weight = signature_weight
+        self.base = base
+        self.min_noise_level = min_noise_level
+        self.fine_base = fine_base
+
+    def _gp(self, n_columns: int) -> GPFusion:
+        weights = (1.0,) * (n_columns - N_HSS) + (self.signature_weight,) * N_HSS
+        names = FEATURES_25[-n_columns:]
+        base = "fine_rad" if n_columns == 25 and self.fine_base else self.base
+        return GPFusion(
+            base_column=None if base is None else names.index(base),
+            min_noise_level=self.min_noise_level,
+            max_samples=self.max_samples,
+            n_restarts_optimizer=self.n_restarts_optimizer,
+            random_state=self.random_state,
+            column_weights=weights,
+        )
+
+    def fit(self, X: NDArray[np.float64], y: NDArray[np.float64]) -> HyeFusion:
+        X, y = np.asarray(X, np.float64), np.asarray(y, np.float64)
+        if X.ndim != 2 or X.shape[1] != len(FEATURES_25) or len(y) != len(X):
+            raise ValueError(f"expected X (N, {len(FEATURES_25)}) and y (N,), got {X.shape} and {y.shape}")
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, not {self.method!r}")
+        fine = np.isfinite(X[:, 0])
+        self.n_features_in_ = X.shape[1]
+        self.gp24_ = self._gp(24).fit(X[:, 1:], y)
+        self.gp25_ = self._gp(25).fit(X[fine], y[fine]) if fine.sum() >= self.min_fine_samples else None
+        # σ²_fine as the thesis characterised it: the fine estimator's error variance on training data
+        resid = wrap_rad(X[fine, 0] - y[fine])
+        self.fine_var_rad2_ = float(np.mean(resid**2)) if fine.sum() >= 2 else float(np.radians(1) ** 2 * 1e3)
+        self.fine_fraction_ = float(fine.mean())
+        return self
+
+    def predict_methods(self, X: NDArray[np.float64]) -> dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]:
+        """θ and its standard deviation (radians) from both configurations: {"gp": ..., "bayes": ...}."""
+        check_is_fitted(self)
+        X = np.asarray(X, np.float64)
+        fine = np.isfinite(X[:, 0])
+        prior_mu, prior_sd = self.gp24_.predict(X[:, 1:], return_std=True)
+        gp_mu, gp_sd = prior_mu.copy(), prior_sd.copy()
+        if self.gp25_ is not None and fine.any():
+            gp_mu[fine], gp_sd[fine] = self.gp25_.predict(X[fine], return_std=True)
+        P = np.maximum(prior_sd, 1e-6) ** 2
+        R = np.where(fine, self.fine_var_rad2_, FINE_OFF_VAR_DEG2 * np.radians(1) ** 2)
+        z = prior_mu + wrap_rad(np.where(fine, X[:, 0], prior_mu) - prior_mu)
+        P_post = 1.0 / (1.0 / P + 1.0 / R)
+        mu_post = wrap_rad(P_post * (prior_mu / P + z / R))
+        return {"gp": (gp_mu, gp_sd), "bayes": (mu_post, np.sqrt(P_post))}
+
+    def predict(
+        self, X: NDArray[np.float64], return_std: bool = False
+    ) -> NDArray[np.float64] | tuple[NDArray[np.float64], NDArray[np.float64]]:
+        mu, sd = self.predict_methods(X)[self.method]
+        return (mu, sd) if return_std else mu
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,11 @@
 """Training data for the fusion: pipeline features paired with ground truth, and fitting.
 
 A sample is one detected person in one frame of a session whose ground truth is known (the
-simulator's ``/gazewoz/sim/truth``): the 24-D feature vector of ``s5_fusion.features``, the
-true θ to that camera, and the person's identity, so that cross-validation can be grouped
-by person and evaluation kept to people the model never saw.
+simulator's ``/gazewoz/sim/truth``): the 25-D feature vector of ``s5_fusion.features`` (θ_fine
+from the fine forest the frames were run with, NaN where it did not operate or none was
+given), the true θ to that camera, and the person's identity, so that cross-validation can be
+grouped by person and evaluation kept to people the model never saw. Each person-frame also
+gives a few labelled depth patches for training the fine forest itself (``s4_fine``).
 """
 
 from __future__ import annotations
@@ -16,17 +18,19 @@ from numpy.typing import NDArray
 
 from .messages import DepthFrame, PersonTruth
 from .pipeline import Models, State, step
-from .s5_fusion import FEATURES_24, GPFusion, features
+from .s4_fine import N_FEATURES, FineForest, training_patches
+from .s5_fusion import FEATURES_25, HyeFusion, features
 from .session import Session
 
 MATCH_GATE_M = 0.35
+PATCHES_PER_PERSON_FRAME = 24
 
 
 @dataclass(frozen=True, eq=False)
 class Dataset:
     """Features and ground truth, one row per detected person per frame."""
 
-    X: NDArray[np.float64]  # (N, 24), columns FEATURES_24
+    X: NDArray[np.float64]  # (N, 25), columns FEATURES_25
     yaw_rad: NDArray[np.float64]  # true θ to the camera
     identity: NDArray[np.int64]
     x_m: NDArray[np.float64]  # true position (sensor frame)
@@ -34,7 +38,12 @@ class Dataset:
     beta_rad: NDArray[np.float64]
     pitch_rad: NDArray[np.float64]
     looking: NDArray[np.bool_]
-    feature_names: tuple[str, ...] = tuple(FEATURES_24)
+    patch_X: NDArray[np.float32]  # (M, N_FEATURES) depth-patch features for the fine forest
+    patch_Y: NDArray[np.float64]  # (M, 5) [is_head, dx, dy, dz, yaw_rad], as FineForest.fit takes
+    patch_identity: NDArray[np.int64]
+    fine_model: str = ""
+    """sha256 of the fine forest θ_fine was computed with ("" = none)."""
+    feature_names: tuple[str, ...] = tuple(FEATURES_25)
 
     def __len__(self) -> int:
         return len(self.yaw_rad)
@@ -43,12 +52,11 @@ class Dataset:
     def concat(cls, parts: list[Dataset]) -> Dataset:
         if not parts:
             raise ValueError("no samples")
-        return cls(
-            *(
-                np.concatenate([getattr(p, f) for p in parts])
-                for f in ("X", "yaw_rad", "identity", "x_m", "y_m", "beta_rad", "pitch_rad", "looking")
-            )
-        )
+        if len({p.fine_model for p in parts}) > 1:
+            raise ValueError("parts computed with different fine forests")
+        arrays = ("X", "yaw_rad", "identity", "x_m", "y_m", "beta_rad", "pitch_rad", "looking")
+        arrays += ("patch_X", "patch_Y", "patch_identity")
+        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in arrays), parts[0].fine_model)
 
 
 Frame = tuple[DepthFrame, "NDArray[np.float64] | None", list[PersonTruth]]
@@ -67,10 +75,15 @@ def session_frames(session: Session, cameras: list[str] | None = None) -> Iterat
             yield depth, None if pose is None else pose.T_parent_child, truths.get((depth.t_ns, cam), [])
 
 
-def samples(frames: Iterable[Frame]) -> Iterator[tuple[NDArray[np.float64], PersonTruth]]:
-    """(features, truth) for every detected person that matches a ground-truth person."""
-    models = Models()
+Sample = tuple[NDArray[np.float64], PersonTruth, NDArray[np.float32], NDArray[np.float64]]
+
+
+def samples(frames: Iterable[Frame], fine: FineForest | None = None, seed: int = 0) -> Iterator[Sample]:
+    """(features, truth, patch features, patch labels) for every detected person that matches a
+    ground-truth person, with θ_fine from ``fine`` when given."""
+    models = Models(fine=fine)
     states: dict[str, State] = {}
+    rng = np.random.default_rng(seed)
     for depth, pose, truths in frames:
         state, estimates = step(models, states.get(depth.camera, State()), depth, pose)
         states[depth.camera] = state
@@ -79,13 +92,20 @@ def samples(frames: Iterable[Frame]) -> Iterator[tuple[NDArray[np.float64], Pers
             if e.fpye_rad is None or e.hss is None or not here:
                 continue
             t = min(here, key=lambda t: np.hypot(t.x_m - e.x_m, t.y_m - e.y_m))
-            if np.hypot(t.x_m - e.x_m, t.y_m - e.y_m) <= MATCH_GATE_M:
-                yield features(e.fpye_rad, e.x_m, e.y_m, np.array(e.hss)), t
+            if np.hypot(t.x_m - e.x_m, t.y_m - e.y_m) > MATCH_GATE_M:
+                continue
+            assert e.person_cloud is not None and e.person_pixel is not None
+            truth_head = np.array([t.head_x_m, t.head_y_m, t.head_z_m])
+            px, py = training_patches(
+                depth, e.person_cloud, e.person_pixel, e.top_z_m, truth_head, t.yaw_rad, rng, PATCHES_PER_PERSON_FRAME
+            )
+            yield features(e.fine_rad, e.fpye_rad, e.x_m, e.y_m, np.array(e.hss)), t, px, py
 
 
-def collect(frames: Iterable[Frame]) -> Dataset:
-    """A dataset from frames with ground truth (``session_frames``, or a running simulation)."""
-    rows = list(samples(frames))
+def collect(frames: Iterable[Frame], fine: FineForest | None = None, fine_model: str = "", seed: int = 0) -> Dataset:
+    """A dataset from frames with ground truth (``session_frames``, or a running simulation);
+    ``fine_model`` names the forest ``fine`` (its sha256) for the record."""
+    rows = list(samples(frames, fine, seed))
     if not rows:
         raise ValueError("no detected person matched a ground-truth person")
     t = [r[1] for r in rows]
@@ -98,8 +118,18 @@ def collect(frames: Iterable[Frame]) -> Dataset:
         np.array([u.beta_rad for u in t]),
         np.array([u.pitch_rad for u in t]),
         np.array([u.looking for u in t]),
+        np.concatenate([r[2] for r in rows]).reshape(-1, N_FEATURES),
+        np.concatenate([r[3] for r in rows]).reshape(-1, 5),
+        np.concatenate([np.full(len(r[2]), u.identity) for r, u in zip(rows, t, strict=True)]).astype(np.int64),
+        fine_model,
     )
 
 
-def fit_fusion(data: Dataset, **params: object) -> GPFusion:
-    return GPFusion(**params).fit(data.X, data.yaw_rad)  # type: ignore[arg-type]
+def fit_fusion(data: Dataset, **params: object) -> HyeFusion:
+    return HyeFusion(**params).fit(data.X, data.yaw_rad)  # type: ignore[arg-type]
+
+
+def fit_fine(data: Dataset, **params: object) -> FineForest:
+    if len(data.patch_X) == 0:
+        raise ValueError("the dataset holds no depth patches")
+    return FineForest(**params).fit(data.patch_X, data.patch_Y)  # type: ignore[arg-type]

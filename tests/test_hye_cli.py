@@ -23,24 +23,22 @@ def gazewoz(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "woz", *args], cwd=ROOT, capture_output=True, text=True)
 
 
+def _collect(out: Path, seed: str, *fine: str) -> None:
+    r = gazewoz(
+        "hye", "collect", "--simulate", "hye-training", "--seconds", "16", "--seeds", seed, "--population", "train",
+        *fine, "--out", str(out),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+
+
 @pytest.fixture(scope="module")
 def model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The shipped model's recipe in small: patches -> fine forest -> 25-D features -> fusion."""
     d = tmp_path_factory.mktemp("hye")
-    r = gazewoz(
-        "hye",
-        "collect",
-        "--simulate",
-        "hye-training",
-        "--seconds",
-        "24",
-        "--seeds",
-        "1",
-        "--population",
-        "train",
-        "--out",
-        str(d / "ds.npz"),
-    )
+    _collect(d / "patches.npz", "1", "--no-fine")
+    r = gazewoz("hye", "train-fine", str(d / "patches.npz"), "--out", str(d / "fine.joblib"), "--trees", "4")
     assert r.returncode == 0, r.stderr
+    _collect(d / "ds.npz", "2", "--fine", str(d / "fine.joblib"))
     r = gazewoz("hye", "train", str(d / "ds.npz"), "--out", str(d / "m.joblib"), "--max-samples", "200")
     assert r.returncode == 0, r.stderr
     return d / "m.joblib"
@@ -48,10 +46,22 @@ def model(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_model_card_describes_the_model(model: Path) -> None:
     card = json.loads(model.with_suffix(".json").read_text())
-    assert card["features"][:4] == ["fpye_rad", "fpye_prime_rad", "x_m", "y_m"] and len(card["features"]) == 24
+    assert card["features"][:5] == ["fine_rad", "fpye_rad", "fpye_prime_rad", "x_m", "y_m"]
+    assert len(card["features"]) == 25 and card["fine_features"]
     assert card["training_identities"] and all(0 <= i < 40 for i in card["training_identities"])  # train split
     assert {"numpy", "scikit-learn", "scipy", "python"} <= set(card["versions"])
-    assert "RBF" in card["kernel"] and "WhiteKernel" in card["kernel"]
+    assert "RBF" in card["kernel_24d"] and "WhiteKernel" in card["kernel_24d"]
+    assert 0 < card["fine_fraction"] < 1 and card["fine_var_deg2"] > 0
+    fine_card = json.loads((model.parent / "fine.json").read_text())
+    assert fine_card["kind"] == "FineForest" and 0 < fine_card["head_patch_fraction"] < 1
+
+
+def test_train_refuses_a_forest_other_than_the_datasets(model: Path, tmp_path: Path) -> None:
+    other = tmp_path / "other.joblib"
+    r = gazewoz("hye", "train-fine", str(model.parent / "ds.npz"), "--out", str(other), "--trees", "2")
+    assert r.returncode == 0, r.stderr
+    r = gazewoz("hye", "train", str(model.parent / "ds.npz"), "--fine", str(other), "--out", str(tmp_path / "m.joblib"))
+    assert r.returncode == 2 and "not the fine forest" in r.stderr and len(r.stderr.splitlines()) == 1
 
 
 def _rows(path: Path) -> list[dict[str, str]]:
@@ -83,7 +93,8 @@ def test_estimate_a_simulated_session(model: Path, tmp_path: Path) -> None:
     assert len(rows) > 30
     for row in rows:
         assert row["looking"] in ("0", "1") and 0.0 <= float(row["p_looking"]) <= 1.0
-        assert row["target"] in ("robot", "other") and row["fine_deg"] == ""
+        assert row["target"] in ("robot", "other")
+        assert row["fine_deg"] == "" or -180 <= float(row["fine_deg"]) <= 180
         assert float(row["fpye_prime_deg"]) == pytest.approx(-float(row["fpye_deg"]), abs=0.02)
         assert float(row["yaw_std_deg"]) > 0
     assert 0.3 < sum(float(r["y_m"]) for r in rows) / len(rows) < 0.7  # sensor2 sits 0.5 m to the side
@@ -146,16 +157,17 @@ def test_evaluate_writes_tables_and_heatmaps(model: Path, tmp_path: Path) -> Non
     assert "were in the model's training set" in r.stdout  # evaluating on training people is flagged
     with open(tmp_path / "ev" / "table51.csv", newline="") as f:
         t51 = list(csv.reader(f))
-    assert t51[0] == ["features", "cv_rms_deg"] and len(t51) == 4 and all(float(x[1]) >= 0 for x in t51[1:])
+    assert t51[0] == ["features", "cv_rms_deg"] and len(t51) == 5 and all(float(x[1]) >= 0 for x in t51[1:])
     with open(tmp_path / "ev" / "table52.csv") as f:
         rows = list(csv.DictReader(f))
-    assert {r["method"] for r in rows} == {"FPYE", "FPYE'", "GP fusion"} and {r["band"] for r in rows} == {
+    methods = {"Fine", "FPYE", "FPYE'", "Bayesian fusion", "GP fusion"}
+    assert {r["method"] for r in rows} == methods and {r["band"] for r in rows} == {
         "θ=0",
         "-10..0",
         "0..10",
         "-10..10",
     }
-    for name in ("fpye", "fpye_prime", "gp_fusion"):
+    for name in ("fine", "fpye", "fpye_prime", "bayesian_fusion", "gp_fusion"):
         img = cv2.imread(str(tmp_path / "ev" / f"heatmap_{name}.png"))
         assert img is not None and img.shape[0] > 300
     assert "Table 5.2" in (tmp_path / "ev" / "tables.md").read_text()
@@ -186,6 +198,8 @@ def test_debug_logs_the_pipeline_to_rerun(model: Path, tmp_path: Path) -> None:
         "/world/scene",
         "/world/person/1",
         "/world/person/1/head",
+        "/world/person/1/pca_plane",
+        "/world/person/1/pca_normal",
         "/world/person/1/fused",
         "/world/person/1/truth",
         "/signals/person1/theta",

@@ -155,8 +155,9 @@ def test_looking_probability_and_target() -> None:
     assert gaze_target(head_m, 0.0, {}) == ""
 
 
-def test_live_and_offline_agree(walk_frames: list) -> None:
-    models = Models()
+def test_live_and_offline_agree(walk_frames: list, shipped: tuple) -> None:
+    fusion, fine, _card = shipped
+    models = Models(fusion=fusion, fine=fine, temporal_filter=True)
     frames = [(d, Transform(d.t_ns, "base_link", d.frame_id, pose)) for d, pose, _ in walk_frames[::2]]
     offline = list(run(iter(frames), models))
     state, live = State(), []
@@ -166,6 +167,8 @@ def test_live_and_offline_agree(walk_frames: list) -> None:
     assert len(live) == len(offline) > 0
     for a, b in zip(live, offline, strict=True):
         assert (a.frame, a.person, a.x_m, a.fpye_rad, a.hss) == (b.frame, b.person, b.x_m, b.fpye_rad, b.hss)
+        assert (a.fine_rad, a.yaw_rad, a.yaw_std_rad, a.p_looking) == (b.fine_rad, b.yaw_rad, b.yaw_std_rad, b.p_looking)
+    assert any(e.yaw_rad is not None for e in live)
 
 
 def test_nobody_and_empty_frames_give_nothing() -> None:
@@ -193,3 +196,141 @@ def test_temporal_filter_lowers_error_without_lag() -> None:
     assert f_err < 0.7 * raw_err
     signed = (out[30:] - truth[30:] + np.pi) % (2 * np.pi) - np.pi
     assert abs(signed.mean()) < rate / 30 / 2  # behind by less than half a frame on a steady turn
+
+
+def _plane_depth(z_of_u: object = None) -> DepthFrame:
+    k = CameraIntrinsics.kinect_v1()
+    u = np.arange(k.width)[None, :].repeat(k.height, 0)
+    z_mm = np.full((k.height, k.width), 1500.0) if z_of_u is None else z_of_u(u)  # type: ignore[operator]
+    return DepthFrame(0, z_mm.astype(np.uint16), k)
+
+
+def test_patch_features_are_rectangle_depth_differences() -> None:
+    from pipelines.s4_fine import N_FEATURES, RECTS, patch_features
+
+    pix = np.array([240 * 640 + 320, 200 * 640 + 300], np.int32)
+    flat = patch_features(_plane_depth(), pix)
+    assert flat.shape == (2, N_FEATURES) and np.abs(flat).max() < 1e-6  # a fronto-parallel wall: no relief
+    # a ramp receding to the right: a rectangle further right is deeper, by its offset in metres
+    ramp = patch_features(_plane_depth(lambda u: 1500.0 + 2.0 * (u - 320)), pix[:1])[0]
+    k = CameraIntrinsics.kinect_v1()
+    side_px = k.fx * 0.16 / 1.5
+    dx = ((RECTS[:, 0, 0] + RECTS[:, 0, 2]) - (RECTS[:, 1, 0] + RECTS[:, 1, 2])) / 2 * side_px
+    np.testing.assert_allclose(ramp, 2e-3 * dx, atol=2.5e-3)
+    # missing depth is left out of the means instead of read as 0 m
+    holes = _plane_depth()
+    hole_mm = np.array(holes.depth_mm)
+    hole_mm[::2, ::2] = 0
+    assert np.abs(patch_features(DepthFrame(0, hole_mm, holes.intrinsics), pix)).max() < 1e-6
+
+
+@pytest.fixture(scope="module")
+def shipped() -> tuple:
+    from woz.hye_cmd import _load
+
+    return _load(None)
+
+
+def test_fine_estimator_operates_near_and_says_not_operating_far(shipped: tuple) -> None:
+    from pipelines.s4_fine import FineConfig, fine_yaw
+
+    _fusion, forest, _card = shipped
+    errs, far = [], []
+    for depth, pose, truths in _sim_frames("hye-eval-walk", 5.0, seed=4, population="test")[::2]:
+        for p in find_people(to_sensor(depth, pose, stride=2)):
+            h = head(p)
+            t = min(truths, key=lambda t: np.hypot(t.x_m - p.x_m, t.y_m - p.y_m), default=None)
+            if h is None or t is None or np.hypot(t.x_m - p.x_m, t.y_m - p.y_m) > 0.3:
+                continue
+            r = fine_yaw(forest, depth, p.cloud, p.pixel, p.top_z_m, h.centre_m)
+            if np.hypot(*h.centre_m[:2]) > FineConfig().max_range_m:
+                far.append(r)
+            elif r.yaw_rad is not None and 1.5 < t.x_m:
+                errs.append(np.degrees(circular_error_rad(r.yaw_rad, t.yaw_rad)))
+    assert far and all(r.yaw_rad is None and "beyond" in r.reason for r in far)
+    assert len(errs) > 20 and np.mean(errs) < 10.0, (len(errs), np.mean(errs))
+
+
+def test_bayesian_fusion_is_the_map_of_prior_and_measurement() -> None:
+    from pipelines.s5_fusion import FEATURES_25, HyeFusion
+
+    rng = np.random.default_rng(1)
+    n = 400
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    X = np.zeros((n, len(FEATURES_25)))
+    X[:, 1], X[:, 2] = np.sin(yaw), np.cos(yaw)  # informative stand-ins for FPYE / FPYE'
+    X[:, 5:] = rng.normal(0, 1, (n, 20)) * 0.01
+    X[:, 0] = np.where(rng.random(n) < 0.5, yaw + rng.normal(0, np.radians(2), n), np.nan)
+    m = HyeFusion(max_samples=400, n_restarts_optimizer=0).fit(X, yaw)
+    assert m.gp25_ is not None and np.degrees(np.sqrt(m.fine_var_rad2_)) == pytest.approx(2.0, abs=0.6)
+    q = X[:50].copy()
+    q[:, 0] = np.nan
+    both = m.predict_methods(q)
+    np.testing.assert_allclose(both["bayes"][0], both["gp"][0])  # no θ_fine: the prior is the answer
+    # a confident θ_fine across the ±180° wrap pulls the posterior over the wrap, not through 0
+    q2 = X[:1].copy()
+    q2[0, 1:3] = np.sin(np.radians(178)), np.cos(np.radians(178))
+    q2[0, 0] = np.radians(-178)
+    mu, sd = m.predict_methods(q2)["bayes"]
+    prior_mu, prior_sd = m.gp24_.predict(q2[:, 1:], return_std=True)
+    P, R = prior_sd[0] ** 2, m.fine_var_rad2_
+    z = prior_mu[0] + ((q2[0, 0] - prior_mu[0] + np.pi) % (2 * np.pi) - np.pi)
+    expected = (z / R + prior_mu[0] / P) / (1 / R + 1 / P)
+    assert circular_error_rad(mu[0], expected) < 1e-9 and abs(abs(np.degrees(mu[0])) - 178) < 4
+    assert sd[0] == pytest.approx(np.sqrt(P * R / (P + R)))
+
+
+def test_background_learns_the_static_scene_but_never_the_people() -> None:
+    from pipelines.s1_points import STABLE_FRAMES, foreground, learn_background
+
+    k = CameraIntrinsics.kinect_v1()
+    wall = np.full((k.height, k.width), 3000, np.uint16)
+    person_px = np.zeros(k.height * k.width, bool)
+    person_px.reshape(k.height, k.width)[100:300, 300:340] = True
+    scene = wall.copy()
+    scene[person_px.reshape(k.height, k.width)] = 2000
+    rng = np.random.default_rng(0)
+    bg = None
+    for i in range(STABLE_FRAMES + 2):
+        noisy = (scene + rng.integers(-15, 16, scene.shape)).astype(np.uint16)  # within the sensor's noise
+        d = DepthFrame(i, noisy, k)
+        cloud = to_sensor(d, stride=2)
+        fg = foreground(bg, d, cloud, b"")
+        if i < STABLE_FRAMES:
+            assert len(fg.xyz_m) == len(cloud.xyz_m)  # nothing is background before it has held
+        on_person = cloud.pixel[person_px[cloud.pixel]]
+        bg = learn_background(bg, d, 2, [on_person], b"")
+    assert set(fg.pixel.tolist()) == set(on_person.tolist())  # the wall is gone, the person is all there
+    # the person steps away: the wall behind them is new, farther depth, learned like the rest
+    d = DepthFrame(99, wall, k)
+    assert len(foreground(bg, d, to_sensor(d, stride=2), b"").xyz_m) == len(on_person)
+    for _ in range(STABLE_FRAMES):
+        bg = learn_background(bg, d, 2, [], b"")
+    assert len(foreground(bg, d, to_sensor(d, stride=2), b"").xyz_m) == 0
+    # another camera pose is another scene
+    assert len(foreground(bg, d, to_sensor(d, stride=2), b"moved").xyz_m) == len(to_sensor(d, stride=2).xyz_m)
+
+
+def test_background_keeps_people_found_against_a_wall(walk_frames: list) -> None:
+    models, state = Models(), State()
+    with_bg = []
+    bare_state, bare = State(), []
+    for depth, pose, _truths in walk_frames:
+        state, est = step(models, state, depth, pose)
+        bare_state, est0 = step(Models(background=False), bare_state, depth, pose)
+        with_bg.append(len(est))
+        bare.append(len(est0))
+    assert sum(with_bg[30:]) >= sum(bare[30:]) > 0
+
+
+def test_gp_with_a_base_estimate_falls_back_on_it_far_from_the_data() -> None:
+    rng = np.random.default_rng(2)
+    yaw = rng.uniform(-1.0, 1.0, 300)
+    x1 = rng.uniform(-1.0, 1.0, 300)
+    X = np.column_stack([yaw + 0.3 * np.sin(3 * x1), x1])  # column 0: an estimate, off by a function of x1
+    m = GPFusion(max_samples=300, n_restarts_optimizer=0, base_column=0).fit(X, yaw)
+    near = m.predict(X[:20])
+    assert np.abs(near - yaw[:20]).max() < 0.05  # the correction was learnt
+    far = np.array([[2.5, 40.0]])  # way outside the training inputs: no correction to trust
+    assert m.predict(far)[0] == pytest.approx(2.5, abs=0.02)
+    assert m.predict(far, return_std=True)[1][0] > 3 * m.predict(X[:1], return_std=True)[1][0]

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from pipelines.session import Session
+from pipelines.session.biwi import read_depth, read_pose
 from pipelines.session.ros_import import import_recording
 from pipelines.sim.camera import SensorModel
 
@@ -33,19 +34,13 @@ def test_real_ros_bag_depth_steps_follow_the_model(shared_data: Path, tmp_path: 
 
 
 def read_biwi_depth(path: Path) -> np.ndarray:
-    """Fanelli's run-length-encoded Biwi depth: width, height, then [n_empty][n_full][n_full x int16]."""
-    data = path.read_bytes()
-    w, h = np.frombuffer(data[:8], "<i4")
-    out = np.zeros(w * h, np.uint16)
-    pos, p = 8, 0
-    while p < w * h:
-        empty, full = np.frombuffer(data[pos : pos + 8], "<i4")
-        pos += 8
-        p += empty
-        out[p : p + full] = np.frombuffer(data[pos : pos + 2 * full], "<i2")
-        pos += 2 * full
-        p += full
-    return out.reshape(h, w)
+    return np.asarray(read_depth(path).depth_mm)
+
+
+def test_biwi_pose_gives_the_documented_theta(shared_data: Path) -> None:
+    pose = read_pose(shared_data / "biwi-frame" / "frame_00100_pose.bin")
+    assert pose.yaw_deg == pytest.approx(19.15, abs=0.01) and pose.pitch_deg == pytest.approx(-26.45, abs=0.01)
+    assert np.degrees(pose.theta_rad) == pytest.approx(-16.6, abs=0.1)  # shared data README
 
 
 def test_biwi_depth_steps_follow_the_model(shared_data: Path) -> None:

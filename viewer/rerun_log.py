@@ -1,9 +1,10 @@
 """The one module that talks to Rerun: visual debugging of the Read pipeline on a recording.
 
 Entity paths follow the data flow: ``world/scene`` (the frame's points), ``world/person/<id>``
-(the person cloud), ``.../head`` (the head cloud), ``.../fpye``, ``.../fpye_prime``,
+(the person cloud), ``.../head`` (the head cloud), ``.../pca_plane`` and ``.../pca_normal`` (the
+face plane FPYE reads), ``.../fpye``, ``.../fpye_prime``, ``.../fine`` (where it operates),
 ``.../fused`` and ``.../truth`` (yaw arrows from the head, horizontal), and time series under
-``signals/person<id>/``: θ, θ ± std, FPYE, FPYE', and the ground truth when the session has it.
+``signals/person<id>/``: θ, θ ± std, FPYE, FPYE', θ_fine, and the ground truth when the session has it.
 Everything is in the sensor frame (x ahead, y left, z up). The ``.rrd`` written here is a view,
 never the archive: it can always be made again from the session.
 """
@@ -19,6 +20,7 @@ import rerun.blueprint as rrb
 
 from pipelines.messages import DepthFrame, PersonTruth
 from pipelines.pipeline import Estimate
+from pipelines.s3_head import face_plane
 
 PALETTE = np.array([(230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240)])
 ARROW_M = 0.5
@@ -79,11 +81,23 @@ def log_debug(
             if e.head_cloud is not None and e.head_m is not None:
                 head = np.array(e.head_m)
                 rec.log(f"{base}/head", rr.Points3D(e.head_cloud, colors=[(255, 220, 0)], radii=0.006))
+                c, axes = face_plane(e.head_cloud)
+                orange = [(255, 160, 0)]
+                corners = [c + a * axes[0] * 0.09 + b * axes[1] * 0.11 for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+                rec.log(f"{base}/pca_plane", rr.LineStrips3D([[*corners, corners[0]]], colors=orange))
+                rec.log(f"{base}/pca_normal", rr.Arrows3D(origins=[c], vectors=[axes[2] * 0.25], colors=orange))
                 _arrow(rec, f"{base}/fpye", head, e.fpye_rad, (0, 90, 255), "FPYE")
+                if e.fine_rad is not None:
+                    _arrow(rec, f"{base}/fine", head, e.fine_rad, (255, 0, 200), "fine")
                 _arrow(rec, f"{base}/fpye_prime", head, e.fpye_prime_rad, (0, 220, 255), "FPYE'")
                 _arrow(rec, f"{base}/fused", head, e.yaw_rad, (0, 200, 0), "fused")
             sig = f"/signals/person{e.person}"
-            for name, v in (("theta", e.yaw_rad), ("fpye", e.fpye_rad), ("fpye_prime", e.fpye_prime_rad)):
+            for name, v in (
+                ("theta", e.yaw_rad),
+                ("fpye", e.fpye_rad),
+                ("fpye_prime", e.fpye_prime_rad),
+                ("fine", e.fine_rad),
+            ):
                 if v is not None:
                     rec.log(f"{sig}/{name}", rr.Scalars(np.degrees(v)))
             if e.yaw_rad is not None and e.yaw_std_rad is not None:

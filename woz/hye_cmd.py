@@ -14,7 +14,7 @@ from typing import Any
 
 from .cli import UserError, add_command, add_group, add_population
 
-DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "pipelines" / "models" / "hye_gp.joblib"
+DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "pipelines" / "models" / "hye.joblib"
 CSV_COLUMNS = [
     "t_ns",
     "frame",
@@ -45,18 +45,36 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", type=float, default=60.0, help="with --simulate: seconds per seed (default 60)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0], help="with --simulate: seeds (default 0)")
     add_population(p, "train", "with --simulate: identities (default train)")
+    p.add_argument(
+        "--fine",
+        type=Path,
+        default=None,
+        help="fine forest for θ_fine: a `hye train-fine` file or a model (default: the shipped model's)",
+    )
+    p.add_argument("--no-fine", action="store_true", help="leave θ_fine out (NaN) instead")
     p.add_argument("--out", required=True, type=Path, help="dataset file to write (.npz)")
 
-    p = add_command(s, "train", train)
+    p = add_command(s, "train-fine", train_fine)
     p.add_argument("dataset", metavar="DATASET", type=Path, help="dataset from `gazewoz hye collect` (.npz)")
+    p.add_argument("--out", required=True, type=Path, help="forest file to write (.joblib; a .json card beside it)")
+    p.add_argument("--trees", type=int, default=12, help="trees per forest (default 12)")
+
+    p = add_command(s, "train", train)
+    p.add_argument(
+        "datasets", metavar="DATASET", type=Path, nargs="+", help="datasets from `gazewoz hye collect` (.npz)"
+    )
     p.add_argument("--out", required=True, type=Path, help="model file to write (.joblib; a .json card beside it)")
-    p.add_argument("--max-samples", type=int, default=1000, help="GP training samples kept (default 1000)")
+    p.add_argument("--max-samples", type=int, default=700, help="training samples kept per GP (default 700)")
+    p.add_argument(
+        "--fine", type=Path, default=None, help="the fine forest the dataset was collected with (default: as recorded)"
+    )
+    p.add_argument("--method", choices=("gp", "bayes"), default="gp", help="fusion the model answers with (default gp)")
 
     p = add_command(s, "evaluate", evaluate)
     p.add_argument(
         "--train",
         type=Path,
-        help="dataset for Table 5.1's cross-validation (default: simulate 60 s of hye-training, train identities)",
+        help="dataset for Table 5.1's cross-validation (default: simulate 60 s of hye-training-standing, train ids)",
     )
     p.add_argument(
         "--eval",
@@ -93,13 +111,52 @@ def _input_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--depth-info-topic", help="for bags: its CameraInfo (default: same frame_id)")
 
 
+def _load(path: Path | None) -> tuple[Any, Any, dict[str, Any]]:
+    """(fusion, fine forest, card) of a model file; either estimator may be None."""
+    from pipelines.s4_fine import FEATURE_BANK
+    from pipelines.s5_fusion import FEATURES_25
+    from pipelines.session.model_io import load_model
+
+    path = path or DEFAULT_MODEL
+    model, card = load_model(path, None)
+    kind = card.get("kind", "")
+    if kind == "FineForest":
+        if card.get("features") != FEATURE_BANK:
+            raise UserError(f"{path}: a fine forest on other depth features than this gazewoz computes; retrain it")
+        return None, model, card
+    if card.get("features") != list(FEATURES_25) or not isinstance(model, dict):
+        raise UserError(f"{path}: the model expects other features than this gazewoz computes; retrain it")
+    if model.get("fine") is not None and card.get("fine_features") != FEATURE_BANK:
+        raise UserError(f"{path}: its fine forest uses other depth features than this gazewoz computes; retrain it")
+    return model.get("fusion"), model.get("fine"), card
+
+
+def _fine_for_collect(args: argparse.Namespace) -> tuple[Any, str]:
+    """The forest θ_fine is collected with, and its record "<sha256> <path>" ("" for none)."""
+    from pipelines.session.model_io import file_sha256
+
+    if args.no_fine:
+        return None, ""
+    path = args.fine or DEFAULT_MODEL
+    if args.fine is None and not DEFAULT_MODEL.exists():
+        return None, ""
+    _fusion, fine, card = _load(path)
+    if fine is None:
+        raise UserError(f"{path}: holds no fine forest (use --no-fine, or a `hye train-fine` file)")
+    sha = card.get("fine_sha256") if card.get("kind") != "FineForest" else file_sha256(path)
+    return fine, f"{sha} {path}"
+
+
 def collect(args: argparse.Namespace) -> int:
     """Build a training set: pipeline features of every detected person paired with ground truth.
 
     Reads sessions that carry ground truth (/gazewoz/sim/truth), or simulates a scenario in
     memory with --simulate (the thesis' training acquisition is `hye-training`). Each row keeps
-    the person's identity, so that evaluation can be done on people the model never saw.
+    the person's identity, so that evaluation can be done on people the model never saw. θ_fine
+    comes from --fine (default: the forest of the shipped model); labelled depth patches for
+    training a new forest (`hye train-fine`) are collected too.
     """
+    import numpy as np
     from tqdm import tqdm
 
     from pipelines.session import Session
@@ -110,6 +167,7 @@ def collect(args: argparse.Namespace) -> int:
 
     if bool(args.simulate) == bool(args.inputs):
         raise UserError("give sessions or --simulate SCENARIO (one of the two)")
+    fine, fine_record = _fine_for_collect(args)
     parts = []
     if args.simulate:
         for seed in args.seeds:
@@ -125,64 +183,117 @@ def collect(args: argparse.Namespace) -> int:
                 leave=False,
                 disable=None,
             )
-            parts.append(collect_frames(frames))
+            parts.append(collect_frames(frames, fine, fine_record, seed))
     for path in args.inputs:
         with Session.open(path) as s:
             if "/gazewoz/sim/truth" not in s.topics:
                 raise UserError(f"{path}: has no ground truth (/gazewoz/sim/truth)")
-            parts.append(
-                collect_frames(tqdm(session_frames(s), unit="frame", desc=path.name, leave=False, disable=None))
-            )
+            frames = tqdm(session_frames(s), unit="frame", desc=path.name, leave=False, disable=None)
+            parts.append(collect_frames(frames, fine, fine_record))
     data = Dataset.concat(parts)
     save_dataset(data, args.out)
-    print(f"collected {len(data)} samples of {len(set(data.identity.tolist()))} identities -> {args.out}")
-    return 0
-
-
-def train(args: argparse.Namespace) -> int:
-    """Fit the GP fusion on a dataset and write the model with its JSON model card."""
-    import numpy as np
-
-    from pipelines.s5_fusion import FEATURES_24
-    from pipelines.session.model_io import load_dataset, save_model
-    from pipelines.training import Dataset, fit_fusion
-
-    data = load_dataset(Dataset, args.dataset)
-    model = fit_fusion(data, max_samples=args.max_samples)
-    card = {
-        "kind": "GPFusion (24-D: FPYE, FPYE', x, y, 20 x HSS)",
-        "features": list(FEATURES_24),
-        "hyperparameters": model.get_params(),
-        "kernel": str(model.kernel_),
-        "training_samples": int(min(len(data), args.max_samples)),
-        "dataset": str(args.dataset),
-        "training_identities": sorted({int(i) for i in np.unique(data.identity)}),
-    }
-    save_model(model, args.out, card)
+    operating = float(np.isfinite(data.X[:, 0]).mean()) if len(data) else 0.0
     print(
-        f"trained on {card['training_samples']} samples of {len(card['training_identities'])} identities "
-        f"({card['kernel']}) -> {args.out}"
+        f"collected {len(data)} samples of {len(set(data.identity.tolist()))} identities (θ_fine in "
+        f"{operating:.0%}) and {len(data.patch_X)} depth patches -> {args.out}"
     )
     return 0
 
 
-def _simulated(scenario: str, seconds: float, seed: int, population: str) -> Any:
+def train_fine(args: argparse.Namespace) -> int:
+    """Fit the fine forest (head-patch classifier, head-centre and θ regressor) on a dataset's patches.
+
+    The forest file is what `hye collect --fine` reads to compute θ_fine for the fusion's training set.
+    """
+    import numpy as np
+
+    from pipelines.s4_fine import FEATURE_BANK, FineConfig
+    from pipelines.session.model_io import load_dataset, save_model
+    from pipelines.training import Dataset, fit_fine
+
+    data = load_dataset(Dataset, args.dataset)
+    try:
+        forest = fit_fine(data, n_estimators=args.trees)
+    except ValueError as e:
+        raise UserError(f"{args.dataset}: {e}") from None
+    card = {
+        "kind": "FineForest",
+        "features": FEATURE_BANK,
+        "hyperparameters": forest.get_params(),
+        "config": FineConfig().__dict__,
+        "training_patches": len(data.patch_X),
+        "head_patch_fraction": float(np.mean(data.patch_Y[:, 0])),
+        "dataset": str(args.dataset),
+        "training_identities": sorted({int(i) for i in np.unique(data.patch_identity)}),
+    }
+    save_model(forest, args.out, card)
+    print(f"fine forest on {len(data.patch_X)} patches of {len(card['training_identities'])} identities -> {args.out}")
+    return 0
+
+
+def train(args: argparse.Namespace) -> int:
+    """Fit the fusion (GP and Bayesian) on a dataset and write the model with its JSON model card.
+
+    The model bundles the fine forest the dataset's θ_fine was computed with (found by the path
+    recorded in the dataset, or --fine, and checked by its sha256), so that one file serves
+    `hye estimate`, `hye debug` and the console.
+    """
+    import numpy as np
+
+    from pipelines.s4_fine import FEATURE_BANK
+    from pipelines.s5_fusion import FEATURES_25
+    from pipelines.session.model_io import file_sha256, load_dataset, save_model
+    from pipelines.training import Dataset, fit_fusion
+
+    try:
+        data = Dataset.concat([load_dataset(Dataset, p) for p in args.datasets])
+    except ValueError as e:
+        raise UserError(f"{' '.join(map(str, args.datasets))}: {e}") from None
+    fine = None
+    sha = ""
+    if data.fine_model:
+        sha, _, recorded = data.fine_model.partition(" ")
+        path = args.fine or Path(recorded)
+        if not path.exists():
+            raise UserError(f"{path}: no such file (the fine forest the datasets were collected with; give --fine)")
+        _f, fine, card = _load(path)
+        have = card.get("fine_sha256") if card.get("kind") != "FineForest" else file_sha256(path)
+        if have != sha:
+            raise UserError(f"{path}: not the fine forest the datasets were collected with (sha256 differs)")
+    model = fit_fusion(data, max_samples=args.max_samples, method=args.method)
+    card = {
+        "kind": "HyeFusion (GP and Bayesian fusion of the 25-D vector)",
+        "features": list(FEATURES_25),
+        "hyperparameters": model.get_params(),
+        "kernel_24d": str(model.gp24_.kernel_),
+        "kernel_25d": str(model.gp25_.kernel_) if model.gp25_ is not None else None,
+        "fine_var_deg2": float(np.degrees(np.sqrt(model.fine_var_rad2_)) ** 2),
+        "fine_fraction": model.fine_fraction_,
+        "fine_sha256": sha,
+        "fine_features": FEATURE_BANK if fine is not None else None,
+        "training_samples": len(data),
+        "datasets": [str(p) for p in args.datasets],
+        "training_identities": sorted({int(i) for i in np.unique(data.identity)}),
+    }
+    save_model({"fusion": model, "fine": fine}, args.out, card)
+    print(
+        f"trained on {len(data)} samples of {len(card['training_identities'])} identities, θ_fine in "
+        f"{model.fine_fraction_:.0%} (σ_fine {np.sqrt(card['fine_var_deg2']):.1f}°) -> {args.out}"
+    )
+    return 0
+
+
+def _simulated(scenario: str, seconds: float, seed: int, population: str, fine: Any = None) -> Any:
     from tqdm import tqdm
 
     from pipelines.sim.run import SimConfig, Simulation
     from pipelines.training import collect as collect_frames
 
     sim = Simulation(SimConfig(scenario, seconds, seed, population))  # type: ignore[arg-type]
-    return collect_frames(
-        tqdm(
-            sim.truth_frames(),
-            total=sim.n_frames * len(sim.scenario.rigs),
-            unit="frame",
-            desc=scenario,
-            leave=False,
-            disable=None,
-        )
+    frames = tqdm(
+        sim.truth_frames(), total=sim.n_frames * len(sim.scenario.rigs), unit="frame", desc=scenario, leave=False
     )
+    return collect_frames(frames, fine, seed=seed)
 
 
 def _heatmap_png(grid: Any, beta_edges: Any, x_edges: Any, title: str, path: Path, vmax: float = 30.0) -> None:
@@ -239,24 +350,34 @@ def _heatmap_png(grid: Any, beta_edges: Any, x_edges: Any, title: str, path: Pat
 def evaluate(args: argparse.Namespace) -> int:
     """Reproduce thesis Table 5.1 and Table 5.2 and the error heatmaps on held-out synthetic people.
 
-    Table 5.1: 5-fold cross-validated RMS of the GP fusion per feature subset, folds grouped by
-    person. Table 5.2: mean absolute error at 0 / 0.5 / 1 m offsets in the θ = 0, -10..0, 0..10
-    and -10..10° bands for FPYE, FPYE' and GP fusion, on identities the model never saw.
-    Heatmaps: β across, x_person down. Writes table51.csv, table52.csv, tables.md and
-    heatmap_*.png into --out-dir. The fine estimator and Bayesian fusion are not built yet, so
-    their columns are absent rather than invented.
+    Table 5.1: 5-fold cross-validated RMS of the GP fusion per feature subset (25-D, 24-D, 5-D,
+    3-D), folds grouped by person, on the samples where θ_fine operated. Table 5.2: mean absolute
+    error at 0 / 0.5 / 1 m offsets in the θ = 0, -10..0, 0..10 and -10..10° bands for the fine
+    estimator, FPYE, FPYE', Bayesian and GP fusion, on identities the model never saw ("–"
+    where a method did not operate). Heatmaps: β across, x_person down, grey where a method did
+    not operate. Writes table51.csv, table52.csv, tables.md and heatmap_*.png into --out-dir.
     """
     import numpy as np
 
     from pipelines.angles import circular_error_rad
     from pipelines.evaluation import band_table, cv_rms, heatmap
-    from pipelines.s5_fusion import FEATURES_24
-    from pipelines.session.model_io import load_dataset, load_model
+    from pipelines.session.model_io import load_dataset
     from pipelines.training import Dataset
 
-    model, card = load_model(args.model or DEFAULT_MODEL, list(FEATURES_24))
-    train_ds = load_dataset(Dataset, args.train) if args.train else _simulated("hye-training", 60, 0, "train")
-    eval_ds = load_dataset(Dataset, args.eval) if args.eval else _simulated("hye-eval-walk", args.seconds, 11, "test")
+    model, fine, card = _load(args.model)
+    if model is None:
+        raise UserError(f"{args.model}: a fine forest alone; evaluate a model from `gazewoz hye train`")
+    sha = card.get("fine_sha256", "")
+    if args.train:
+        train_ds = load_dataset(Dataset, args.train)
+    else:
+        train_ds = _simulated("hye-training-standing", 60, 0, "train", fine)
+    if args.eval:
+        eval_ds = load_dataset(Dataset, args.eval)
+        if eval_ds.fine_model.partition(" ")[0] != sha:
+            raise UserError(f"{args.eval}: its θ_fine comes from another fine forest than the model's; collect again")
+    else:
+        eval_ds = _simulated("hye-eval-walk", args.seconds, 11, "test", fine)
     seen = set(card.get("training_identities", [])) & set(eval_ds.identity.tolist())
     if seen:
         print(f"warning: {len(seen)} evaluation identities were in the model's training set")
@@ -265,7 +386,14 @@ def evaluate(args: argparse.Namespace) -> int:
         t51 = cv_rms(train_ds.X, train_ds.yaw_rad, train_ds.identity)
     except ValueError as e:
         raise UserError(f"{args.train or 'the training set'}: {e}") from None
-    methods = {"FPYE": eval_ds.X[:, 0], "FPYE'": eval_ds.X[:, 1], "GP fusion": model.predict(eval_ds.X)}
+    fused = model.predict_methods(eval_ds.X)
+    methods = {
+        "Fine": eval_ds.X[:, 0],
+        "FPYE": eval_ds.X[:, 1],
+        "FPYE'": eval_ds.X[:, 2],
+        "Bayesian fusion": fused["bayes"][0],
+        "GP fusion": fused["gp"][0],
+    }
     rows = band_table(eval_ds.yaw_rad, eval_ds.y_m, methods)
     with open(args.out_dir / "table51.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -281,9 +409,10 @@ def evaluate(args: argparse.Namespace) -> int:
         "",
         f"Training set: {len(train_ds)} samples of "
         f"{len(np.unique(train_ds.identity))} identities; evaluation: {len(eval_ds)} samples of "
-        f"{len(np.unique(eval_ds.identity))} held-out identities; model: {card.get('kernel', '')}.",
+        f"{len(np.unique(eval_ds.identity))} held-out identities; θ_fine operated in "
+        f"{np.isfinite(eval_ds.X[:, 0]).mean():.0%} of them; model: {card.get('kind', '')}.",
         "",
-        "## Table 5.1: 5-fold CV RMS (°), folds grouped by person",
+        "## Table 5.1: 5-fold CV RMS (°), folds grouped by person, samples with θ_fine",
         "",
         "| features | RMS ° |",
         "|---|---|",
@@ -300,7 +429,7 @@ def evaluate(args: argparse.Namespace) -> int:
         for band in bands:
             cells = {r.method: r for r in rows if r.offset_m == off and r.band == band}
             vals = " | ".join("–" if np.isnan(cells[m].mae_deg) else f"{cells[m].mae_deg:.1f}" for m in methods)
-            md.append(f"| {off:.1f} m | {band} | {vals} | {next(iter(cells.values())).n} |")
+            md.append(f"| {off:.1f} m | {band} | {vals} | {max(c.n for c in cells.values())} |")
     beta_edges, x_edges = np.arange(-37.5, 40, 5.0), np.arange(1.0, 3.26, 0.25)
     for name, est in methods.items():
         err = np.degrees(circular_error_rad(est, eval_ds.yaw_rad))
@@ -360,15 +489,13 @@ def debug(args: argparse.Namespace) -> int:
 
     from pipelines.pipeline import Models, State, step
     from pipelines.s1_points import to_sensor
-    from pipelines.s5_fusion import FEATURES_24
-    from pipelines.session.model_io import load_model
     from pipelines.training import session_frames
     from viewer.rerun_log import log_debug
 
     with _session(args) as s:
-        model, _card = load_model(args.model or DEFAULT_MODEL, list(FEATURES_24))
+        model, fine, _card = _load(args.model)
         camera = _camera(args, s)
-        models = Models(fusion=model)
+        models = Models(fusion=model, fine=fine)
         total = len(s.depth(camera)) if args.max_frames is None else min(args.max_frames, len(s.depth(camera)))
 
         def frames() -> Iterator[Any]:
@@ -393,15 +520,14 @@ def estimate(args: argparse.Namespace) -> int:
 
     Columns: t_ns, frame, person, x_m, y_m, yaw_deg, yaw_std_deg, looking (1/0), p_looking,
     target (robot / left_object / right_object / other; empty without --landmarks), fine_deg,
-    fpye_deg, fpye_prime_deg. An empty cell means not available (e.g. fine_deg until the fine
-    estimator lands). A frame with nobody in it gives no row.
+    fpye_deg, fpye_prime_deg. An empty cell means not available (fine_deg where the fine
+    estimator does not operate: beyond its range or too few head pixels). A frame with nobody in
+    it gives no row.
     """
     import numpy as np
     from tqdm import tqdm
 
     from pipelines.pipeline import Models, run
-    from pipelines.s5_fusion import FEATURES_24
-    from pipelines.session.model_io import load_model
 
     landmarks: dict[str, tuple[float, float, float]] = {}
     if args.landmarks:
@@ -412,7 +538,7 @@ def estimate(args: argparse.Namespace) -> int:
     tmp = args.out.with_name(f".{args.out.name}.partial")
     rows = 0
     with _session(args) as s:
-        model, _card = load_model(args.model or DEFAULT_MODEL, list(FEATURES_24))
+        model, fine, _card = _load(args.model)
         camera = _camera(args, s)
         frames = tqdm(s.depth_with_pose(camera), total=len(s.depth(camera)), unit="frame", leave=False, disable=None)
         deg = np.degrees
@@ -420,7 +546,8 @@ def estimate(args: argparse.Namespace) -> int:
             with open(tmp, "w", newline="") as f:
                 w = csv.writer(f)
                 w.writerow(CSV_COLUMNS)
-                for e in run(frames, Models(fusion=model, landmarks_m=landmarks, temporal_filter=args.filter)):
+                models = Models(fusion=model, fine=fine, landmarks_m=landmarks, temporal_filter=args.filter)
+                for e in run(frames, models):
                     w.writerow(
                         [
                             e.t_ns,

@@ -504,6 +504,8 @@ def write_salvage(s: Salvage, out: Path, *, library: str, extra_metadata: dict[s
         ids: dict[int, int] = {}
         for cid, ch in s.channels.items():
             sc = s.schemas.get(ch.schema_id)
+            if ch.schema_id != 0 and sc is None:
+                continue  # its schema record was lost with a damaged chunk: nobody could decode it
             ids[cid] = w.channel(
                 ch.topic,
                 message_encoding=ch.message_encoding,

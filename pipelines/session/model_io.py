@@ -25,16 +25,28 @@ def save_dataset(data: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def _field(value: np.ndarray) -> Any:
+    if value.ndim == 0:  # a string saved by save_dataset
+        return value.item()
+    return tuple(value.tolist()) if value.dtype.kind == "U" else value
+
+
 def load_dataset(cls: type, path: Path) -> Any:
     try:
         with np.load(path) as z:
-            return cls(
-                **{f.name: (tuple(z[f.name].tolist()) if f.name == "feature_names" else z[f.name]) for f in fields(cls)}
-            )
+            missing = [f.name for f in fields(cls) if f.name not in z.files]
+            if missing:
+                raise SessionError(f"{path}: a dataset of another gazewoz version (no {missing[0]}); collect it again")
+            data = cls(**{f.name: _field(z[f.name]) for f in fields(cls)})
     except FileNotFoundError:
         raise SessionError(f"{path}: no such file") from None
+    except SessionError:
+        raise
     except Exception as e:
         raise SessionError(f"{path}: not a gazewoz head-yaw dataset ({type(e).__name__})") from None
+    if list(getattr(data, "feature_names", [])) != list(getattr(cls, "feature_names", [])):
+        raise SessionError(f"{path}: a dataset of other features than this gazewoz computes; collect it again")
+    return data
 
 
 def card_path(path: Path) -> Path:
@@ -63,8 +75,19 @@ def save_model(model: Any, path: Path, card: dict[str, Any]) -> None:
     card_path(path).write_text(json.dumps(full, indent=2, sort_keys=True) + "\n")
 
 
-def load_model(path: Path, feature_names: list[str]) -> tuple[Any, dict[str, Any]]:
-    """Load a model, refusing one of another format or with other features (one clear line)."""
+def file_sha256(path: Path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def load_model(path: Path, feature_names: list[str] | None) -> tuple[Any, dict[str, Any]]:
+    """Load a model, refusing one of another format or with other features (one clear line);
+    ``feature_names`` None leaves the feature check to the caller."""
     try:
         blob = joblib.load(path)
     except FileNotFoundError:
@@ -78,6 +101,6 @@ def load_model(path: Path, feature_names: list[str]) -> tuple[Any, dict[str, Any
             f"{MODEL_FORMAT}); retrain it with `gazewoz hye train`"
         )
     card = blob.get("card", {})
-    if card.get("features") != feature_names:
+    if feature_names is not None and card.get("features") != feature_names:
         raise SessionError(f"{path}: the model expects other features than this gazewoz computes; retrain it")
     return blob["model"], card

@@ -20,7 +20,7 @@ import numpy as np
 from ..messages import GazeTarget
 from .behaviour import Agent, Place, Target, alternate, schedule, stay, walk
 from .geometry import Primitive
-from .people import BodyShape
+from .people import BodyShape, Posture
 from .robot import SimRobot
 from .world import CameraRig, Material, box
 
@@ -184,6 +184,7 @@ class HyeTraining(Scenario):
     )
     BETAS_DEG = tuple(range(-35, 40, 5))
     WALL_X = -5.0  # signs "behind the Kinect", 6 m from a subject 1 m in front of it
+    posture: Posture = "seated"
 
     def build(self) -> None:
         for b in self.BETAS_DEG:
@@ -198,12 +199,21 @@ class HyeTraining(Scenario):
 
             def place(tt: float, t0: float = t, dur: float = dur, offset: float = offset) -> Place:
                 f = float(np.clip((tt - t0 - 1.0) / dur, 0, 1))  # sit 1 s, then roll back from 1 m to 3 m
-                return Place(1.0 + 2.0 * f, offset, np.pi, "seated")
+                return Place(1.0 + 2.0 * f, offset, np.pi, self.posture)
 
             self.add_agent(place, schedule([], f"sign{beta:+d}"), t, t + dur + 1.5, head_share=1.0)
             self.events.append(Event(t, "trial", f"{trial}", f"offset_m={offset:+.1f} sign_beta_deg={beta:+d}"))
             t += dur + 2.0
             trial += 1
+
+
+class HyeTrainingStanding(HyeTraining):
+    name = "hye-training-standing"
+    summary = (
+        "hye-training with the subject standing and stepping back instead of seated on a roller chair: "
+        "the camera sees a standing head from below, as in the walk and the WoZ studies."
+    )
+    posture: Posture = "standing"
 
 
 class HyeEvalWalk(Scenario):
@@ -519,5 +529,5 @@ class PiCorridor(Scenario):
 
 
 SCENARIOS: dict[str, type[Scenario]] = {
-    s.name: s for s in (HyeTraining, HyeEvalWalk, JaDrinks, ElevatorFoyer, BoxChoice, PiCorridor)
+    s.name: s for s in (HyeTraining, HyeTrainingStanding, HyeEvalWalk, JaDrinks, ElevatorFoyer, BoxChoice, PiCorridor)
 }
