@@ -82,7 +82,7 @@ def step(
     cloud = to_sensor(depth, T_base_optical, stride=models.stride, rng=np.random.default_rng(state.frame))
     key = pose_key(T_base_optical)
     if models.background:
-        cloud = foreground(state.background, depth, cloud, key)
+        cloud = foreground(state.background, depth, cloud, key, models.stride)
     tracks, people = track(state.tracks, find_people(cloud, models.segment), models.segment)
     background = (
         learn_background(state.background, depth, models.stride, [p.pixel for p in people], key)

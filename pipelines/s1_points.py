@@ -137,29 +137,43 @@ class Background:
     Used to drop walls and furniture before clustering. It is tied to one camera pose: a moving
     camera (a robot turning its head) starts a new one. A pixel becomes background once its
     depth held for ``STABLE_FRAMES`` frames within the sensor's noise; a surface revealed
-    further away replaces it at once, a nearer one (a chair moved in) after as many frames."""
+    further away replaces it at once, a nearer one (a chair moved in) after as many frames.
+    Kept at the pipeline's stride only: the pixels it never reads cost nothing."""
 
-    depth_mm: NDArray[np.int32]  # (H * W,) 0 = not known yet
-    seen: NDArray[np.int32]  # (H * W,) frames the depth has held
+    depth_mm: NDArray[np.int32]  # (H/stride * W/stride,) 0 = not known yet
+    seen: NDArray[np.int32]  # frames the depth has held
     pose_key: bytes
+    shape: tuple[int, int, int]  # (height, width, stride) of the frames it was learned from
 
 
-def _tolerance_mm(z_mm: NDArray[np.int32]) -> NDArray[np.float64]:
+def _tolerance_mm(z_mm: NDArray[np.int32]) -> NDArray[np.float32]:
     # twice the Kinect-v1 disparity step (Δz ≈ 2.85e-3 Z², see shared data README) plus 15 mm
-    return 15.0 + 5.7e-6 * z_mm.astype(np.float64) ** 2
+    z = z_mm.astype(np.float32)
+    return np.float32(15.0) + np.float32(5.7e-6) * z * z
 
 
 def pose_key(T_base_optical: NDArray[np.float64] | None) -> bytes:
     return b"" if T_base_optical is None else np.round(T_base_optical, 3).tobytes()
 
 
-def foreground(bg: Background | None, depth: DepthFrame, cloud: Cloud, key: bytes) -> Cloud:
+def _strided(depth: DepthFrame, stride: int) -> NDArray[np.int32]:
+    return depth.depth_mm[::stride, ::stride].astype(np.int32).ravel()
+
+
+def _cell(pixel: NDArray[np.int32], width: int, stride: int) -> NDArray[np.int64]:
+    """Index into a stride-sampled image of full-frame flat pixel indices (on the stride grid)."""
+    w_s = (width + stride - 1) // stride
+    return (pixel // width // stride) * w_s + (pixel % width) // stride
+
+
+def foreground(bg: Background | None, depth: DepthFrame, cloud: Cloud, key: bytes, stride: int) -> Cloud:
     """The cloud without the points of the learned static scene (all of it when none is known)."""
-    if bg is None or bg.pose_key != key or len(bg.depth_mm) != depth.depth_mm.size:
+    k = depth.intrinsics
+    if bg is None or bg.pose_key != key or bg.shape != (k.height, k.width, stride):
         return cloud
+    cell = _cell(cloud.pixel, k.width, stride)
     z = depth.depth_mm.ravel()[cloud.pixel].astype(np.int32)
-    b = bg.depth_mm[cloud.pixel]
-    static = (bg.seen[cloud.pixel] >= STABLE_FRAMES) & (np.abs(z - b) <= _tolerance_mm(z))
+    static = (bg.seen[cell] >= STABLE_FRAMES) & (np.abs(z - bg.depth_mm[cell]) <= _tolerance_mm(z))
     keep = ~static
     return Cloud(cloud.xyz_m[keep], cloud.pixel[keep], cloud.camera_height_m, cloud.floor_fitted)
 
@@ -169,28 +183,24 @@ def learn_background(
 ) -> Background:
     """Update the background with one frame, leaving out the pixels of the people found in it."""
     k = depth.intrinsics
-    n = depth.depth_mm.size
-    if bg is None or bg.pose_key != key or len(bg.depth_mm) != n:
-        bg = Background(np.zeros(n, np.int32), np.zeros(n, np.int32), key)
-    v, u = np.mgrid[0 : k.height : stride, 0 : k.width : stride]
-    P = (v * k.width + u).ravel()
-    person = np.zeros(n, bool)
+    z = _strided(depth, stride)
+    shape = (k.height, k.width, stride)
+    if bg is None or bg.pose_key != key or bg.shape != shape:
+        bg = Background(np.zeros(len(z), np.int32), np.zeros(len(z), np.int32), key, shape)
+    free = z > 0
     for pix in people_pixels:
-        person[pix] = True
-    z = depth.depth_mm.ravel()[P].astype(np.int32)
-    b, s = bg.depth_mm[P], bg.seen[P]
-    free = (z > 0) & ~person[P]
+        free[_cell(pix, k.width, stride)] = False
+    b, s = bg.depth_mm, bg.seen
     tol = _tolerance_mm(z)
-    close = free & (b > 0) & (np.abs(z - b) <= tol)
-    farther = free & ((b == 0) | (z > b + tol))
-    nearer = free & (b > 0) & (z < b - tol)
-    b2, s2 = b.copy(), s.copy()
-    b2[close] = b[close] + (z[close] - b[close]) // 8  # a slow running mean against noise
-    s2[close] = np.minimum(s[close] + 1, 1 << 20)
+    diff = z - b
+    known = b > 0
+    close = free & known & (np.abs(diff) <= tol)
+    farther = free & (~known | (diff > tol))
+    nearer = free & known & (diff < -tol)
+    b2 = np.where(close, b + diff // 8, b)  # a slow running mean against noise
+    s2 = np.where(close, np.minimum(s + 1, 1 << 20), s)
     b2[farther], s2[farther] = z[farther], 1
     s2[nearer] = np.maximum(s[nearer] - 1, 0)
     moved_in = nearer & (s2 == 0)
     b2[moved_in], s2[moved_in] = z[moved_in], 1
-    depth_mm, seen = bg.depth_mm.copy(), bg.seen.copy()
-    depth_mm[P], seen[P] = b2, s2
-    return Background(depth_mm, seen, key)
+    return Background(b2, s2, key, shape)

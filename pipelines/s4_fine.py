@@ -175,11 +175,15 @@ class FineForest(BaseEstimator):
 
     def predict(self, X: NDArray[np.float32]) -> NDArray[np.float64]:
         check_is_fitted(self)
-        X = np.asarray(X, np.float32)
+        X = np.ascontiguousarray(X, np.float32)
         if len(X) == 0:
             return np.zeros((0, 6))
-        p = self.classifier_.predict_proba(X)[:, list(self.classifier_.classes_).index(True)]
-        return np.column_stack([p, self.regressor_.predict(X)])
+        # the trees' own predict, averaged as the forests do: the forests' predict adds input
+        # checks and a joblib dispatch that cost 7x the trees themselves on one frame's patches
+        votes = np.mean([t.tree_.predict(X) for t in self.classifier_.estimators_], axis=0)
+        p = votes[:, list(self.classifier_.classes_).index(True)] / votes.sum(axis=1)
+        reg = np.mean([t.tree_.predict(X) for t in self.regressor_.estimators_], axis=0)
+        return np.column_stack([p, reg.reshape(len(X), -1)])
 
 
 def fine_yaw(

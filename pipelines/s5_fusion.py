@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import solve_triangular
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
@@ -133,16 +134,19 @@ class GPFusion(RegressorMixin, BaseEstimator):
         check_is_fitted(self)
         X = validate_data(self, X, reset=False)
         Z = (X - self.mean_) / self.scale_
+        # GaussianProcessRegressor.predict, written out on its precomputed alpha_ and L_: the mean
+        # costs O(N) per query, the std O(N^2); sklearn's own adds 4 ms of input checks per call
+        gp = self.gp_
+        K = gp.kernel_(Z, gp.X_train_)
+        sc = K @ gp.alpha_
         if not return_std:
-            sc = self.gp_.predict(Z)
             return wrap_rad(np.arctan2(sc[:, 0], sc[:, 1]) + self._base(X))
-        sc, std = self.gp_.predict(Z, return_std=True)
+        v = solve_triangular(gp.L_, K.T, lower=True, check_finite=False)
+        std = np.sqrt(np.maximum(gp.kernel_.diag(Z) - np.einsum("ij,ij->j", v, v), 0.0))
         corr = np.arctan2(sc[:, 0], sc[:, 1])
         r = np.maximum(np.hypot(sc[:, 0], sc[:, 1]), 1e-3)
         # delta method: d(angle) = (cos dS - sin dC) / r
-        s_std = std[:, 0] if std.ndim == 2 else std
-        c_std = std[:, 1] if std.ndim == 2 else std
-        sigma = np.sqrt((np.cos(corr) * s_std) ** 2 + (np.sin(corr) * c_std) ** 2) / r
+        sigma = std / r  # both outputs share the kernel, so the same std: (cos² + sin²) std² / r²
         return wrap_rad(corr + self._base(X)), sigma
 
     def __sklearn_tags__(self):

@@ -167,7 +167,8 @@ def test_live_and_offline_agree(walk_frames: list, shipped: tuple) -> None:
     assert len(live) == len(offline) > 0
     for a, b in zip(live, offline, strict=True):
         assert (a.frame, a.person, a.x_m, a.fpye_rad, a.hss) == (b.frame, b.person, b.x_m, b.fpye_rad, b.hss)
-        assert (a.fine_rad, a.yaw_rad, a.yaw_std_rad, a.p_looking) == (b.fine_rad, b.yaw_rad, b.yaw_std_rad, b.p_looking)
+        assert (a.fine_rad, a.yaw_rad, a.yaw_std_rad) == (b.fine_rad, b.yaw_rad, b.yaw_std_rad)
+        assert a.p_looking == b.p_looking
     assert any(e.yaw_rad is not None for e in live)
 
 
@@ -295,7 +296,7 @@ def test_background_learns_the_static_scene_but_never_the_people() -> None:
         noisy = (scene + rng.integers(-15, 16, scene.shape)).astype(np.uint16)  # within the sensor's noise
         d = DepthFrame(i, noisy, k)
         cloud = to_sensor(d, stride=2)
-        fg = foreground(bg, d, cloud, b"")
+        fg = foreground(bg, d, cloud, b"", 2)
         if i < STABLE_FRAMES:
             assert len(fg.xyz_m) == len(cloud.xyz_m)  # nothing is background before it has held
         on_person = cloud.pixel[person_px[cloud.pixel]]
@@ -303,12 +304,12 @@ def test_background_learns_the_static_scene_but_never_the_people() -> None:
     assert set(fg.pixel.tolist()) == set(on_person.tolist())  # the wall is gone, the person is all there
     # the person steps away: the wall behind them is new, farther depth, learned like the rest
     d = DepthFrame(99, wall, k)
-    assert len(foreground(bg, d, to_sensor(d, stride=2), b"").xyz_m) == len(on_person)
+    assert len(foreground(bg, d, to_sensor(d, stride=2), b"", 2).xyz_m) == len(on_person)
     for _ in range(STABLE_FRAMES):
         bg = learn_background(bg, d, 2, [], b"")
-    assert len(foreground(bg, d, to_sensor(d, stride=2), b"").xyz_m) == 0
+    assert len(foreground(bg, d, to_sensor(d, stride=2), b"", 2).xyz_m) == 0
     # another camera pose is another scene
-    assert len(foreground(bg, d, to_sensor(d, stride=2), b"moved").xyz_m) == len(to_sensor(d, stride=2).xyz_m)
+    assert len(foreground(bg, d, to_sensor(d, stride=2), b"moved", 2).xyz_m) == len(to_sensor(d, stride=2).xyz_m)
 
 
 def test_background_keeps_people_found_against_a_wall(walk_frames: list) -> None:
