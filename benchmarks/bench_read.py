@@ -123,6 +123,8 @@ def main() -> None:
     ap.add_argument("--model", type=Path, default=DEFAULT_MODEL)
     ap.add_argument("--seconds", type=float, default=90.0, help="simulated seconds of evaluation walk")
     ap.add_argument("--shared", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "data")
+    parts = ("speed", "real", "walk", "looking", "pitch")
+    ap.add_argument("--parts", nargs="+", choices=parts, default=list(parts), help="what to measure (default: all)")
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
@@ -130,17 +132,26 @@ def main() -> None:
     models = Models(fusion=model, fine=fine)
     print(f"# Read pipeline, model {args.model.name}, pinned to one core\n")
     variants = {"background model on (default)": models, "background model off": replace(models, background=False)}
-    for name, m in variants.items():
+    for name, m in variants.items() if "speed" in args.parts else ():
         ms, ratio, n, fine_share = speed(m)
         print(
             f"speed, {name}: {ms:.2f} ms median per 640x480 frame with one person = {ratio:.1f}x deprojecting it "
             f"({n} frames, θ_fine operating in {fine_share:.0%})"
         )
     print()
-    if args.shared.is_dir():
+    if args.shared.is_dir() and "real" in args.parts:
         real_data(models, args.shared)
         print()
-    rows = evaluate(models, "hye-eval-walk", args.seconds, seed=11)
+    if "walk" in args.parts:
+        walk(models, args.seconds)
+    if "looking" in args.parts:
+        looking(models, args.seconds)
+    if "pitch" in args.parts:
+        pitched(models)
+
+
+def walk(models: Models, seconds: float) -> None:
+    rows = evaluate(models, "hye-eval-walk", seconds, seed=11)
     t = np.array([[r[0].y_m, np.degrees(r[0].yaw_rad), r[0].x_m, r[0].looking] for r in rows])
     err = np.degrees(circular_error_rad(np.array([r[1] for r in rows]), np.radians(t[:, 1])))
     print("| offset | θ band | frames | MAE ° |")
@@ -164,15 +175,28 @@ def main() -> None:
         f"all: {err.mean():.1f}° -> {ferr.mean():.1f}°; lag (frames, by best shift against the truth): "
         f"unfiltered {lag_frames(rows, [r[1] for r in rows])}, filtered {lag_frames(rows, filtered)}"
     )
-    # Looking: where people really look at the robot now and then (the walk's signs are not the robot)
-    look = evaluate(models, "elevator-foyer", args.seconds, seed=12)
-    lt = np.array([[r[0].x_m, r[0].looking, r[2]] for r in look])
+
+
+def looking(models: Models, seconds: float) -> None:
+    """Looking where people do look at the robot now and then (the walk's signs are not the robot).
+
+    Two truths: the thesis' Looking (the head's θ inside ±10°, what coders and any head-yaw
+    estimator see) and where the simulated eyes are (the robot or not), which head yaw cannot
+    see for people who move their eyes more than their head."""
+    look = evaluate(models, "elevator-foyer", seconds, seed=12)
+    lt = np.array([[r[0].x_m, r[0].looking, r[2], abs(np.degrees(r[0].yaw_rad)) <= 10] for r in look])
     zone = (lt[:, 0] >= 1.2) & (lt[:, 0] <= 3.0)
-    acc = ((lt[:, 2] >= 0.5) == lt[:, 1].astype(bool))[zone].mean()
+    said = lt[:, 2] >= 0.5
+    head = (said == lt[:, 3].astype(bool))[zone].mean()
+    eyes = (said == lt[:, 1].astype(bool))[zone].mean()
     print(
-        f"\nLooking accuracy, elevator-foyer, x 1.2-3 m: {acc:.1%} of {zone.sum()} frames "
-        f"(truly Looking in {lt[zone, 1].mean():.0%})"
+        f"\nLooking accuracy, elevator-foyer, x 1.2-3 m, {zone.sum()} frames: {head:.1%} against the head's θ in "
+        f"±10° (true in {lt[zone, 3].mean():.0%}); {eyes:.1%} against the eyes on the robot (true in "
+        f"{lt[zone, 1].mean():.0%})"
     )
+
+
+def pitched(models: Models) -> None:
     down = evaluate(models, "box-choice", 4 * 38.0, seed=5)  # four trials: four people, head- and eye-movers
     pitch = np.array([np.degrees(r[0].pitch_rad) for r in down])
     e2 = np.degrees(circular_error_rad(np.array([r[1] for r in down]), np.array([r[0].yaw_rad for r in down])))
