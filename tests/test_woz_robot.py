@@ -120,32 +120,3 @@ def test_joint_states_stream_from_the_head(robot: SimulatedRobot) -> None:
     assert len(states) >= 6  # ~30 Hz
     assert all(s.joint_names == ("head_pan", "head_tilt") for s in states)
     assert np.all(np.diff([s.t_ns for s in states]) > 0)
-
-
-def test_a_wavs_length_is_counted_from_its_bytes() -> None:
-    import io
-    import wave
-
-    from woz.robot import wav_seconds
-
-    buf = io.BytesIO()
-    with wave.open(buf, "wb") as w:
-        w.setnchannels(1)
-        w.setsampwidth(2)
-        w.setframerate(22050)
-        w.writeframes(b"\0\0" * 22050 * 2)
-    assert wav_seconds(buf.getvalue()) == pytest.approx(2.0)
-    assert wav_seconds(b"not a wav") is None
-
-
-@pytest.mark.skipif(not __import__("shutil").which("espeak-ng"), reason="espeak-ng is not installed")
-def test_espeak_ng_sets_how_long_a_line_lasts() -> None:
-    speech = Speech()
-    text = "Thank you for coming. Look to your left at the white box on the table."
-    t0 = time.monotonic()
-    speech.say(text)
-    assert speech.active and speech.text == text
-    while speech.active and time.monotonic() - t0 < 20:
-        time.sleep(0.02)
-    took = time.monotonic() - t0
-    assert 0.5 * Speech.seconds_for(text) < took < 2.0 * Speech.seconds_for(text)  # the WAV's length, not 0

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 import shutil
-import struct
 import subprocess
 import threading
 import time
@@ -143,24 +142,15 @@ class Robot(ABC):
 
 
 class Speech:
-    """Say one line at a time, for as long as saying it takes.
+    """Say one line at a time: espeak-ng when installed (and not ``mute``), else just for as long
+    as it would take (``seconds_for``), so that protocols waiting for "said" move on either way."""
 
-    With espeak-ng installed (and not ``mute``), the line is synthesised to a WAV in the background.
-    The WAV's length is how long the line lasts, and it is played through ``aplay``/``paplay``
-    when there is one. Without espeak-ng, the line is only shown, for ``seconds_for(text)``. The
-    robot "has said" the line when that time is up, sound or not, so protocols that wait for
-    "said" move on either way.
-    """
-
-    WORDS_PER_S = 2.6  # about 155 words a minute, near espeak-ng's default rate
+    WORDS_PER_S = 2.6  # about 155 words a minute, espeak-ng's default rate is near it
 
     def __init__(self, mute: bool = False, clock: Callable[[], float] = time.monotonic) -> None:
         self.engine = None if mute else shutil.which("espeak-ng")
-        self.player = None if mute else (shutil.which("aplay") or shutil.which("paplay"))
         self._clock = clock
-        self._lock = threading.Lock()
-        self._serial = 0
-        self._play: subprocess.Popen[bytes] | None = None
+        self._proc: subprocess.Popen[bytes] | None = None
         self._until: float | None = None
         self.text = ""
 
@@ -170,60 +160,29 @@ class Speech:
 
     def say(self, text: str) -> None:
         self.cancel()
-        with self._lock:
-            self._serial += 1
-            serial, t0 = self._serial, self._clock()
-            self.text, self._until = text, t0 + self.seconds_for(text)
+        self.text = text
         if self.engine is not None:
-            threading.Thread(target=self._speak, args=(serial, t0, text), name="speech", daemon=True).start()
-
-    def _speak(self, serial: int, t0: float, text: str) -> None:
-        try:
-            wav = subprocess.run([self.engine or "", "--stdout", text], capture_output=True, timeout=20).stdout
-        except (OSError, subprocess.TimeoutExpired):
-            return  # keep the estimate
-        seconds = wav_seconds(wav)
-        with self._lock:
-            if serial != self._serial or seconds is None:
+            try:
+                self._proc = subprocess.Popen([self.engine, text], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
                 return
-            self._until = t0 + seconds
-            if self.player is not None:
-                try:
-                    self._play = subprocess.Popen(
-                        [self.player, "-q"] if self.player.endswith("aplay") else [self.player],
-                        stdin=subprocess.PIPE,
-                        stdout=subprocess.DEVNULL,
-                        stderr=subprocess.DEVNULL,
-                    )
-                    assert self._play.stdin is not None
-                    self._play.stdin.write(wav)
-                    self._play.stdin.close()
-                except OSError:  # no sound device: the line still lasts as long
-                    self._play = None
+            except OSError:  # no audio device, broken install: fall back to showing the text
+                self.engine = None
+        self._until = self._clock() + self.seconds_for(text)
 
     @property
     def active(self) -> bool:
-        with self._lock:
-            return self._until is not None and self._clock() < self._until
+        if self._proc is not None:
+            return self._proc.poll() is None
+        return self._until is not None and self._clock() < self._until
 
     def cancel(self) -> None:
-        with self._lock:
-            self._serial += 1
-            if self._play is not None and self._play.poll() is None:
-                self._play.terminate()
-            self._play, self._until, self.text = None, None, ""
-
-
-def wav_seconds(wav: bytes) -> float | None:
-    """Length of a PCM WAV (espeak-ng streams it with a placeholder size, so count the bytes)."""
-    if len(wav) < 44 or wav[:4] != b"RIFF" or wav[8:12] != b"WAVE":
-        return None
-    channels, rate = struct.unpack_from("<HI", wav, 22)
-    bits = struct.unpack_from("<H", wav, 34)[0]
-    i = wav.find(b"data", 12)
-    if i < 0 or not rate or not channels or not bits:
-        return None
-    return (len(wav) - i - 8) / (rate * channels * bits / 8)
+        if self._proc is not None and self._proc.poll() is None:
+            self._proc.terminate()
+            try:
+                self._proc.wait(timeout=1.0)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+        self._proc, self._until, self.text = None, None, ""
 
 
 # --------------------------------------------------------------------------------------------
@@ -414,7 +373,7 @@ class SimulatedRobot(Robot):
                     continue
                 self._event(t_ns, cue_id, "acknowledged")
                 self._speech.say(plan.text)
-                self._event(t_ns, cue_id, "started", "espeak-ng" if self._speech.engine else "words shown")
+                self._event(t_ns, cue_id, "started", "espeak-ng" if self._speech.engine else "text shown")
                 self._timed.append(_TimedCue(cue_id, "say", plan, time.monotonic()))
             elif plan.display_mode:
                 self._event(t_ns, cue_id, "acknowledged")
