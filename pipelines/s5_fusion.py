@@ -228,7 +228,7 @@ class HyeFusion(BaseEstimator):
         self.gp25_ = self._gp(25).fit(X[fine], y[fine]) if fine.sum() >= self.min_fine_samples else None
         # σ²_fine as the thesis characterised it: the fine estimator's error variance on training data
         resid = wrap_rad(X[fine, 0] - y[fine])
-        self.fine_var_rad2_ = float(np.mean(resid**2)) if fine.sum() >= 2 else float(np.radians(1) ** 2 * 1e3)
+        self.fine_var_rad2_ = float(np.mean(resid**2)) if fine.sum() >= 2 else FINE_OFF_VAR_DEG2 * np.radians(1) ** 2
         self.fine_fraction_ = float(fine.mean())
         return self
 

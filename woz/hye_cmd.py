@@ -131,10 +131,15 @@ def _load(path: Path | None) -> tuple[Any, Any, dict[str, Any]]:
     return model.get("fusion"), model.get("fine"), card
 
 
-def _fine_for_collect(args: argparse.Namespace) -> tuple[Any, str]:
-    """The forest θ_fine is collected with, and its record "<sha256> <path>" ("" for none)."""
+def _fine_sha256(path: Path, card: dict[str, Any]) -> str:
+    """Which forest a file holds: a forest file's own sha256, or the one a model card records."""
     from pipelines.session.model_io import file_sha256
 
+    return file_sha256(path) if card.get("kind") == "FineForest" else str(card.get("fine_sha256", ""))
+
+
+def _fine_for_collect(args: argparse.Namespace) -> tuple[Any, str]:
+    """The forest θ_fine is collected with, and its record "<sha256> <path>" ("" for none)."""
     if args.no_fine:
         return None, ""
     path = args.fine or DEFAULT_MODEL
@@ -143,8 +148,7 @@ def _fine_for_collect(args: argparse.Namespace) -> tuple[Any, str]:
     _fusion, fine, card = _load(path)
     if fine is None:
         raise UserError(f"{path}: holds no fine forest (use --no-fine, or a `hye train-fine` file)")
-    sha = card.get("fine_sha256") if card.get("kind") != "FineForest" else file_sha256(path)
-    return fine, f"{sha} {path}"
+    return fine, f"{_fine_sha256(path, card)} {path}"
 
 
 def collect(args: argparse.Namespace) -> int:
@@ -242,7 +246,7 @@ def train(args: argparse.Namespace) -> int:
 
     from pipelines.s4_fine import FEATURE_BANK
     from pipelines.s5_fusion import FEATURES_25
-    from pipelines.session.model_io import file_sha256, load_dataset, save_model
+    from pipelines.session.model_io import load_dataset, save_model
     from pipelines.training import Dataset, fit_fusion
 
     try:
@@ -257,8 +261,7 @@ def train(args: argparse.Namespace) -> int:
         if not path.exists():
             raise UserError(f"{path}: no such file (the fine forest the datasets were collected with; give --fine)")
         _f, fine, card = _load(path)
-        have = card.get("fine_sha256") if card.get("kind") != "FineForest" else file_sha256(path)
-        if have != sha:
+        if _fine_sha256(path, card) != sha:
             raise UserError(f"{path}: not the fine forest the datasets were collected with (sha256 differs)")
     model = fit_fusion(data, max_samples=args.max_samples, method=args.method)
     card = {
