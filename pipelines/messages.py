@@ -317,23 +317,60 @@ class CueCommand(JsonMessage):
     cue_id: str
     cue: str
     source: Literal["operator", "script", "gate"]
-    gate: Literal["none", "when_looking"] = "none"
+    gate: Literal["none", "when_looking", "in_zone"] = "none"
+    """Issued straight away, or held back until the participant is Looking / in the interaction zone."""
     target: str = ""
 
 
 @dataclass(frozen=True)
 class CueEvent(JsonMessage):
-    """What happened to a cue command, with its latency from the command (ns)."""
+    """What happened to a cue command, with its latency from the command (ns).
+
+    A live cue goes ``queued`` (held by the gate) -> ``sent`` (to the robot) -> ``acknowledged``
+    (the robot accepted it) -> ``started`` (motion or speech began) -> ``completed``; or it ends
+    ``suppressed`` (refused, cancelled, timed out) or ``failed``.
+    """
 
     schema_name: ClassVar[str] = "gazewoz.CueEvent"
     default_topic: ClassVar[str] = "/gazewoz/cue/event"
     t_ns: int
     cue_id: str
     cue: str
-    phase: Literal["queued", "started", "completed", "suppressed", "failed"]
+    phase: Literal["queued", "sent", "acknowledged", "started", "completed", "suppressed", "failed"]
     latency_ns: int
     looking: bool | None = None
     detail: str = ""
+
+
+@dataclass(frozen=True)
+class CueGate(JsonMessage):
+    """A gated cue's gate: armed, and how it ended (fired, timed out, cancelled), with what it saw then."""
+
+    schema_name: ClassVar[str] = "gazewoz.CueGate"
+    default_topic: ClassVar[str] = "/gazewoz/cue/gate"
+    t_ns: int
+    cue_id: str
+    cue: str
+    status: Literal["armed", "fire", "timeout", "cancelled"]
+    condition: Literal["looking", "in_zone"]
+    p_threshold: float
+    hold_ms: float
+    timeout_s: float
+    fallback: str
+    waited_s: float = 0.0
+    """Since the cue was armed."""
+    held_ms: float = 0.0
+    """How long the condition had held."""
+    person_id: int = 0
+    """The participant the gate watched (0: nobody tracked)."""
+    p_looking: float | None = None
+    looking: bool | None = None
+    in_zone: bool = False
+    yaw_rad: float | None = None
+    """The head-yaw estimate θ at that moment, and its standard deviation."""
+    sigma_rad: float | None = None
+    issued: str = ""
+    """The cue performed as a result: the cue itself, its fallback, or "" (none)."""
 
 
 @dataclass(frozen=True)
@@ -414,6 +451,7 @@ JSON_MESSAGES: tuple[type[JsonMessage], ...] = (
     HeadYawEstimate,
     CueCommand,
     CueEvent,
+    CueGate,
     ProtocolEvent,
     CodeLabel,
     DropReport,
@@ -429,6 +467,7 @@ __all__ = [
     "ColorFrame",
     "CueCommand",
     "CueEvent",
+    "CueGate",
     "DepthFrame",
     "DropReport",
     "HeadYawEstimate",

@@ -56,7 +56,7 @@ def add_population(p: argparse.ArgumentParser, default: str, help: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import hye_cmd, protocol_cmd, session_cmd, sim_cmd
+    from . import hye_cmd, protocol_cmd, session_cmd, sim_cmd, woz_cmd
 
     parser = _Parser(prog="gazewoz", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     from pipelines.session import software_version
@@ -67,6 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim_cmd.register(sub)
     hye_cmd.register(sub)
     protocol_cmd.register(sub)
+    woz_cmd.register(sub)
     return parser
 
 

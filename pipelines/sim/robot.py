@@ -23,6 +23,8 @@ class Move:
     pan_rad: float
     tilt_rad: float
     hold_s: float = 0.0
+    speed_rad_s: float | None = None
+    """None: the head's full speed (a faster one is capped to it)."""
 
 
 @dataclass
@@ -60,6 +62,24 @@ class SimRobot:
         ]
         return True
 
+    def perform(self, name: str, moves: list[Move], t_s: float, cancel: bool = False) -> bool:
+        """Start a cue made of arbitrary moves (the WoZ console's cue plans).
+
+        ``cancel`` first drops whatever is queued or running (a stop). Returns False (and does
+        nothing) if another cue is running and ``cancel`` is not set."""
+        if cancel:
+            self._moves.clear()
+            self._held_since = None
+            self.cue = self.cue_started_s = None
+        elif self.cue is not None:
+            return False
+        self.cue, self.cue_started_s = name, t_s
+        self._moves += [
+            Move(_clip(m.pan_rad, PAN_LIMITS_RAD), _clip(m.tilt_rad, TILT_LIMITS_RAD), m.hold_s, m.speed_rad_s)
+            for m in moves
+        ]
+        return True
+
     @property
     def busy(self) -> bool:
         return bool(self._moves)
@@ -67,9 +87,13 @@ class SimRobot:
     def step(self, t_s: float, dt_s: float) -> str | None:
         """Advance by dt; returns the name of a cue that just completed, if any."""
         if not self._moves:
+            if self.cue is not None:  # a cue of no moves (or all done at once) completes on the next step
+                done, self.cue, self.cue_started_s = self.cue, None, None
+                return done
             return None
         m = self._moves[0]
-        step = self.speed_rad_s * dt_s
+        speed = self.speed_rad_s if m.speed_rad_s is None else min(m.speed_rad_s, self.speed_rad_s)
+        step = speed * dt_s
         dp, dtl = m.pan_rad - self.pan_rad, m.tilt_rad - self.tilt_rad
         dist = float(np.hypot(dp, dtl))
         if dist > step:
@@ -92,3 +116,7 @@ class SimRobot:
     def _clamp(self) -> None:
         self.pan_rad = float(np.clip(self.pan_rad, *PAN_LIMITS_RAD))
         self.tilt_rad = float(np.clip(self.tilt_rad, *TILT_LIMITS_RAD))
+
+
+def _clip(v: float, limits: tuple[float, float]) -> float:
+    return float(np.clip(v, *limits))

@@ -32,7 +32,7 @@ from ..session import SessionMetadata, SessionWriter
 from .behaviour import Agent
 from .camera import NoisePool, SensorModel
 from .people import PersonPose, Split, anatomy, population
-from .robot import JOINTS
+from .robot import JOINTS, Move
 from .scenarios import MATERIALS, SCENARIOS, Scenario
 from .world import CameraRig, World
 
@@ -131,12 +131,18 @@ def truth(
 
 
 class Simulation:
-    """A scenario running in the synthetic world, one frame per ``step()``."""
+    """A scenario running in the synthetic world, one frame per ``step()``.
 
-    def __init__(self, cfg: SimConfig) -> None:
+    ``operator=True`` hands the robot to an operator (the WoZ console): the scenario's own cues
+    and head moves are not performed, and cues come in through ``perform``.
+    """
+
+    def __init__(self, cfg: SimConfig, operator: bool = False) -> None:
         self.cfg = cfg
+        self.operator = operator
         bodies = population(cfg.population)
         self.scenario = SCENARIOS[cfg.scenario](bodies, cfg.seed, cfg.seconds, cfg.people, cfg.condition)
+        self.scenario.autonomous_robot = not operator
         self.world = World(MATERIALS, self.scenario.static, bodies, cfg.sensor)
         self.noise = NoisePool(np.random.default_rng([cfg.seed, 7]))
         self.frame = 0
@@ -146,6 +152,9 @@ class Simulation:
         self._cue_n = 0
         self._open_cues: dict[str, tuple[str, int]] = {}  # cue name -> (cue id, issued t_ns)
         self._looking: dict[int, bool] = {}
+        self.after_robot: Callable[[], None] | None = None
+        """Called in each ``step`` right after the robot has moved, before the cameras render (a
+        live robot driver observes the head then, not a render later)."""
 
     @property
     def t_s(self) -> float:
@@ -182,16 +191,33 @@ class Simulation:
         scn.on_cue(self.t_s, name, dict(self._looking))
         return [*out, CueEvent(t_ns, cue_id, name, "started", 0, participant_looking)]
 
-    def step(self) -> SimStep:
-        """Advance one frame and return its messages."""
+    def perform(self, name: str, moves: list[Move], *, cancel: bool = False, social: bool = False) -> bool:
+        """Start a cue of head moves now (a plan from ``pipelines.cues.plan_cue``); False if the
+        head is busy with another cue (and ``cancel`` is not set).
+
+        ``social``: the cue is one the simulated participants react to (a joint-attention glance):
+        the scenario hears of it with who was Looking at that moment, as for ``cue``."""
+        if not self.scenario.robot.perform(name, moves, self.t_s, cancel):
+            return False
+        if social:
+            self.scenario.on_cue(self.t_s, name, dict(self._looking))
+        return True
+
+    def step(self, render: bool = True) -> SimStep:
+        """Advance one frame and return its messages.
+
+        ``render=False`` advances people, robot and events without rendering the cameras (no
+        images, poses or ground truth): a real-time caller that has fallen behind catches up so."""
         cfg, scn = self.cfg, self.scenario
         t_s, dt = self.t_s, 1.0 / cfg.rate_hz
         t_ns = self.t_ns(t_s)
         msgs: list[Message] = []
-        while self._cue_i < len(scn.cues) and scn.cues[self._cue_i].t_s <= t_s:
+        while not self.operator and self._cue_i < len(scn.cues) and scn.cues[self._cue_i].t_s <= t_s:
             msgs += self.cue(scn.cues[self._cue_i].name, "script")
             self._cue_i += 1
         done = scn.robot.step(t_s, dt)
+        if self.after_robot is not None:
+            self.after_robot()
         if done in self._open_cues:
             cue_id, t0 = self._open_cues.pop(done)
             msgs.append(CueEvent(t_ns, cue_id, done, "completed", t_ns - t0))
@@ -203,7 +229,7 @@ class Simulation:
         self._looking = {
             a.track_id: scn.targets[gazes[a.track_id]].category == "robot" for a in active if a.role == "participant"
         }
-        for i, rig in enumerate(scn.rigs):
+        for i, rig in enumerate(scn.rigs if render else ()):
             moving = scn.robot_mounted and i == 0
             T = rig.T_base_camera(scn.robot.pan_rad, scn.robot.tilt_rad) if moving else rig.T_base_camera()
             if moving:

@@ -88,6 +88,8 @@ class Scenario:
         self.events: list[Event] = [Event(0.0, "condition", self.condition)]
         self.cues: list[Cue] = []
         self.robot_mounted = True  # rigs[0] moves with the robot's head
+        self.autonomous_robot = True
+        """The scenario moves the robot's head itself (False: an operator does, as in the WoZ console)."""
         self.build()
         self._add_passers_by(self.people - self._participants_at_once())
         self.events.sort(key=lambda e: e.t_s)
@@ -445,10 +447,9 @@ class BoxChoice(Scenario):
         out = []
         while self._script and self._script[0][0] <= t_s:
             _, what, a = self._script.pop(0)
-            if what == "face":  # the person was Read: the robot turns to look at them
-                self.robot.look_at(*self.face(1.2))
-            elif what == "away":
-                self.robot.look_at(np.radians(30), np.radians(10))
+            if what in ("face", "away"):  # the person was Read (or has left): the robot turns (to them)
+                if self.autonomous_robot:
+                    self.robot.look_at(*(self.face(1.2) if what == "face" else (np.radians(30), np.radians(10))))
             else:
                 looked = a.memo.get("looked")
                 out.append(

@@ -1,0 +1,145 @@
+"""Console benchmark: frame-to-browser latency and update rate of the live view, in headless chromium.
+
+    .venv/bin/python benchmarks/bench_console.py [--seconds 20] [--strides 4 8] [--view-hz 15]
+
+Runs the live loop on the simulated box-choice scenario (15 Hz sensor, the simulator's ground
+truth as the perception, so the Read pipeline's cost does not blur the view's) with the console,
+opens it in Debian's chromium (headless, software WebGL), and watches the page: a
+MutationObserver notes the wall-clock time at which each frame's stamp ("frame #N @ T ms", sent
+in the same atomic update as its point cloud, people and robot pose) appears in the page.
+
+- latency: from the frame's capture (the world's state it shows) to the browser showing it;
+  "sent" is the part until the console hands it to viser (render, pipeline, update loop);
+- rate: distinct frames the browser showed per second; the console's and the sensor's rates;
+- kB/s: websocket bytes the browser received.
+
+Not a test: numbers depend on the machine (two shared cores here, and the browser renders in
+software). See docs/console.md for measured figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from pipelines.protocol import load_protocol, protocol_cues  # noqa: E402
+from viewer.scene import start_server, stop_server  # noqa: E402
+from woz.console import Access, Console  # noqa: E402
+from woz.live import LiveConfig, LiveLoop  # noqa: E402
+from woz.perception import TruthPerception  # noqa: E402
+from woz.sources import SimSource  # noqa: E402
+
+OBSERVE = """
+window.__frames = [];
+new MutationObserver(ms => {
+  const now = performance.timeOrigin + performance.now();
+  for (const m of ms) {
+    const t = (m.target.textContent || "").match(/frame #(\\d+) @ (\\d+) ms/);
+    if (t) { window.__frames.push([now, +t[1], +t[2]]); }
+  }
+}).observe(document, {subtree: true, childList: true, characterData: true});
+"""
+
+
+class _Timed(Console):
+    """The console, noting when each frame is handed to viser."""
+
+    sent: dict[int, int]
+
+    def _update_client(self, a: Any, frame: Any, *rest: Any) -> None:
+        super()._update_client(a, frame, *rest)
+        if frame is not None:
+            self.sent.setdefault(frame.frame, time.time_ns())
+
+
+def run(seconds: float, stride: int, view_hz: float, chromium: str) -> dict[str, float]:
+    from playwright.sync_api import sync_playwright
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench-console-"))
+    p = load_protocol("ch6-box-choice")
+    src = SimSource("box-choice", seed=0, condition="JA", rate_hz=15.0, mute=True)
+    cfg = LiveConfig(p, protocol_cues(p), "JA", tmp, cloud_stride=stride)
+    loop = LiveLoop(cfg, src, src.robot, TruthPerception())
+    server = start_server("127.0.0.1", 0)
+    console = _Timed(server, loop, Access("127.0.0.1"), view_hz=view_hz)
+    console.sent = {}
+    loop.start()
+    console.start()
+    received: list[int] = []
+    try:
+        with sync_playwright() as pw:
+            b = pw.chromium.launch(
+                executable_path=chromium,
+                args=["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"],
+            )
+            page = b.new_page(viewport={"width": 1280, "height": 800})
+            page.add_init_script(OBSERVE)
+            page.on("websocket", lambda ws: ws.on("framereceived", lambda d: received.append(len(d))))
+            page.goto(f"http://127.0.0.1:{server.get_port()}/")
+            page.get_by_text("frame #").wait_for(timeout=120_000)
+            time.sleep(3.0)  # past the first, largest updates
+            page.evaluate("window.__frames = []")
+            n0, t0 = len(received), time.monotonic()
+            sensor = [loop.status().sensor_hz]
+            while time.monotonic() - t0 < seconds:
+                time.sleep(1.0)
+                sensor.append(loop.status().sensor_hz)
+            frames = page.evaluate("window.__frames")
+            kb = sum(received[n0:]) / 1e3 / (time.monotonic() - t0)
+            b.close()
+    finally:
+        console.stop()
+        loop.stop()
+        stop_server(server)
+        shutil.rmtree(tmp, ignore_errors=True)
+    shown: dict[int, tuple[float, int]] = {}
+    for now_ms, frame, t_ms in frames:
+        shown.setdefault(int(frame), (float(now_ms), int(t_ms)))
+    lat = np.array([now - t for now, t in shown.values()])
+    sent = np.array([(console.sent[f] / 1e6 - t) for f, (_now, t) in shown.items() if f in console.sent])
+    span_s = (max(v[0] for v in shown.values()) - min(v[0] for v in shown.values())) / 1e3 if len(shown) > 1 else 1
+    return {
+        "points": float(len(range(0, 480, stride)) * len(range(0, 640, stride))),
+        "browser_hz": (len(shown) - 1) / max(span_s, 1e-9),
+        "sensor_hz": float(np.median(sensor)),
+        "lat_p50_ms": float(np.percentile(lat, 50)) if len(lat) else float("nan"),
+        "lat_p95_ms": float(np.percentile(lat, 95)) if len(lat) else float("nan"),
+        "sent_p50_ms": float(np.percentile(sent, 50)) if len(sent) else float("nan"),
+        "kB_s": kb,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--strides", type=int, nargs="+", default=[4, 8])
+    ap.add_argument("--view-hz", type=float, default=15.0)
+    ap.add_argument("--chromium", default=shutil.which("chromium") or "/usr/bin/chromium")
+    args = ap.parse_args()
+    print(f"live view in headless chromium, {args.seconds:g} s each, console at {args.view_hz:g} Hz, sensor 15 Hz")
+    print()
+    print(
+        "| cloud stride | points | browser Hz | sensor Hz | capture→browser p50 / p95 ms | capture→sent p50 ms | kB/s |"
+    )
+    print("|---|--:|--:|--:|--:|--:|--:|")
+    for stride in args.strides:
+        r = run(args.seconds, stride, args.view_hz, args.chromium)
+        print(
+            f"| {stride} | {r['points']:.0f} | {r['browser_hz']:.1f} | {r['sensor_hz']:.1f} | "
+            f"{r['lat_p50_ms']:.0f} / {r['lat_p95_ms']:.0f} | {r['sent_p50_ms']:.0f} | {r['kB_s']:.0f} |",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()

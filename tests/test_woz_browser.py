@@ -1,0 +1,204 @@
+"""The console in a real browser (Playwright driving Debian's chromium, headless).
+
+End to end: ``gazewoz woz`` serves the console; the browser triggers JA-left by its button and by
+its hotkey; the simulated robot's joint states move as the cue prescribes, and the cues and their
+timing are read back from the session file. And access: a browser without the token is sent
+nothing of the session, the token admits, an observer is read-only, one wizard is in control.
+
+Skipped (with the reason) only where chromium is missing and CI is not set; under CI it must run.
+Never ``playwright install``: the browser is the system's (``apt-get install chromium``).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from pipelines.messages import CueCommand, CueEvent
+from woz.perception import aim
+
+from .conftest import ROOT
+from .woz_helpers import check_ja_motion, free_protocol, live_loop, read, stop, wait_until
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
+UI_TIMEOUT_MS = 120_000  # software WebGL on two shared cores: a busy browser answers slowly
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    if not Path(CHROMIUM).exists():
+        if os.environ.get("CI"):
+            pytest.fail(f"chromium not found at {CHROMIUM} (CI must run the browser test: apt-get install chromium)")
+        pytest.skip(f"chromium not found at {CHROMIUM}: apt-get install chromium (or run scripts/test.sh)")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        if os.environ.get("CI"):
+            raise
+        pytest.skip("playwright is not installed (pip install -e '.[test]')")
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        yield b
+        b.close()
+
+
+def _open(browser: Any, url: str) -> tuple[Any, list[int]]:
+    """A page on ``url``, and the bytes of every websocket frame it receives."""
+    page = browser.new_page(viewport={"width": 1000, "height": 760})  # fewer pixels to rasterise in software
+    received: list[int] = []
+    page.on("websocket", lambda ws: ws.on("framereceived", lambda payload: received.append(len(payload))))
+    page.goto(url)
+    return page, received
+
+
+def _timing_row(page: Any, cue: str) -> list[str]:
+    """The cue-timing table's rows for ``cue`` (newest first), as cell texts."""
+    rows = page.locator("tr").all_inner_texts()
+    return [r for r in rows if r.split("\t")[0].strip().rstrip(" ⧗") == cue]
+
+
+def test_ja_left_by_button_and_by_hotkey_end_to_end(browser: Any, tmp_path: Path) -> None:
+    rec = tmp_path / "sessions"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "woz.cli",
+            "woz",
+            "--protocol",
+            str(free_protocol(tmp_path)),
+            "--port",
+            "0",
+            "--record-dir",
+            str(rec),
+            "--pipeline-hz",
+            "4",
+            "--view-hz",
+            "5",
+            "--cloud-stride",
+            "8",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        url = ""
+        for line in proc.stdout:
+            if line.startswith("gazewoz console: "):
+                url = line.split(": ", 1)[1].strip()
+            if "Ctrl-C stops" in line:
+                break
+        assert url.startswith("http://127.0.0.1:"), proc.stderr.read() if proc.stderr else ""
+        page, _ = _open(browser, url)
+        page.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+        page.get_by_text(re.compile(r"^P\d+ participant:")).wait_for(timeout=UI_TIMEOUT_MS)  # the pipeline tracks them
+
+        def press(how: str) -> None:
+            for _attempt in range(3):
+                n = len(_timing_row(page, "ja_left"))
+                page.get_by_text(re.compile(r"^P\d+ participant:")).wait_for(timeout=UI_TIMEOUT_MS)
+                if how == "button":
+                    page.get_by_role("button", name=re.compile(r"^JA left")).click(timeout=UI_TIMEOUT_MS)
+                else:
+                    page.evaluate("document.activeElement && document.activeElement.blur()")  # Enter would click it
+                    page.keyboard.press("j")
+                rows = wait_until(
+                    lambda n=n: (
+                        [r for r in _timing_row(page, "ja_left")[:1] if "running" not in r]
+                        if len(_timing_row(page, "ja_left")) > n
+                        else None
+                    ),
+                    120,
+                    f"JA left by {how}",
+                )
+                if "completed" in rows[0]:
+                    return
+                # the simulated participant leaves between trials (every 37 s): try again when back
+                assert "no participant tracked" in rows[0], rows
+            raise AssertionError(f"JA left by {how} never completed")
+
+        press("button")
+        press("hotkey")
+        assert "Looking" in page.inner_text("body") or "no estimate" in page.inner_text("body")
+        page.close()
+    finally:
+        out, err = stop(proc, signal.SIGINT, timeout_s=90)  # never leaves a console running
+    assert proc.returncode == 0, err
+    (path,) = rec.glob("*.mcap")
+    msgs = read(path)
+    done = {m.cue_id for m in msgs if isinstance(m, CueEvent) and m.phase == "completed"}
+    cmds = [m for m in msgs if isinstance(m, CueCommand) and m.cue == "ja_left" and m.cue_id in done]
+    assert [c.source for c in cmds] == ["operator", "operator"]
+    from pipelines.sim.people import population
+    from pipelines.sim.scenarios import ROBOT_HEAD_M, SCENARIOS
+
+    scn = SCENARIOS["box-choice"](population("test"), 0, 1.0)
+    obj_pan = aim(ROBOT_HEAD_M, scn.targets["left_object"].position_m)[0]
+    for c in cmds:
+        check_ja_motion(msgs, c.cue_id, obj_pan)
+    assert f"session: {path}" in out
+
+
+def test_without_the_token_a_browser_gets_nothing_of_the_session(browser: Any, tmp_path: Path) -> None:
+    from viewer.scene import console_url, start_server, stop_server
+    from woz.console import Access, Console
+
+    with live_loop(tmp_path, free_protocol(tmp_path), rate_hz=3.0, cloud_stride=8) as loop:
+        server = start_server("127.0.0.1", 0)
+        access = Access("127.0.0.1", token="wizard-Token-1", observer_token="observer-Token-2")
+        console = Console(server, loop, access, view_hz=3.0)
+        console.start()
+        port = server.get_port()
+        try:
+            stranger, got = _open(browser, f"http://127.0.0.1:{port}/")
+            stranger.get_by_text("needs its access token").wait_for(timeout=UI_TIMEOUT_MS)
+            time.sleep(3.0)
+            body = stranger.inner_text("body")
+            for secret in ("STOP", "REC", "Protocol", "Cue timing", "Camera", "participant", "free"):
+                assert secret not in body
+            unadmitted = sum(got)
+            assert unadmitted < 100_000, unadmitted  # the bare client: no clouds, no images
+            assert console.clients == {}
+            stranger.get_by_role("textbox").fill("wrong")
+            stranger.get_by_role("button", name="Enter").click(timeout=UI_TIMEOUT_MS)
+            stranger.get_by_text("Wrong token").wait_for(timeout=UI_TIMEOUT_MS)
+            assert "STOP" not in stranger.inner_text("body") and console.clients == {}
+            stranger.get_by_role("textbox").fill("wizard-Token-1")
+            stranger.get_by_role("button", name="Enter").click(timeout=UI_TIMEOUT_MS)
+            stranger.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+            (first,) = console.clients
+
+            # one wizard in control at a time: the second sees who is, its controls disabled
+            wizard2, got2 = _open(browser, console_url("127.0.0.1", port, "wizard-Token-1"))
+            wizard2.get_by_text(f"in control: browser #{first}").wait_for(timeout=UI_TIMEOUT_MS)
+            assert wizard2.get_by_role("button", name=re.compile(r"^JA left")).is_disabled(timeout=UI_TIMEOUT_MS)
+            assert sum(got2) > 5 * unadmitted  # the admitted browser is sent the scene and the images
+            wizard2.get_by_role("button", name="Take control").click(timeout=UI_TIMEOUT_MS)
+            wizard2.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+            stranger.get_by_text("Not in control").wait_for(timeout=UI_TIMEOUT_MS)
+            assert console.controller != first
+            stranger.close()
+            wizard2.close()
+
+            observer, _ = _open(browser, console_url("127.0.0.1", port, "observer-Token-2"))
+            observer.get_by_text("Observer (read only)").wait_for(timeout=UI_TIMEOUT_MS)
+            assert observer.get_by_role("button", name=re.compile("STOP")).count() == 0
+            wait_until(lambda: list(console.clients.values()) == ["observer"], 30, "the wizards to leave")
+            observer.close()
+        finally:
+            console.stop()
+            stop_server(server)

@@ -1,0 +1,353 @@
+"""The live loop without a browser: the simulated box-choice world, a JA-left cue and its motion and
+timing read back from the session, the closed-loop gate fed scripted Looking sequences, the protocol
+driving entry cues, a replayed session, and the pure parts (presence events, the base frame)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipelines.cues import GateConfig
+from pipelines.messages import (
+    CueCommand,
+    CueEvent,
+    CueGate,
+    DepthFrame,
+    PersonTruth,
+    ProtocolEvent,
+    RobotState,
+)
+from pipelines.session import Session
+from woz.perception import Perceived, Presence, TruthPerception, aim, perceive
+from woz.sources import SensorFrame
+
+from .woz_helpers import check_ja_motion, cue_record, free_protocol, live_loop, read, wait_until
+
+
+def _tracked(loop) -> bool:
+    return any(p.participant for p in loop.status().people)
+
+
+def _done(loop, cue_id: str) -> bool:
+    return any(t.cue_id == cue_id and t.outcome != "running" for t in loop.status().timings)
+
+
+def test_ja_left_moves_the_head_as_the_thesis_prescribes_and_is_recorded_with_its_timing(tmp_path: Path) -> None:
+    with live_loop(tmp_path, free_protocol(tmp_path)) as loop:
+        wait_until(lambda: _tracked(loop), 10, "the participant to be tracked")
+        cid = loop.trigger("ja_left")
+        wait_until(lambda: _done(loop, cid), 20, "the cue to complete")
+        timing = next(t for t in loop.status().timings if t.cue_id == cid)
+        path = loop.session_path
+    assert timing.outcome == "completed"
+    assert 0 <= timing.sent_ms <= timing.ack_ms <= timing.start_ms < timing.end_ms  # type: ignore[operator]
+    assert timing.start_ms < 1000  # motion starts at the robot's next cycle (one rendered frame; more when busy)
+    msgs = read(path)
+    cmd, events = cue_record(msgs, cid)
+    assert (cmd.cue, cmd.source, cmd.gate, cmd.target) == ("ja_left", "operator", "none", "left_object")
+    assert events[0].t_ns >= cmd.t_ns and events[-1].latency_ns == events[-1].t_ns - cmd.t_ns
+    obj = loop.layout.objects["left_object"]
+    obj_pan = aim(loop.robot.head_position_m, obj)[0]
+    gaze_pan, _gaze_tilt, _lowered = check_ja_motion(msgs, cid, obj_pan)
+    truth = [m for m in msgs if isinstance(m, PersonTruth) and m.t_ns <= cmd.t_ns][-1]
+    pan_then = [m for m in msgs if isinstance(m, RobotState) and m.t_ns <= truth.t_ns][-1].position_rad("head_pan")
+    participant_pan = math.atan2(truth.y_m, truth.x_m) + pan_then  # truth is in the (panned) camera's frame
+    assert abs(gaze_pan - participant_pan) < math.radians(3)  # it looked at the participant first
+    assert obj_pan > math.radians(30)  # the left object is well to the robot's left
+    with Session.open(path) as s:  # a complete, indexed session
+        assert s.metadata.condition == "JA" and s.metadata.participant_id == "P01"
+        assert s.metadata_records["recorder"]["dropped_total"] == "0"
+        depth = s.depth("camera")  # frames recorded all along (how many depends on the machine's load)
+        assert depth.t_ns[0] < cmd.t_ns < events[-1].t_ns < depth.t_ns[-1] and "/joint_states" in s.topics
+
+
+class ScriptedLooking(TruthPerception):
+    """The simulator's people, but the participant's P(Looking) and zone come from ``script``
+    (seconds since ``start()`` -> (p, zone)): the gate's input made to order."""
+
+    def __init__(self, script: Callable[[float], tuple[float | None, str | None]]) -> None:
+        self.script = script
+        self.t0: int | None = None
+
+    def start(self) -> None:
+        self.t0 = time.time_ns()
+
+    def __call__(self, f: SensorFrame) -> tuple[Perceived, list] | None:
+        out = super().__call__(f)
+        if out is None or self.t0 is None:
+            return out
+        p, records = out
+        value, zone = self.script((f.t_ns - self.t0) / 1e9)
+        people = tuple(
+            dataclasses.replace(q, p_looking=value, looking=None if value is None else value >= 0.5, zone=zone)
+            if q.participant
+            else q
+            for q in p.people
+        )
+        return dataclasses.replace(p, people=people), records
+
+
+def _gated(tmp_path: Path, script, cue: str, gate: GateConfig, timeout_s: float = 20.0):
+    looking = ScriptedLooking(script)
+    with live_loop(tmp_path, free_protocol(tmp_path), perception=looking) as loop:
+        wait_until(lambda: _tracked(loop), 10, "the participant to be tracked")
+        looking.start()
+        cid = loop.trigger(cue, gated=True, gate=gate)
+        wait_until(lambda: _done(loop, cid), timeout_s, "the gated cue to be decided and done")
+        wait_until(lambda: all(t.outcome != "running" for t in loop.status().timings), 10, "a fallback to be done")
+        path = loop.session_path
+        layout, head = loop.layout, loop.robot.head_position_m
+    msgs = read(path)
+    return cid, msgs, [m for m in msgs if isinstance(m, CueGate) and m.cue_id == cid], layout, head
+
+
+def test_gate_fires_once_looking_has_held_and_records_what_it_saw(tmp_path: Path) -> None:
+    gate = GateConfig("looking", 0.8, 300.0, 6.0, "cancel")
+    cid, msgs, gates, layout, head = _gated(tmp_path, lambda s: (0.3 if s < 1.0 else 0.95, "near"), "ja_left", gate)
+    assert [g.status for g in gates] == ["armed", "fire"]
+    fire = gates[1]
+    assert 1.25 <= fire.waited_s <= 2.5 and fire.held_ms >= 300
+    assert fire.p_looking == 0.95 and fire.looking is True and fire.issued == "ja_left" and fire.person_id == 1
+    assert (fire.condition, fire.p_threshold, fire.hold_ms, fire.timeout_s) == ("looking", 0.8, 300.0, 6.0)
+    assert fire.yaw_rad is not None and fire.sigma_rad is not None  # the estimate at that moment
+    cmd, events = cue_record(msgs, cid)
+    assert cmd.gate == "when_looking"
+    assert [e.phase for e in events] == ["queued", "sent", "acknowledged", "started", "completed"]
+    sent = events[1]
+    assert sent.looking is True and "gate=fire" in sent.detail and "p_looking=0.950" in sent.detail
+    assert sent.latency_ns >= 1.25e9  # the wait is part of the latency from the key press
+    check_ja_motion(msgs, cid, aim(head, layout.objects["left_object"])[0])
+
+
+def test_gate_never_fires_on_glances_shorter_than_the_hold_and_falls_back(tmp_path: Path) -> None:
+    def flicker(s: float) -> tuple[float, str | None]:  # 200 ms looking, 150 ms away, over and over
+        return (0.95 if s % 0.35 < 0.2 else 0.1), None
+
+    gate = GateConfig("looking", 0.8, 450.0, 2.0, "mutual_gaze")
+    cid, msgs, gates, _layout, _head = _gated(tmp_path, flicker, "ja_left", gate)
+    assert [g.status for g in gates] == ["armed", "timeout"]
+    assert gates[1].waited_s >= 2.0 and gates[1].held_ms < 450 and gates[1].issued == "mutual_gaze"
+    _cmd, events = cue_record(msgs, cid)
+    assert [e.phase for e in events] == ["queued", "suppressed"] and "fallback mutual_gaze" in events[1].detail
+    fallback = [m for m in msgs if isinstance(m, CueCommand) and m.source == "gate"]
+    assert [m.cue for m in fallback] == ["mutual_gaze"]
+    _c, fb_events = cue_record(msgs, fallback[0].cue_id)
+    assert fb_events[-1].phase == "completed"
+    assert not any(isinstance(m, CueEvent) and m.cue_id == cid and m.phase == "sent" for m in msgs)  # JA never sent
+
+
+def test_gate_on_interaction_zone_entry_flashes_the_arrows(tmp_path: Path) -> None:
+    gate = GateConfig("in_zone", 0.8, 300.0, 6.0, "cancel")
+    cid, msgs, gates, _layout, _head = _gated(
+        tmp_path, lambda s: (None, "far" if s >= 0.8 else None), "pi_responsive", gate, timeout_s=25
+    )
+    assert [g.status for g in gates] == ["armed", "fire"]
+    assert gates[1].in_zone and 1.0 <= gates[1].waited_s <= 2.5 and gates[1].p_looking is None
+    cmd, events = cue_record(msgs, cid)
+    assert cmd.gate == "in_zone" and events[-1].phase == "completed"
+    started, completed = next(e for e in events if e.phase == "started"), events[-1]
+    assert (completed.t_ns - started.t_ns) / 1e9 == pytest.approx(8 / 4.0, abs=0.6)  # 8 flashes at 4 Hz (+ a cycle)
+
+
+def test_protocol_runs_its_stages_and_entry_cues_and_refuses_cues_of_other_stages(tmp_path: Path) -> None:
+    with live_loop(tmp_path, "ch6-box-choice", assignment="assigned: seed=0 participant=1 block=1") as loop:
+        early = loop.trigger("ja_left")  # not a cue of the first stage
+        wait_until(lambda: loop.status().stage_id == "stage1_left", 25, "the protocol to reach stage 1")
+        path = loop.session_path
+    msgs = read(path)
+    _cmd, events = cue_record(msgs, early)
+    assert [(e.phase, e.detail) for e in events] == [("suppressed", "not allowed in stage wait_entry")]
+    proto = [m for m in read(path, ["/gazewoz/protocol"]) if m.kind in ("condition", "stage")]
+    assert proto[0].kind == "condition" and proto[0].value == "JA" and "seed=0 participant=1" in proto[0].detail
+    stages = [(m.value, m.detail) for m in proto[1:]]
+    assert stages[:4] == [
+        ("wait_entry", "start"),
+        ("settle", "from wait_entry by event entered"),
+        ("face", "from settle by timer"),
+        ("stage1_left", "from face by event cue_done"),
+    ]
+    script = [m.cue for m in msgs if isinstance(m, CueCommand) and m.source == "script"]
+    assert script[:3] == ["neutral", "mutual_gaze", "ch6_stage1_left"]
+    settle = next(m for m in proto if m.value == "settle")
+    face = next(m for m in proto if m.value == "face")
+    assert (face.t_ns - settle.t_ns) / 1e9 == pytest.approx(3.0, abs=1e-6)  # the timer ends at its deadline
+
+
+def test_a_recorded_session_replays_as_if_live(tmp_path: Path) -> None:
+    from pipelines.protocol import load_protocol, protocol_cues
+    from pipelines.sim.run import SimConfig, record
+    from woz.live import LiveConfig, LiveLoop
+    from woz.robot import SimulatedRobot
+    from woz.sources import ReplaySource
+
+    rec = tmp_path / "rec.mcap"
+    n = record(SimConfig("box-choice", seconds=2.0, seed=3, rate_hz=10.0, condition="JA"), rec)
+    p = load_protocol(free_protocol(tmp_path))
+    src = ReplaySource(rec)
+    assert src.layout.objects  # the scenario's objects, from the recorded configuration
+    loop = LiveLoop(
+        LiveConfig(p, protocol_cues(p), "JA", tmp_path / "out"), src, SimulatedRobot(mute=True), TruthPerception()
+    )
+    t0 = time.time_ns()
+    loop.start()
+    try:
+        wait_until(lambda: loop.status().source_finished, 15, "the replay to end")
+        time.sleep(0.3)
+    finally:
+        loop.stop()
+    with Session.open(loop.session_path) as s:
+        depth = s.depth("camera")
+        assert len(depth) == n
+        span_s = (depth.t_ns[-1] - depth.t_ns[0]) / 1e9
+        assert depth.t_ns[0] >= t0 and 1.6 <= span_s < 4.0  # paced as recorded (1.9 s): never faster
+        assert s.metadata.source == f"replay:{rec.name}"
+        assert "/gazewoz/sim/truth" in s.topics and "/joint_states" in s.topics
+
+
+def test_presence_turns_tracks_into_entered_in_zone_and_left() -> None:
+    pr = Presence()
+    s = int(1e9)
+    out = []
+    for t10 in range(0, 80):  # 8 s at 10 Hz
+        t = t10 * s // 10
+        anyone = 5 <= t10 < 40
+        out += [(t10, e) for e in pr.update(t, anyone, 15 <= t10 < 30)]
+    assert out == [(10, "entered"), (18, "in_zone"), (60, "left")]
+
+
+def test_people_are_placed_and_faced_in_the_base_frame() -> None:
+    from woz.perception import Seen
+
+    # a camera at 1.25 m panned 90° to the left: the sensor's x axis is the base's y axis
+    T = np.eye(4)
+    T[:3, :3] = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]  # optical in base, looking along +x
+    Rz = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]])
+    T[:3, :3] = Rz @ T[:3, :3]
+    T[:3, 3] = (0, 0, 1.25)
+    seen = [Seen(4, 2.0, 0.0, (2.0, 0.0, 0.4), 0.0, 0.1, 0.9, True)]  # 2 m ahead of the sensor, facing it
+    p = perceive(seen, T, 0, 0)
+    (v,) = p.people
+    assert (v.x_m, v.y_m) == pytest.approx((0.0, 2.0)) and v.head_m == pytest.approx((0.0, 2.0, 1.65))
+    assert math.remainder(v.facing_rad - (-math.pi / 2), math.tau) == pytest.approx(0.0, abs=1e-9)  # facing -y
+    assert v.participant and v.zone is None  # 2 m to the left is outside the interaction zone
+    assert aim((0, 0, 1.25), (1.0, 1.0, 1.25)) == pytest.approx((math.pi / 4, 0.0))
+    assert aim((0, 0, 1.25), (1.0, 0.0, 0.25))[1] == pytest.approx(math.pi / 4)  # below: tilt + (down)
+
+
+def test_stopping_finishes_the_session_even_mid_cue(tmp_path: Path) -> None:
+    with live_loop(tmp_path, free_protocol(tmp_path)) as loop:
+        wait_until(lambda: _tracked(loop), 10, "the participant to be tracked")
+        cid = loop.trigger("ja_left")
+        loop.note("mid-cue stop")
+        loop.record_choice("choice1", "box2")
+        wait_until(lambda: any(t.cue_id == cid and t.start_ms is not None for t in loop.status().timings), 10, "motion")
+        path = loop.session_path
+    msgs = read(path)
+    _cmd, events = cue_record(msgs, cid)
+    assert events[-1].phase == "suppressed" and events[-1].detail == "session ended"
+    notes = [(m.kind, m.value) for m in msgs if isinstance(m, ProtocolEvent)]
+    assert ("note", "mid-cue stop") in notes and ("choice", "choice1=box2") in notes
+    assert notes[-1] == ("note", "session ended")
+    assert any(isinstance(m, DepthFrame) for m in msgs) and any(isinstance(m, RobotState) for m in msgs)
+
+
+def test_concurrent_commands_are_applied_one_at_a_time_in_order(tmp_path: Path) -> None:
+    """viser runs sync callbacks on a thread pool: ten simultaneous STOPs are ten ordered commands."""
+    import threading
+
+    with live_loop(tmp_path, free_protocol(tmp_path), rate_hz=5.0) as loop:
+        ids: list[str] = []
+        lock = threading.Lock()
+
+        def press() -> None:
+            cid = loop.stop_robot()
+            with lock:
+                ids.append(cid)
+
+        threads = [threading.Thread(target=press) for _ in range(10)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        loop.sync()
+        wait_until(lambda: all(t.outcome != "running" for t in loop.status().timings), 10, "the stops")
+        path = loop.session_path
+    assert len(set(ids)) == 10
+    cmds = [m for m in read(path, ["/gazewoz/cue/command"])]
+    assert len(cmds) == 10 and [m.t_ns for m in cmds] == sorted(m.t_ns for m in cmds)
+
+
+def test_the_simulation_hands_its_robot_to_the_operator_and_keeps_its_own_cues_working() -> None:
+    from pipelines.messages import ColorFrame
+    from pipelines.sim.robot import Move
+    from pipelines.sim.run import SimConfig, Simulation
+
+    cfg = SimConfig("box-choice", seconds=40, seed=1, condition="JA", rate_hz=15.0)
+    scripted, operated = Simulation(cfg), Simulation(cfg, operator=True)
+    cue_at = scripted.scenario.cues[0].t_s
+    for sim in (scripted, operated):
+        sim.frame = math.ceil(cue_at * 15)
+        sim.step(render=False)
+    assert scripted.scenario.robot.cue == "ja_left" and operated.scenario.robot.cue is None  # only the script's
+    st = operated.step(render=False)
+    assert not any(isinstance(m, DepthFrame | ColorFrame | PersonTruth) for m in st.messages)
+    assert any(isinstance(m, RobotState) for m in st.messages)
+    seen = []
+    operated.after_robot = lambda: seen.append(operated.scenario.robot.pan_rad)
+    assert operated.perform("look", [Move(0.5, 0.1, 0.0, 1.0)])
+    assert not operated.perform("other", [Move(0.0, 0.0)])  # one cue at a time
+    assert operated.perform("stop", [Move(0.0, 0.0)], cancel=True)  # a stop cancels
+    operated.step()
+    assert seen and math.radians(19) < seen[0] < math.radians(29)  # seen after one 10° step of the stop
+    # the scenario's own path (Simulation.cue) still works in a simulation of its own
+    legacy = Simulation(SimConfig("box-choice", seconds=40, seed=1, condition="Control"))
+    for _ in range(30):
+        legacy.step()
+    msgs = legacy.cue("ja_left")
+    assert [type(m).__name__ for m in msgs] == ["CueCommand", "CueEvent"] and msgs[1].phase == "started"
+
+
+GATED_PROTOCOL = """
+name = "gated"
+conditions = ["JA"]
+always_cues = ["stop"]
+
+[[stages]]
+id = "ready"
+advance = "manual"
+
+[[stages]]
+id = "ja"
+advance = "event"
+event = "cue_done"
+on_enter = ["ja_left"]
+
+[[stages]]
+id = "after"
+advance = "manual"
+"""
+
+
+def test_the_protocols_ja_cue_waits_for_looking_when_gated_and_then_ends_its_stage(tmp_path: Path) -> None:
+    path = tmp_path / "gated.toml"
+    path.write_text(GATED_PROTOCOL)
+    looking = ScriptedLooking(lambda s: (0.2 if s < 1.0 else 0.9, None))
+    with live_loop(tmp_path, path, perception=looking, gate_entry_cues=True) as loop:
+        wait_until(lambda: _tracked(loop), 10, "the participant to be tracked")
+        looking.start()
+        loop.advance_stage()
+        wait_until(lambda: loop.status().stage_id == "after", 25, "the JA stage to end by its cue")
+        session = loop.session_path
+    msgs = read(session)
+    (cmd,) = [m for m in msgs if isinstance(m, CueCommand) and m.cue == "ja_left"]
+    assert (cmd.source, cmd.gate) == ("script", "when_looking")
+    gates = [m for m in msgs if isinstance(m, CueGate) and m.cue_id == cmd.cue_id]
+    assert [g.status for g in gates] == ["armed", "fire"] and gates[1].waited_s >= 1.0
+    stages = [m.value for m in read(session, ["/gazewoz/protocol"]) if m.kind == "stage"]
+    assert stages == ["ready", "ja", "after"]

@@ -1,0 +1,131 @@
+"""Shared by the WoZ console tests: a protocol that allows every cue, running a live loop, reading
+its session back, and checking a JA cue's motion against thesis §2.2.2."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import subprocess
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+from pipelines.messages import CueCommand, CueEvent, RobotState
+from pipelines.protocol import Protocol, load_protocol, protocol_cues
+from pipelines.session import Session
+
+FREE_PROTOCOL = """
+name = "free"
+description = "One manual stage in which every cue is allowed (tests, piloting)"
+conditions = ["JA", "Control"]
+always_cues = ["stop"]
+
+[choices]
+choice1 = ["box1", "box2"]
+
+[[stages]]
+id = "free"
+advance = "manual"
+cues = ["mutual_gaze", "ja_left", "ja_right", "neutral", "ch6_choice1", "pi_responsive"]
+
+[[stages]]
+id = "after"
+advance = "manual"
+"""
+
+
+def free_protocol(tmp_path: Path) -> Path:
+    path = tmp_path / "free.toml"
+    path.write_text(FREE_PROTOCOL)
+    return path
+
+
+def stop(p: subprocess.Popen[str], sig: int, timeout_s: float = 60) -> tuple[str, str]:
+    """Send ``sig`` to a console process and wait for it to end; kill it (and fail) if it does not,
+    so that no test leaves a console running."""
+    p.send_signal(sig)
+    try:
+        return p.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.communicate()
+        raise AssertionError(f"the console did not stop on signal {sig} within {timeout_s:g} s") from None
+
+
+def wait_until(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        v = cond()
+        if v:
+            return v
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
+
+
+@contextlib.contextmanager
+def live_loop(
+    tmp_path: Path,
+    protocol: Protocol | str | Path,
+    *,
+    condition: str = "JA",
+    scenario: str = "box-choice",
+    perception: Any = None,
+    rate_hz: float = 15.0,
+    **cfg: Any,
+) -> Iterator[Any]:
+    """A started live loop on the simulated box-choice scenario; stopped (session finished) on exit."""
+    from woz.live import LiveConfig, LiveLoop
+    from woz.perception import TruthPerception
+    from woz.sources import SimSource
+
+    p = protocol if isinstance(protocol, Protocol) else load_protocol(protocol)
+    src = SimSource(scenario, seed=1, condition=condition, rate_hz=rate_hz, mute=True)
+    loop = LiveLoop(
+        LiveConfig(p, protocol_cues(p), condition, tmp_path / "sessions", participant="P01", **cfg),
+        src,
+        src.robot,
+        perception if perception is not None else TruthPerception(),
+    )
+    loop.start()
+    try:
+        yield loop
+    finally:
+        loop.stop()
+
+
+def read(path: Path, topics: list[str] | None = None) -> list[Any]:
+    with Session.open(path) as s:
+        return list(s.messages(topics))
+
+
+def cue_record(msgs: list[Any], cue_id: str) -> tuple[CueCommand, list[CueEvent]]:
+    cmd = next(m for m in msgs if isinstance(m, CueCommand) and m.cue_id == cue_id)
+    return cmd, [m for m in msgs if isinstance(m, CueEvent) and m.cue_id == cue_id]
+
+
+def check_ja_motion(
+    msgs: list[Any], cue_id: str, object_pan_rad: float, side: str = "left"
+) -> tuple[float, float, float]:
+    """The recorded JA cue moved the head as §2.2.2 prescribes: to the participant, to the object's
+    pan while lowered 20-30° from the mutual-gaze tilt, and back. Returns (gaze pan, gaze tilt,
+    lowering) in radians."""
+    _cmd, events = cue_record(msgs, cue_id)
+    events = [e for e in events if e.phase != "queued"]  # a gated cue waited first
+    phases = [e.phase for e in events]
+    assert phases == ["sent", "acknowledged", "started", "completed"], phases
+    lat = [e.latency_ns for e in events]
+    assert lat == sorted(lat) and lat[0] >= 0
+    t0, t1 = events[2].t_ns, events[-1].t_ns  # from the first motion to the end
+    joints = [m for m in msgs if isinstance(m, RobotState) and t0 <= m.t_ns <= t1]
+    assert len(joints) > 10
+    pan = [m.position_rad("head_pan") for m in joints]
+    tilt = [m.position_rad("head_tilt") for m in joints]
+    extreme = max(range(len(pan)), key=lambda i: pan[i] if side == "left" else -pan[i])
+    assert abs(pan[extreme] - object_pan_rad) < math.radians(1.5), (math.degrees(pan[extreme]), object_pan_rad)
+    # the mutual-gaze pose: where the head holds before it turns to the object
+    gaze = next(i for i in range(1, extreme) if abs(pan[i] - pan[i - 1]) < 1e-6 and abs(tilt[i] - tilt[i - 1]) < 1e-6)
+    lowered = tilt[extreme] - tilt[gaze]
+    assert math.radians(20) <= lowered <= math.radians(30), math.degrees(lowered)
+    assert abs(pan[-1] - pan[gaze]) < math.radians(1) and abs(tilt[-1] - tilt[gaze]) < math.radians(1)  # back
+    return pan[gaze], tilt[gaze], lowered

@@ -1,0 +1,571 @@
+"""The WoZ console in the browser: a thin viser GUI over the live loop (``woz.live``).
+
+What the wizard sees: the protocol's stage with its timer, only the cues valid in that stage
+(buttons, and their hotkeys from the cue library), STOP always (key 0 or Esc), Next stage
+(PageDown), arming a cue to fire when the participant is Looking (or enters the interaction
+zone), every cue's latency, the recording's state and any error, the choices and free notes,
+the robot, the people tracked, the camera image, and the live 3D scene (``viewer.scene``).
+
+Access: on 127.0.0.1 (the default) every browser is a wizard. On any other address an access
+token is required: a browser without it is sent nothing of the session (no controls, no scene,
+no images), only a box to enter the token; the token may also come with the URL (see
+``viewer.scene.console_url``). An optional observer token gives a read-only view. One wizard at a
+time is in control (shown to the others, who may take control); the others' controls are
+disabled. Callbacks (run by viser on a thread pool) are serialised by one lock, and every
+command goes through the live loop's queue, in order.
+
+This module gets the server and its client handles from ``viewer.scene`` and never imports
+viser itself.
+"""
+
+from __future__ import annotations
+
+import hmac
+import ipaddress
+import logging
+import math
+import secrets
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from pipelines.cues import GateConfig
+from viewer.frame import SceneFrame
+from viewer.scene import LiveScene, client_url_token
+
+from .live import SAFE_KINDS, LiveLoop, LiveStatus
+from .robot import LIGHTS
+
+log = logging.getLogger("gazewoz.console")
+Role = Literal["wizard", "observer"]
+MAX_TOKEN_TRIES = 5
+NEXT_STAGE_KEY = "pagedown"  # a presentation clicker's "next"
+STOP_KEY = "escape"
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+class Access:
+    """Who may see the console: anyone on a loopback address without tokens; else only browsers
+    with the wizard token (``token``, generated when not given) or the observer token."""
+
+    def __init__(self, host: str, token: str | None = None, observer_token: str | None = None) -> None:
+        if token is not None and not token.strip():
+            raise ValueError("the access token is empty")
+        if observer_token is not None and (not observer_token.strip() or observer_token == token):
+            raise ValueError("the observer token must be non-empty and differ from the wizard token")
+        self.required = not is_loopback(host) or token is not None or observer_token is not None
+        self.token = token or (secrets.token_urlsafe(12) if self.required else None)
+        self.observer_token = observer_token
+
+    def role_for(self, given: str | None) -> Role | None:
+        """The role a token gives (None: no admission)."""
+        if not self.required:
+            return "wizard"
+        if not given:
+            return None
+        if self.token and hmac.compare_digest(given.encode(), self.token.encode()):
+            return "wizard"
+        if self.observer_token and hmac.compare_digest(given.encode(), self.observer_token.encode()):
+            return "observer"
+        return None
+
+
+# --------------------------------------------------------------------------------------------
+# What the panels say (pure: tested without a browser)
+
+
+def _ms(v: float | None) -> str:
+    return "–" if v is None else f"{v:.0f}"
+
+
+def recording_markdown(s: LiveStatus) -> str:
+    dropped = sum(s.dropped.values())
+    if s.record_error:
+        return f"<span style='color:#c00'>**RECORDING FAILED:** {s.record_error}</span>"
+    if not s.recording_path:
+        return "**not recording**"
+    state = "● REC" if s.recording_sensors else "● REC (events only until the protocol's recording stage)"
+    drops = f" · <span style='color:#c00'>**{dropped} dropped**</span>" if dropped else " · 0 dropped"
+    return f"<span style='color:#c00'>{state}</span> {s.written} messages{drops}  \n`{s.recording_path}`"
+
+
+def stage_markdown(s: LiveStatus) -> str:
+    if s.finished:
+        return f"**Protocol {s.protocol} finished** · condition **{s.condition}**"
+    timer = f"{s.remaining_s:.1f} s left" if s.remaining_s is not None else f"{s.stage_elapsed_s:.1f} s in this stage"
+    waits = {"timer": "", "manual": "advance by hand"}.get(s.stage_advance, f"waits for {s.stage_advance}")
+    lines = [f"**{s.stage_title}** (`{s.stage_id}`)", f"{timer} · {waits}".rstrip(" ·")]
+    if s.stage_description:
+        lines.append(f"_{s.stage_description}_")
+    lines.append(f"{s.protocol} · condition **{s.condition}**")
+    if s.choices:
+        lines.append("choices: " + ", ".join(f"{k}={v}" for k, v in s.choices))
+    return "  \n".join(lines)
+
+
+def timing_markdown(s: LiveStatus, n: int = 5) -> str:
+    if not s.timings:
+        return "_no cues yet_"
+    rows = ["| cue | sent | ack | start | end | |", "|---|--:|--:|--:|--:|---|"]
+    for t in s.timings[:n]:
+        gated = " ⧗" if t.gated != "none" else ""
+        rows.append(
+            f"| {t.cue}{gated} | {_ms(t.sent_ms)} | {_ms(t.ack_ms)} | {_ms(t.start_ms)} | {_ms(t.end_ms)} | "
+            f"{t.outcome} |"
+        )
+    return "ms from the key press  \n" + "\n".join(rows)
+
+
+def robot_markdown(s: LiveStatus) -> str:
+    link = "connected" if s.robot.connected else f"<span style='color:#c00'>**DISCONNECTED:** {s.robot.detail}</span>"
+    lines = [f"{link} · pan {s.pan_deg:+.1f}° · tilt {s.tilt_deg:+.1f}°", f"lights {s.lights} · arrows {s.display}"]
+    if s.speaking:
+        lines.append(f"says: _“{s.speaking}”_")
+    return "  \n".join(lines)
+
+
+def people_markdown(s: LiveStatus) -> str:
+    if not s.people:
+        return "_nobody tracked_"
+    out = []
+    for p in s.people:
+        who = "**participant**" if p.participant else "other"
+        look = (
+            "no estimate" if p.p_looking is None else f"{'Looking' if p.looking else 'not looking'} {p.p_looking:.2f}"
+        )
+        yaw = ""
+        if p.sigma_rad is not None and p.facing_rad is not None:
+            yaw = f" · σ {math.degrees(p.sigma_rad):.0f}°"
+        zone = f" · {p.zone} zone" if p.zone else ""
+        out.append(f"P{p.person_id} {who}: x {p.x_m:.2f} y {p.y_m:+.2f} m · {look}{yaw}{zone}")
+    return "  \n".join(out)
+
+
+def log_markdown(s: LiveStatus, n: int = 8) -> str:
+    colour = {"error": "#c00", "warn": "#b60"}
+    lines = []
+    for t, level, text in s.log[:n]:
+        clock = time.strftime("%H:%M:%S", time.localtime(t / 1e9))
+        c = colour.get(level)
+        lines.append(f"{clock} <span style='color:{c}'>{text}</span>" if c else f"{clock} {text}")
+    if s.sim_events:
+        lines.append("_simulated participant:_ " + "; ".join(s.sim_events[:4]))
+    return "  \n".join(lines) or "_quiet_"
+
+
+def diagnostics_markdown(s: LiveStatus, view_hz: float, frame: SceneFrame | None) -> str:
+    shown = f"frame #{frame.frame} @ {frame.t_ns // 1_000_000} ms" if frame is not None else "no frame yet"
+    return (
+        f"<small>view {view_hz:.1f} Hz · sensor {s.sensor_hz:.1f} Hz · pipeline {s.pipeline_hz:.1f} Hz · "
+        f"{shown} · {s.source}{' (ended)' if s.source_finished else ''} · {s.model}</small>"
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# One browser
+
+
+@dataclass
+class _Admitted:
+    client: Any
+    role: Role
+    scene: LiveScene
+    widgets: dict[str, Any]
+    cue_buttons: dict[str, Any]
+    cue_commands: dict[str, Any]
+    control: list[Any]
+    """Widgets that act: disabled while this browser is not in control."""
+    last_text: dict[str, str]
+    last_frame: int = -1
+    last_allowed: tuple[str, ...] | None = None
+    in_control: bool | None = None
+
+
+@dataclass
+class _Pending:
+    client: Any
+    widgets: list[Any]
+    tries: int = 0
+
+
+class Console:
+    """The console's GUI for every browser that connects to ``server`` (see the module docstring)."""
+
+    def __init__(self, server: Any, loop: LiveLoop, access: Access, view_hz: float = 15.0) -> None:
+        self.server = server
+        self.loop = loop
+        self.access = access
+        self.view_hz = view_hz
+        self._lock = threading.RLock()
+        self._admitted: dict[int, _Admitted] = {}
+        self._pending: dict[int, _Pending] = {}
+        self.controller: int | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._update_loop, name="console-view", daemon=True)
+        self._view_rate: list[float] = []
+        server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(self._on_disconnect)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)
+
+    @property
+    def clients(self) -> dict[int, Role]:
+        with self._lock:
+            return {cid: a.role for cid, a in self._admitted.items()}
+
+    # -- connection and access ----------------------------------------------------------------
+
+    def _on_connect(self, client: Any) -> None:
+        with self._lock:
+            given = client_url_token(self.server, client)
+            role = self.access.role_for(given)
+            if role is not None:
+                self._admit(client, role)
+            else:
+                self._ask_token(client, wrong_url=given is not None)
+
+    def _on_disconnect(self, client: Any) -> None:
+        with self._lock:
+            self._pending.pop(client.client_id, None)
+            gone = self._admitted.pop(client.client_id, None)
+            if gone is not None and self.controller == client.client_id:
+                self.controller = next((c for c, a in self._admitted.items() if a.role == "wizard"), None)
+
+    def _ask_token(self, client: Any, wrong_url: bool = False) -> None:
+        gui = client.gui
+        widgets = [gui.add_markdown("### gazewoz console\nThis console needs its access token.")]
+        if wrong_url:
+            widgets.append(gui.add_markdown("<span style='color:#c00'>The token in the address is wrong.</span>"))
+        text = gui.add_text("Access token", initial_value="")
+        button = gui.add_button("Enter")
+        widgets += [text, button]
+        p = _Pending(client, widgets)
+        self._pending[client.client_id] = p
+
+        def submit(_e: Any) -> None:
+            with self._lock:
+                if client.client_id not in self._pending:
+                    return
+                role = self.access.role_for(text.value.strip())
+                if role is not None:
+                    for w in p.widgets:
+                        w.remove()
+                    del self._pending[client.client_id]
+                    self._admit(client, role)
+                    return
+                p.tries += 1
+                text.value = ""
+                if p.tries >= MAX_TOKEN_TRIES:
+                    for w in p.widgets:
+                        w.remove()
+                    del self._pending[client.client_id]
+                    gui.add_markdown("Too many wrong tokens. Reload the page to try again.")
+                else:
+                    client.add_notification(
+                        "Wrong token", f"{MAX_TOKEN_TRIES - p.tries} tries left", color="red", auto_close_seconds=3.0
+                    )
+
+        button.on_click(submit)
+
+    def take_control(self, client_id: int) -> bool:
+        """Make this wizard the one in control (False for an observer or an unknown browser)."""
+        with self._lock:
+            a = self._admitted.get(client_id)
+            if a is None or a.role != "wizard":
+                return False
+            self.controller = client_id
+            return True
+
+    # -- building one browser's console --------------------------------------------------------
+
+    def _admit(self, client: Any, role: Role) -> None:
+        gui = client.gui
+        gui.configure_theme(control_width="large", show_share_button=False, show_logo=False)
+        scene = LiveScene(client.scene, self.loop.layout)
+        try:
+            client.camera.position = (-1.9, -1.4, 3.3)  # behind and above the robot, the room ahead
+            client.camera.look_at = (1.8, 0.0, 0.5)
+        except Exception:  # a browser that left already
+            pass
+        w: dict[str, Any] = {}
+        control: list[Any] = []
+        buttons: dict[str, Any] = {}
+        commands: dict[str, Any] = {}
+        cues = self.loop.cfg.cues
+        w["recording"] = gui.add_markdown("")
+        w["role"] = gui.add_markdown("")
+        wizard = role == "wizard"
+        if wizard:
+            w["take"] = gui.add_button("Take control", color="gray", visible=False)
+            w["take"].on_click(self._cb(lambda e: self._on_take(e)))
+            # STOP works for every wizard, in control or not: safety before turn-taking
+            keys = [*[c.hotkey for c in cues.cues if c.kind == "stop"][:1], STOP_KEY]
+            shown = " / ".join(k.upper() if len(k) == 1 else k.capitalize() for k in keys)
+            stop = gui.add_button(f"STOP  [{shown}]", color="red", hint="Cancel everything; head back to rest")
+            stop.on_click(self._act(lambda e, t: self.loop.stop_robot(t), any_wizard=True))
+            for key in keys:
+                cmd = gui.add_command("STOP", hotkey=key.upper() if len(key) == 1 else key, description="stop")
+                cmd.on_trigger(self._act(lambda e, t: self.loop.stop_robot(t), any_wizard=True))
+            for cue in cues.cues:  # the neutral pose, like STOP, is there in every stage
+                if cue.kind in SAFE_KINDS and cue.kind != "stop":
+                    b = gui.add_button(f"{cue.label}  [{cue.hotkey.upper()}]", color="gray", hint=cue.description)
+                    b.on_click(self._act(self._cue_action(cue.name)))
+                    cmd = gui.add_command(cue.label, hotkey=cue.hotkey.upper(), description=cue.kind)
+                    cmd.on_trigger(self._act(self._cue_action(cue.name)))
+                    control += [b, cmd]
+        with gui.add_folder("Protocol"):
+            w["stage"] = gui.add_markdown("")
+            if wizard:
+                nxt = gui.add_button("Next stage ▶  [PageDown]", color="blue")
+                nxt.on_click(self._act(lambda e, t: self.loop.advance_stage()))
+                cmd = gui.add_command("Next stage", hotkey=NEXT_STAGE_KEY, description="advance the protocol")
+                cmd.on_trigger(self._act(lambda e, t: self.loop.advance_stage()))
+                control += [nxt, cmd]
+        if wizard:
+            with gui.add_folder("Cues"):
+                w["cues_none"] = gui.add_markdown("_no cues in this stage_")
+                for cue in cues.cues:
+                    if cue.kind in SAFE_KINDS:
+                        continue
+                    b = gui.add_button(
+                        f"{cue.label}  [{cue.hotkey.upper()}]", hint=cue.description or cue.kind, visible=False
+                    )
+                    b.on_click(self._act(self._cue_action(cue.name)))
+                    buttons[cue.name] = b
+                    cmd = gui.add_command(cue.label, hotkey=cue.hotkey.upper(), description=cue.kind, disabled=True)
+                    cmd.on_trigger(self._act(self._cue_action(cue.name)))
+                    commands[cue.name] = cmd
+                    control += [b]
+            with gui.add_folder("Closed loop", expand_by_default=True):
+                names = [c.name for c in cues.cues if c.kind != "stop"]
+                first = next((n for n in names if cues.get(n).kind == "joint_attention"), names[0] if names else "")
+                g = cues.get(first).gate if first else GateConfig()
+                w["g_cue"] = gui.add_dropdown("Cue", options=names or ["-"], initial_value=first or "-")
+                w["g_cond"] = gui.add_dropdown("When", options=["looking", "in_zone"], initial_value=g.condition)
+                w["g_p"] = gui.add_slider("P(Looking) ≥", min=0.05, max=1.0, step=0.05, initial_value=g.p_threshold)
+                w["g_hold"] = gui.add_number("Hold (ms)", initial_value=g.hold_ms, min=0, max=5000, step=50)
+                w["g_timeout"] = gui.add_number("Timeout (s)", initial_value=g.timeout_s, min=0.5, max=120, step=0.5)
+                fallbacks = ["cancel", "fire", *names]
+                w["g_fallback"] = gui.add_dropdown("Then", options=fallbacks, initial_value=g.fallback)
+                arm = gui.add_button("Arm", color="green", hint="Fire the cue when the condition holds")
+                arm.on_click(self._act(lambda e, t: self._arm(w, t)))
+                disarm = gui.add_button("Cancel armed cue", color="gray")
+                disarm.on_click(self._act(lambda e, t: self.loop.cancel_armed()))
+                entry = gui.add_checkbox("Gate the protocol's JA cues", initial_value=self.loop.cfg.gate_entry_cues)
+                entry.on_update(self._act(lambda e, t: self.loop.set_gate_entry_cues(bool(e.target.value))))
+                w["g_cue"].on_update(self._cb(lambda e: self._gate_defaults(w, e.target.value)))
+                control += [
+                    w["g_cue"],
+                    w["g_cond"],
+                    w["g_p"],
+                    w["g_hold"],
+                    w["g_timeout"],
+                    w["g_fallback"],
+                    arm,
+                    disarm,
+                    entry,
+                ]
+                w["gate"] = gui.add_markdown("")
+        else:
+            w["gate"] = gui.add_markdown("")
+        with gui.add_folder("Cue timing"):
+            w["timing"] = gui.add_markdown("")
+        with gui.add_folder("Robot"):
+            w["robot"] = gui.add_markdown("")
+            if wizard:
+                lights = gui.add_dropdown("Lights", options=list(LIGHTS), initial_value="off")
+                lights.on_update(self._act(lambda e, t: self.loop.set_lights(str(e.target.value))))
+                control.append(lights)
+        with gui.add_folder("People"):
+            w["people"] = gui.add_markdown("")
+        if wizard:
+            with gui.add_folder("Choices and notes"):
+                for name, values in self.loop.cfg.protocol.choices:
+                    bg = gui.add_button_group(name, options=list(values))
+                    bg.on_click(self._act(lambda e, t, name=name: self.loop.record_choice(name, str(e.target.value))))
+                    # (viser cannot disable a button group: a click from a browser not in control is ignored)
+                note = gui.add_text("Note", initial_value="")
+                add = gui.add_button("Add note")
+
+                def add_note(_e: Any, _t: int) -> None:
+                    text = str(note.value).strip()
+                    if text:
+                        self.loop.note(text)
+                        note.value = ""
+
+                add.on_click(self._act(add_note))
+                control += [note, add]
+        with gui.add_folder("Camera"):
+            w["image"] = gui.add_image(np.zeros((240, 320, 3), np.uint8), format="jpeg", jpeg_quality=70)
+        with gui.add_folder("Log"):
+            w["log"] = gui.add_markdown("")
+        w["diag"] = gui.add_markdown("")
+        a = _Admitted(client, role, scene, w, buttons, commands, control, {})
+        self._admitted[client.client_id] = a
+        if wizard and self.controller is None:
+            self.controller = client.client_id
+
+    def _gate_defaults(self, w: dict[str, Any], name: str) -> None:
+        if name not in self.loop.cfg.cues:
+            return
+        g = self.loop.cfg.cues.get(name).gate
+        w["g_cond"].value, w["g_p"].value, w["g_hold"].value = g.condition, g.p_threshold, g.hold_ms
+        w["g_timeout"].value, w["g_fallback"].value = g.timeout_s, g.fallback
+
+    def _arm(self, w: dict[str, Any], t: int) -> None:
+        name = str(w["g_cue"].value)
+        if name not in self.loop.cfg.cues:
+            return
+        try:
+            cfg = GateConfig(
+                str(w["g_cond"].value),  # type: ignore[arg-type]
+                float(w["g_p"].value),
+                float(w["g_hold"].value),
+                float(w["g_timeout"].value),
+                str(w["g_fallback"].value),
+            )
+        except ValueError as e:
+            self.loop.note(f"gate not armed: {e}")
+            return
+        self.loop.trigger(name, gated=True, gate=cfg, t_press_ns=t)
+
+    def _cue_action(self, name: str) -> Callable[[Any, int], None]:
+        def act(_e: Any, t: int) -> None:
+            self.loop.trigger(name, t_press_ns=t)
+
+        return act
+
+    # -- callbacks ------------------------------------------------------------------------------
+
+    def _cb(self, fn: Callable[[Any], None]) -> Callable[[Any], None]:
+        """Any callback: one at a time (viser runs sync callbacks on a thread pool)."""
+
+        def run(event: Any) -> None:
+            with self._lock:
+                fn(event)
+
+        return run
+
+    def _act(self, fn: Callable[[Any, int], None], any_wizard: bool = False) -> Callable[[Any], None]:
+        """A control action: stamped on arrival (the key press), done only for the wizard in control
+        (``any_wizard``: for every wizard, as STOP is)."""
+
+        def run(event: Any) -> None:
+            t = self.loop.clock()
+            with self._lock:
+                cid = event.client_id if event.client is not None else self.controller
+                a = self._admitted.get(cid) if cid is not None else None
+                if a is None or a.role != "wizard":
+                    return  # a browser that was never let in, or an observer: nothing happens
+                if self.controller != cid and not any_wizard:
+                    event.client.add_notification(
+                        "Not in control", "Take control first.", color="yellow", auto_close_seconds=2.5
+                    )
+                    return
+                try:
+                    fn(event, t)
+                except RuntimeError as e:  # the console is stopping
+                    event.client.add_notification("Not done", str(e), color="red", auto_close_seconds=3.0)
+
+        return run
+
+    def _on_take(self, event: Any) -> None:
+        self.take_control(event.client_id)
+
+    # -- the update loop --------------------------------------------------------------------------
+
+    def _update_loop(self) -> None:
+        period = 1.0 / self.view_hz
+        next_t = time.monotonic()
+        next_text = 0.0
+        while not self._stop.is_set():
+            frame = self.loop.scene_frame()
+            status = self.loop.status()
+            now = time.monotonic()
+            self._view_rate = [t for t in self._view_rate if now - t < 2.0] + [now]
+            hz = (len(self._view_rate) - 1) / max(1e-9, self._view_rate[-1] - self._view_rate[0])
+            text_due = now >= next_text
+            if text_due:
+                next_text = now + 0.2
+            with self._lock:
+                clients = list(self._admitted.values())
+                controller = self.controller
+            for a in clients:
+                if a.client.client_id not in self._admitted:  # left since the snapshot
+                    continue
+                try:
+                    self._update_client(a, frame, status, hz, text_due, controller)
+                except Exception as e:  # a browser gone mid-update is dropped on disconnect; others are bugs
+                    if a.client.client_id in self._admitted:
+                        log.warning("console: updating browser #%s failed: %r", a.client.client_id, e)
+            next_t += period
+            if next_t < time.monotonic():
+                next_t = time.monotonic()
+            self._stop.wait(max(0.0, next_t - time.monotonic()))
+
+    def _set(self, a: _Admitted, key: str, text: str) -> None:
+        if a.last_text.get(key) != text:
+            a.widgets[key].content = text
+            a.last_text[key] = text
+
+    def _update_client(
+        self, a: _Admitted, frame: SceneFrame | None, s: LiveStatus, hz: float, text_due: bool, controller: int | None
+    ) -> None:
+        new_frame = frame is not None and frame.frame != a.last_frame
+        with a.client.atomic():
+            if new_frame:
+                assert frame is not None
+                a.scene.update(frame)
+                if frame.image is not None:
+                    a.widgets["image"].image = frame.image
+                a.last_frame = frame.frame
+                self._set(a, "diag", diagnostics_markdown(s, hz, frame))
+        if not text_due:
+            return
+        self._set(a, "recording", recording_markdown(s))
+        self._set(a, "stage", stage_markdown(s))
+        self._set(a, "timing", timing_markdown(s))
+        self._set(a, "robot", robot_markdown(s))
+        self._set(a, "people", people_markdown(s))
+        self._set(a, "log", log_markdown(s))
+        self._set(a, "gate", f"**armed:** {s.armed}" if s.armed else "_no cue armed_")
+        in_control = controller == a.client.client_id
+        if a.role == "observer":
+            self._set(a, "role", f"**Observer** (read only) · {self._who(controller)}")
+        else:
+            role = "**You are in control**" if in_control else f"**Not in control** · {self._who(controller)}"
+            self._set(a, "role", role)
+            if in_control != a.in_control:
+                for widget in a.control:
+                    widget.disabled = not in_control
+                a.widgets["take"].visible = not in_control
+                a.in_control = in_control
+                a.last_allowed = None  # re-apply the commands' disabled state
+            if s.allowed != a.last_allowed:
+                for name, b in a.cue_buttons.items():
+                    b.visible = name in s.allowed
+                for name, cmd in a.cue_commands.items():
+                    cmd.disabled = not (in_control and name in s.allowed)
+                a.widgets["cues_none"].visible = not any(n in s.allowed for n in a.cue_buttons)
+                a.last_allowed = s.allowed
+
+    def _who(self, controller: int | None) -> str:
+        return "nobody in control" if controller is None else f"in control: browser #{controller}"

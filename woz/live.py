@@ -1,0 +1,952 @@
+"""The live loop of the WoZ console: sensor in, Read pipeline, protocol, cues, robot, recording.
+
+The sensor sources are in ``woz.sources``, the perception (Read pipeline or ground truth, in the
+robot's base frame) in ``woz.perception``, the robot in ``woz.robot``. Three threads, each owning
+its part, so that a slow stage never blocks a faster one:
+
+- **sensor**: frames from the source in real time (the synthetic world, stepped together with
+  the simulated robot, or a recorded session replayed as if live), stamped with the wall clock
+  and recorded;
+- **pipeline**: the Read pipeline's pure ``step`` on the newest frame (frames that arrive while
+  it works are skipped, so it runs at whatever rate the machine allows, up to ``pipeline_hz``);
+  each person's head-yaw estimate is recorded and goes to the control thread;
+- **control**: the protocol state machine, the wizard's commands, the cue gate and every cue's
+  timing. Everything the wizard does goes through a queue into this one thread, so concurrent
+  clicks (viser runs callbacks on a thread pool) are applied one at a time, in order.
+
+One session file records it all (``SessionWriter``): sensor frames, joint states, cues with
+their timing (key press -> sent -> acknowledged -> motion start -> motion end, ``CueCommand``
+and ``CueEvent``), the gate (``CueGate``), protocol events, the live estimates, notes and
+choices. ``stop()`` finishes the file; an error or a drop of the writer is in ``status()`` at
+once. Times are the wall clock (``time.time_ns``) throughout, the clock of the key presses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from pipelines.cues import Cue, CueError, CueLibrary, GateConfig, GateDecision, GateState, gate_start, gate_step
+from pipelines.cues import plan_cue as _plan_cue
+from pipelines.messages import (
+    CueCommand,
+    CueEvent,
+    CueGate,
+    Message,
+    ProtocolEvent,
+)
+from pipelines.protocol import (
+    Protocol,
+    ProtocolRun,
+    advance,
+    allowed_cues,
+    entry_cues,
+    on_event,
+    record_choice,
+    remaining_s,
+    start,
+    tick,
+)
+from pipelines.session import SessionError, SessionMetadata, SessionWriter
+from pipelines.sim.run import sensor_frame
+from viewer.frame import PersonView, SceneFrame
+
+from .perception import LEVEL_SENSOR, Perceived, Perception, Presence, ReadPipeline, aim
+from .robot import Robot, RobotEvent, RobotHealth, RobotUnavailableError
+from .sources import SensorFrame, Source
+
+Clock = Callable[[], int]
+SIM_EVENTS_TOPIC = "/gazewoz/sim/events"
+"""A simulated participant's own scripted events (their stages and choices), kept apart from the
+wizard's protocol on ``/gazewoz/protocol``."""
+SAFE_KINDS = ("stop", "neutral")
+"""Cues the operator may issue in any stage: Stop, and the neutral pose (looking away, §6.2.5)."""
+
+
+# --------------------------------------------------------------------------------------------
+# The live loop
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    """What a live run needs besides its source and robot."""
+
+    protocol: Protocol
+    cues: CueLibrary
+    condition: str
+    record_dir: Path | None = Path("sessions")
+    """None: record nothing (tests of the loop alone)."""
+    participant: str = ""
+    seed: int = 0
+    assignment: str = ""
+    """How the condition was assigned (``seed=.. participant=.. block=..``), for the record."""
+    pipeline_hz: float = 8.0
+    """The most the Read pipeline runs per second (it skips frames when slower)."""
+    gate_entry_cues: bool = False
+    """Hold the protocol's joint-attention entry cues behind the gate (closed loop)."""
+    model: Path | None = None
+    """The head-yaw model (default: the shipped one)."""
+    cloud_stride: int = 4
+    """The live view's point cloud: every n-th depth pixel in each direction (4: ~19k points)."""
+    extra_config: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class CueTiming:
+    """One cue as the console shows it: its latencies from the key press (ms) and its outcome."""
+
+    cue_id: str
+    cue: str
+    source: str
+    gated: str
+    t_press_ns: int
+    queued_ms: float | None = None
+    sent_ms: float | None = None
+    ack_ms: float | None = None
+    start_ms: float | None = None
+    end_ms: float | None = None
+    outcome: str = "running"
+
+
+@dataclass(frozen=True)
+class LiveStatus:
+    """A snapshot of the console's state for the UI (built by the control thread)."""
+
+    t_ns: int = 0
+    protocol: str = ""
+    condition: str = ""
+    stage_id: str | None = None
+    stage_title: str = ""
+    stage_description: str = ""
+    stage_advance: str = ""
+    stage_elapsed_s: float = 0.0
+    remaining_s: float | None = None
+    finished: bool = False
+    allowed: tuple[str, ...] = ()
+    choices: tuple[tuple[str, str], ...] = ()
+    armed: str = ""
+    """The armed cue's gate, in words ("" when none)."""
+    armed_cue: str = ""
+    gate_entry_cues: bool = False
+    robot: RobotHealth = field(default_factory=lambda: RobotHealth(True))
+    pan_deg: float = 0.0
+    tilt_deg: float = 0.0
+    speaking: str = ""
+    display: str = "off"
+    lights: str = "off"
+    recording_path: str = ""
+    recording_sensors: bool = False
+    written: int = 0
+    dropped: dict[str, int] = field(default_factory=dict)
+    record_error: str = ""
+    timings: tuple[CueTiming, ...] = ()
+    people: tuple[PersonView, ...] = ()
+    log: tuple[tuple[int, str, str], ...] = ()
+    """Recent (t_ns, level "info" / "warn" / "error", text), newest first."""
+    model: str = ""
+    sensor_hz: float = 0.0
+    pipeline_hz: float = 0.0
+    source: str = ""
+    source_finished: bool = False
+    sim_events: tuple[str, ...] = ()
+
+
+@dataclass
+class _OpenCue:
+    cue: Cue
+    source: str
+    gated: str
+    t_press: int
+    stage: str | None
+    timing: CueTiming
+
+
+@dataclass
+class _Armed:
+    cue_id: str
+    cue: Cue
+    cfg: GateConfig
+    state: GateState
+    source: str
+    last: GateDecision | None = None
+
+
+class _Rate:
+    """Events per second over the last ``window_s``."""
+
+    def __init__(self, window_s: float = 2.0) -> None:
+        self._t: deque[float] = deque()
+        self._w = window_s
+
+    def tick(self) -> None:
+        now = time.monotonic()
+        self._t.append(now)
+        while self._t and now - self._t[0] > self._w:
+            self._t.popleft()
+
+    @property
+    def hz(self) -> float:
+        if len(self._t) < 2 or time.monotonic() - self._t[-1] > self._w:
+            return 0.0
+        return (len(self._t) - 1) / max(1e-9, self._t[-1] - self._t[0])
+
+
+class LiveLoop:
+    """One live run: start it, drive it through the wizard methods, read ``status()`` and
+    ``scene_frame()``, and ``stop()`` it (which finishes the session file)."""
+
+    def __init__(
+        self,
+        cfg: LiveConfig,
+        source: Source,
+        robot: Robot,
+        perception: Perception | None = None,
+        clock: Clock = time.time_ns,
+    ) -> None:
+        self.cfg = cfg
+        self.source = source
+        self.robot = robot
+        self.clock = clock
+        self.layout = source.layout
+        self.perception = perception or ReadPipeline(self.layout, cfg.model)
+        self._stop = threading.Event()
+        self._commands: queue.Queue[tuple[Callable[..., None], tuple[Any, ...]]] = queue.Queue()
+        self._perceptions: queue.Queue[Perceived] = queue.Queue(maxsize=8)
+        self._threads: list[threading.Thread] = []
+        self._ids = 0
+        self._ids_lock = threading.Lock()
+        self._rec_lock = threading.Lock()
+        self._writer: SessionWriter | None = None
+        self._written = 0
+        self._record_error = ""
+        self._recording_sensors = not cfg.protocol.record_from
+        self._log: deque[tuple[int, str, str]] = deque(maxlen=40)
+        self._sim_events: deque[str] = deque(maxlen=12)
+        self._timings: deque[CueTiming] = deque(maxlen=12)
+        self._open: dict[str, _OpenCue] = {}
+        self._armed: _Armed | None = None
+        self._presence = Presence()
+        self._perceived: Perceived | None = None
+        self._gate_entry = cfg.gate_entry_cues
+        self._frame_cv = threading.Condition()
+        self._frame: SensorFrame | None = None
+        self._sensor_rate, self._pipeline_rate = _Rate(), _Rate()
+        self._cloud_cache: tuple[int, np.ndarray, np.ndarray, np.ndarray | None] | None = None
+        self._status = LiveStatus()
+        self.session_path: Path | None = None
+        self.stats: Any = None
+        self._run: ProtocolRun | None = None
+        self._started = False
+
+    # -- life cycle -----------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Open the session file, start the protocol and the threads."""
+        if self._started:
+            raise RuntimeError("LiveLoop.start: already started")
+        self._started = True
+        self.robot.poll()  # what the robot reported before the session began is not part of it
+        t0 = self.clock()
+        if self.cfg.record_dir is not None:
+            self._open_writer(t0)
+        for m in self.source.static(t0):
+            self._record(m, "/tf_static")
+        run, events = start(self.cfg.protocol, self.cfg.condition, t0, trial=self.cfg.participant)
+        events = [
+            dataclasses.replace(e, detail=f"{e.detail}; {self.cfg.assignment}")
+            if e.kind == "condition" and self.cfg.assignment
+            else e
+            for e in events
+        ]
+        self._run = run
+        self._after_protocol(events)
+        self._note(t0, "info", f"{self.cfg.protocol.name}: condition {self.cfg.condition}; {self.source.label}")
+        for name, target in (("control", self._control_loop), ("pipeline", self._pipeline_loop)):
+            self._threads.append(threading.Thread(target=self._guard(target), name=f"live-{name}", daemon=True))
+        self._threads.append(threading.Thread(target=self._guard(self._sensor_loop), name="live-sensor", daemon=True))
+        for t in self._threads:
+            t.start()
+
+    def stop(self) -> Any:
+        """Stop the threads, the robot and the source, and finish the session file; returns the
+        writer's stats (None when not recording). Safe to call more than once."""
+        if not self._stop.is_set():
+            self._stop.set()
+            with self._frame_cv:
+                self._frame_cv.notify_all()
+            for t in self._threads:
+                t.join(timeout=10.0)
+            t = self.clock()
+            if self._run is not None:
+                if self._armed is not None:
+                    self._disarm(t, "session ended")
+                for c in list(self._open.values()):
+                    self._cue_event(t, c, "suppressed", "session ended")
+                self._record(ProtocolEvent(t, "note", "session ended", "console stopped"))
+            self.source.close()
+            self.robot.close()
+            if self._writer is not None:
+                try:
+                    self.stats = self._writer.close()
+                except SessionError as e:
+                    self._record_error = str(e)
+                    raise
+        return self.stats
+
+    @property
+    def running(self) -> bool:
+        return self._started and not self._stop.is_set()
+
+    def _guard(self, fn: Callable[[], None]) -> Callable[[], None]:
+        def run() -> None:
+            try:
+                fn()
+            except Exception as e:  # never die silently: the UI shows it
+                self._note(self.clock(), "error", f"{threading.current_thread().name} stopped: {type(e).__name__}: {e}")
+                raise
+
+        return run
+
+    # -- the wizard's commands (any thread) -----------------------------------------------------
+
+    def trigger(
+        self,
+        cue: str,
+        *,
+        source: Literal["operator", "script", "gate"] = "operator",
+        gated: bool = False,
+        gate: GateConfig | None = None,
+        t_press_ns: int | None = None,
+    ) -> str:
+        """Ask for a cue (by name); gated: hold it back until its gate opens. Returns its cue id."""
+        t = self.clock() if t_press_ns is None else t_press_ns
+        cue_id = self._new_id()
+        self._submit(self._do_trigger, cue_id, cue, source, gated, gate, t)
+        return cue_id
+
+    def stop_robot(self, t_press_ns: int | None = None) -> str:
+        """Stop: cancel everything and return the head to rest (always allowed)."""
+        t = self.clock() if t_press_ns is None else t_press_ns
+        cue_id = self._new_id()
+        self._submit(self._do_stop, cue_id, t)
+        return cue_id
+
+    def cancel_armed(self) -> None:
+        self._submit(lambda: self._disarm(self.clock(), "cancelled by the operator"))
+
+    def advance_stage(self) -> None:
+        self._submit(self._do_advance)
+
+    def record_choice(self, name: str, value: str) -> None:
+        self._submit(self._do_choice, name, value, self.clock())
+
+    def note(self, text: str) -> None:
+        t = self.clock()
+        self._submit(lambda: self._protocol_events([ProtocolEvent(t, "note", text, "wizard")]))
+
+    def set_lights(self, colour: str) -> None:
+        self._submit(self._do_lights, colour)
+
+    def set_gate_entry_cues(self, on: bool) -> None:
+        self._submit(self._do_gate_entry, bool(on))
+
+    def sync(self, timeout: float = 5.0) -> None:
+        """Wait until every command submitted so far has been handled (tests, scripts)."""
+        done = threading.Event()
+        self._submit(done.set)
+        if not done.wait(timeout):
+            raise TimeoutError("the control thread did not answer")
+
+    def _new_id(self) -> str:
+        with self._ids_lock:
+            self._ids += 1
+            return f"cue-{self._ids}"
+
+    def _submit(self, fn: Callable[..., None], *args: Any) -> None:
+        if self._stop.is_set():
+            raise RuntimeError("the console has stopped")
+        self._commands.put((fn, args))
+
+    # -- reading ------------------------------------------------------------------------------
+
+    def status(self) -> LiveStatus:
+        return self._status
+
+    def scene_frame(self) -> SceneFrame | None:
+        """The live view now: the newest frame's points (downsampled once per frame), the people
+        as last perceived, and the robot as it is."""
+        f = self._frame
+        if f is None or f.depth is None:
+            return None
+        cached = self._cloud_cache
+        if cached is None or cached[0] != f.index:
+            pts, cols = _view_cloud(f, self.cfg.cloud_stride)
+            img = None if f.color is None else np.ascontiguousarray(f.color.rgb[::2, ::2])
+            cached = self._cloud_cache = (f.index, pts, cols, img)
+        _index, pts, cols, img = cached
+        perceived = self._perceived
+        pan, tilt = self._pan_tilt()
+        disp = self.robot.display
+        people = perceived.people if perceived else ()
+        return SceneFrame(f.t_ns, f.index, pts, cols, people, pan, tilt, disp.mode, disp.lit, self.robot.lights, img)
+
+    def _pan_tilt(self) -> tuple[float, float]:
+        js = self.robot.joint_state()
+        if js is None:
+            return 0.0, 0.0
+        try:
+            return js.position_rad("head_pan"), js.position_rad("head_tilt")
+        except ValueError:
+            return 0.0, 0.0
+
+    # -- recording ------------------------------------------------------------------------------
+
+    def _open_writer(self, t0: int) -> None:
+        d = self.cfg.record_dir
+        assert d is not None
+        d.mkdir(parents=True, exist_ok=True)
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(t0 / 1e9))
+        who = self.cfg.participant or "p"
+        path = d / f"{stamp}-{self.cfg.protocol.name}-{who}-{self.cfg.condition}.mcap"
+        k = 1
+        while path.exists():
+            k += 1
+            path = d / f"{stamp}-{self.cfg.protocol.name}-{who}-{self.cfg.condition}-{k}.mcap"
+        meta = SessionMetadata(
+            participant_id=self.cfg.participant,
+            protocol=self.cfg.protocol.name,
+            condition=self.cfg.condition,
+            seed=self.cfg.seed,
+            source=self.source.label,
+            start_time_ns=t0,
+            extra={
+                "robot": self.robot.name,
+                "cue_library": self.cfg.cues.name,
+                "assignment": self.cfg.assignment,
+                "console": "gazewoz woz",
+            },
+        )
+        config = {
+            "woz": {
+                "protocol": self.cfg.protocol.source or self.cfg.protocol.name,
+                "cue_library": self.cfg.cues.source or self.cfg.cues.name,
+                "condition": self.cfg.condition,
+                "assignment": self.cfg.assignment,
+                "pipeline_hz": self.cfg.pipeline_hz,
+                "gate_entry_cues": self.cfg.gate_entry_cues,
+                "robot": self.robot.name,
+                "sensor": self.source.label,
+                "sensor_hz": self.source.rate_hz,
+                **self.cfg.extra_config,
+            },
+            **self.source.config(),
+        }
+        self._writer = SessionWriter(path, meta, config=config, queue_size=1024)
+        self.session_path = path
+
+    def _record(self, msg: Message, topic: str | None = None, *, sensor: bool = False) -> None:
+        w = self._writer
+        if w is None or (sensor and not self._recording_sensors):
+            return
+        try:
+            ok = w.write(msg, topic)
+        except SessionError as e:
+            with self._rec_lock:
+                first = not self._record_error
+                self._record_error = str(e)
+            if first:
+                self._note(self.clock(), "error", f"recording: {e}")
+            return
+        if ok:
+            with self._rec_lock:
+                self._written += 1
+
+    # -- sensor thread ------------------------------------------------------------------------
+
+    def _sensor_loop(self) -> None:
+        for f in self.source.frames(self._stop):
+            self._sensor_rate.tick()
+            for m, topic in f.record:
+                self._record(m, topic, sensor=True)
+            for e in f.sim_events:
+                self._record(e, SIM_EVENTS_TOPIC)
+                self._sim_events.appendleft(f"{e.kind} {e.value}" + (f" ({e.detail})" if e.detail else ""))
+            with self._frame_cv:
+                self._frame = f
+                self._frame_cv.notify_all()
+            if self._stop.is_set():
+                break
+        if self.source.finished:
+            self._note(self.clock(), "info", f"{self.source.label}: end of the recording")
+
+    # -- pipeline thread ----------------------------------------------------------------------
+
+    def _pipeline_loop(self) -> None:
+        done = -1
+        min_dt = 1.0 / self.cfg.pipeline_hz
+        next_t = 0.0
+        while not self._stop.is_set():
+            with self._frame_cv:
+                while not self._stop.is_set() and (self._frame is None or self._frame.index == done):
+                    self._frame_cv.wait(0.5)
+                f = self._frame
+            if self._stop.is_set() or f is None:
+                break
+            wait = next_t - time.monotonic()
+            if wait > 0:
+                self._stop.wait(wait)
+                continue
+            next_t = time.monotonic() + min_dt
+            done = f.index
+            out = self.perception(f)
+            if out is None:
+                continue
+            p, records = out
+            self._pipeline_rate.tick()
+            for m in records:
+                self._record(m, sensor=True)
+            self._perceived = p
+            try:
+                self._perceptions.put_nowait(p)
+            except queue.Full:  # the control thread is behind: it will read the newest
+                pass
+
+    # -- control thread -------------------------------------------------------------------------
+
+    def _control_loop(self) -> None:
+        next_status = 0.0
+        while not self._stop.is_set():
+            try:
+                fn, args = self._commands.get(timeout=0.02)
+                fn(*args)
+                while True:  # everything queued, in order
+                    try:
+                        fn, args = self._commands.get_nowait()
+                    except queue.Empty:
+                        break
+                    fn(*args)
+            except queue.Empty:
+                pass
+            now = self.clock()
+            self._robot_news()
+            while True:
+                try:
+                    p = self._perceptions.get_nowait()
+                except queue.Empty:
+                    break
+                self._on_perception(p)
+            self._gate_tick(now)
+            assert self._run is not None
+            run, events = tick(self._run, now)
+            self._run = run
+            self._after_protocol(events)
+            if time.monotonic() >= next_status:
+                self._status = self._make_status(self.clock())
+                next_status = time.monotonic() + 0.05
+        # what was asked before stopping still happens (a last note, a choice)
+        while True:
+            try:
+                fn, args = self._commands.get_nowait()
+            except queue.Empty:
+                break
+            fn(*args)
+        self._robot_news()
+
+    def _note(self, t_ns: int, level: str, text: str) -> None:
+        self._log.appendleft((t_ns, level, text))
+
+    # protocol
+
+    def _protocol_events(self, events: list[ProtocolEvent]) -> None:
+        for e in events:
+            self._record(e)
+
+    def _after_protocol(self, events: list[ProtocolEvent]) -> None:
+        self._protocol_events(events)
+        assert self._run is not None
+        for e in events:
+            if e.kind == "stage":
+                if e.value == self.cfg.protocol.record_from and not self._recording_sensors:
+                    self._recording_sensors = True
+                    self._note(e.t_ns, "info", f"recording sensors from stage {e.value}")
+                title = self._run.stage.title if self._run.stage and self._run.stage_id == e.value else e.value
+                self._note(e.t_ns, "info", f"stage {title} ({e.detail})")
+            elif e.kind == "choice":
+                self._note(e.t_ns, "info", f"choice {e.value}")
+        if any(e.kind == "stage" for e in events):
+            for name in entry_cues(self._run):
+                cue = self.cfg.cues.get(name)
+                gated = self._gate_entry and cue.kind == "joint_attention"
+                self._do_trigger(self._new_id(), name, "script", gated, None, self.clock())
+
+    def _do_advance(self) -> None:
+        assert self._run is not None
+        if self._run.finished:
+            self._note(self.clock(), "warn", "the protocol has already ended")
+            return
+        self._run, events = advance(self._run, self.clock())
+        self._after_protocol(events)
+
+    def _do_choice(self, name: str, value: str, t: int) -> None:
+        assert self._run is not None
+        try:
+            self._run, events = record_choice(self._run, t, name, value)
+        except ValueError as e:
+            self._note(t, "warn", str(e))
+            return
+        self._after_protocol(events)
+
+    def _do_event(self, t: int, event: str) -> None:
+        assert self._run is not None
+        self._run, events = on_event(self._run, t, event)
+        self._after_protocol(events)
+
+    def _do_lights(self, colour: str) -> None:
+        t = self.clock()
+        try:
+            self.robot.set_lights(colour)
+        except (RobotUnavailableError, ValueError) as e:
+            self._note(t, "error", f"lights: {e}")
+            return
+        self._record(ProtocolEvent(t, "note", f"lights={colour}", "wizard"))
+
+    def _do_gate_entry(self, on: bool) -> None:
+        self._gate_entry = on
+        self._record(ProtocolEvent(self.clock(), "note", f"gate_entry_cues={on}", "wizard"))
+
+    # cues
+
+    def _do_trigger(
+        self, cue_id: str, name: str, source: str, gated: bool, gate: GateConfig | None, t_press: int
+    ) -> None:
+        assert self._run is not None
+        if name not in self.cfg.cues:
+            self._note(t_press, "error", f"no cue '{name}' in cue library '{self.cfg.cues.name}'")
+            return
+        cue = self.cfg.cues.get(name)
+        cfg = gate or cue.gate
+        gate_kind = ("when_looking" if cfg.condition == "looking" else "in_zone") if gated else "none"
+        side = dict(cue.params).get("side", "")
+        target = f"{side}_object" if side else ("participant" if cue.kind == "mutual_gaze" else "")
+        self._record(CueCommand(t_press, cue_id, name, source, gate_kind, target))  # type: ignore[arg-type]
+        oc = _OpenCue(
+            cue, source, gate_kind, t_press, self._run.stage_id, CueTiming(cue_id, name, source, gate_kind, t_press)
+        )
+        self._open[cue_id] = oc
+        if source == "operator" and cue.kind not in SAFE_KINDS and name not in allowed_cues(self._run):
+            stage = self._run.stage_id or "end"
+            self._cue_event(self.clock(), oc, "suppressed", f"not allowed in stage {stage}")
+            return
+        if gated:
+            if self._armed is not None:
+                self._disarm(self.clock(), f"replaced by {name}")
+            t = self.clock()
+            self._armed = _Armed(cue_id, cue, cfg, gate_start(t), source)
+            self._cue_event(t, oc, "queued", f"gate: {_gate_words(cfg)}")
+            self._record(
+                CueGate(
+                    t, cue_id, name, "armed", cfg.condition, cfg.p_threshold, cfg.hold_ms, cfg.timeout_s, cfg.fallback
+                )
+            )
+            return
+        self._perform(oc)
+
+    def _do_stop(self, cue_id: str, t_press: int) -> None:
+        assert self._run is not None
+        if self._armed is not None:
+            self._disarm(self.clock(), "stopped")
+        stop_cue = next((c for c in self.cfg.cues.cues if c.kind == "stop"), None)
+        name = stop_cue.name if stop_cue else "stop"
+        self._record(CueCommand(t_press, cue_id, name, "operator"))
+        cue = stop_cue or Cue("stop", "STOP", "0", "stop")
+        oc = _OpenCue(
+            cue, "operator", "none", t_press, self._run.stage_id, CueTiming(cue_id, name, "operator", "none", t_press)
+        )
+        self._open[cue_id] = oc
+        self._perform(oc)
+
+    def _perform(self, oc: _OpenCue, decision: GateDecision | None = None) -> None:
+        """Plan the cue on what is seen now and send it to the robot."""
+        t = self.clock()
+        health = self.robot.health()
+        if not health.connected:
+            self._cue_event(t, oc, "failed", f"robot disconnected: {health.detail}")
+            return
+        participant = self._participant()
+        who = None if participant is None else aim(self.robot.head_position_m, participant)
+        objects = {k.split("_")[0]: aim(self.robot.head_position_m, v) for k, v in self.layout.objects.items()}
+        try:
+            plan = _plan_cue(oc.cue, who, objects, self.robot.rest_pan_tilt_rad)
+        except CueError as e:
+            self._cue_event(t, oc, "failed", str(e).split(": ", 1)[-1])
+            return
+        try:
+            if oc.cue.kind == "stop":
+                self.robot.stop(oc.timing.cue_id)
+            else:
+                self.robot.perform(oc.timing.cue_id, plan)
+        except RobotUnavailableError as e:
+            self._cue_event(self.clock(), oc, "failed", str(e))
+            return
+        detail = "" if decision is None else _decision_words(decision)
+        looking = None if decision is None else decision.looking
+        self._cue_event(self.clock(), oc, "sent", detail, looking)
+
+    def _participant(self) -> tuple[float, float, float] | None:
+        p = self._perceived
+        if p is None or p.participant is None or self.clock() - p.t_ns > 2e9:
+            return None
+        q = p.participant
+        return q.head_m or (q.x_m, q.y_m, 1.55)
+
+    def _cue_event(self, t: int, oc: _OpenCue, phase: str, detail: str = "", looking: bool | None = None) -> None:
+        cue_id = oc.timing.cue_id
+        self._record(CueEvent(t, cue_id, oc.cue.name, phase, max(0, t - oc.t_press), looking, detail))  # type: ignore[arg-type]
+        ms = max(0, t - oc.t_press) / 1e6
+        tm = oc.timing
+        if phase == "queued":
+            tm = dataclasses.replace(tm, queued_ms=ms)
+        elif phase == "sent":
+            tm = dataclasses.replace(tm, sent_ms=ms)
+        elif phase == "acknowledged":
+            tm = dataclasses.replace(tm, ack_ms=ms)
+        elif phase == "started":
+            tm = dataclasses.replace(tm, start_ms=ms)
+        elif phase == "completed":
+            tm = dataclasses.replace(tm, end_ms=ms, outcome="completed")
+        else:
+            tm = dataclasses.replace(tm, outcome=f"{phase}: {detail}" if detail else phase)
+        oc.timing = tm
+        self._timings = deque([tm, *(x for x in self._timings if x.cue_id != cue_id)], maxlen=12)
+        if phase in ("completed", "suppressed", "failed"):
+            self._open.pop(cue_id, None)
+            if phase != "completed":
+                self._note(t, "warn", f"{oc.cue.label}: {phase}" + (f" ({detail})" if detail else ""))
+
+    def _robot_news(self) -> None:
+        events, states = self.robot.poll()
+        for s in states:
+            self._record(s, sensor=True)
+        for ev in events:
+            self._on_robot_event(ev)
+
+    def _on_robot_event(self, ev: RobotEvent) -> None:
+        oc = self._open.get(ev.cue_id)
+        if oc is None:
+            return
+        phase = {
+            "acknowledged": "acknowledged",
+            "started": "started",
+            "completed": "completed",
+            "refused": "suppressed",
+            "failed": "failed",
+        }[ev.kind]
+        self._cue_event(ev.t_ns, oc, phase, ev.detail)
+        assert self._run is not None
+        # Only a cue issued in the stage now running may end it: a late "done" of an earlier
+        # stage's cue must not skip the stage that followed.
+        if ev.kind == "completed" and oc.stage == self._run.stage_id and oc.stage is not None:
+            self._do_event(ev.t_ns, "said" if oc.cue.kind == "say" else "cue_done")
+
+    # perception and the gate
+
+    def _on_perception(self, p: Perceived) -> None:
+        q = p.participant
+        for event in self._presence.update(p.t_ns, bool(p.people), q is not None and q.zone is not None):
+            self._do_event(p.t_ns, event)
+        if self._armed is not None:
+            self._gate_sample(p.t_ns, q)
+
+    def _gate_tick(self, now: int) -> None:
+        """No perception for a while (sensor stalled): the gate still times out."""
+        a = self._armed
+        if a is None:
+            return
+        last = a.state.last_ns if a.state.last_ns is not None else a.state.started_ns
+        if now - last > 0.5e9:
+            self._gate_sample(now, None)
+
+    def _gate_sample(self, t: int, q: PersonView | None) -> None:
+        a = self._armed
+        assert a is not None
+        if t < (a.state.last_ns if a.state.last_ns is not None else a.state.started_ns):
+            return  # a frame from before the cue was armed
+        p_look = None if q is None else q.p_looking
+        a.state, d = gate_step(a.cfg, a.state, t, p_look, q is not None and q.zone is not None)
+        a.last = d
+        if d.status == "waiting":
+            return
+        self._armed = None
+        oc = self._open.get(a.cue_id)
+        issue = d.cue_to_issue(a.cue.name)
+        yaw = sigma = None
+        if q is not None and q.facing_rad is not None and q.head_m is not None:
+            # θ as the estimator reports it: the facing direction relative to the line to the robot
+            to_robot = math.atan2(
+                self.robot.head_position_m[1] - q.head_m[1], self.robot.head_position_m[0] - q.head_m[0]
+            )
+            yaw = float(math.remainder(q.facing_rad - to_robot, math.tau))
+            sigma = q.sigma_rad
+        self._record(
+            CueGate(
+                t,
+                a.cue_id,
+                a.cue.name,
+                d.status,
+                a.cfg.condition,
+                a.cfg.p_threshold,
+                a.cfg.hold_ms,
+                a.cfg.timeout_s,
+                a.cfg.fallback,
+                d.waited_s,
+                d.held_ms,
+                q.person_id if q else 0,
+                d.p_looking,
+                d.looking,
+                d.in_zone,
+                yaw,
+                sigma,
+                issue or "",
+            )
+        )
+        if oc is None:
+            return
+        if issue == a.cue.name:
+            self._perform(oc, d)
+            return
+        why = f"gate timed out after {d.waited_s:.1f} s"
+        self._cue_event(t, oc, "suppressed", f"{why}; fallback {issue}" if issue else why, d.looking)
+        if issue:
+            self._do_trigger(self._new_id(), issue, "gate", False, None, t)
+
+    def _disarm(self, t: int, why: str) -> None:
+        a = self._armed
+        if a is None:
+            return
+        self._armed = None
+        d = a.last
+        self._record(
+            CueGate(
+                t,
+                a.cue_id,
+                a.cue.name,
+                "cancelled",
+                a.cfg.condition,
+                a.cfg.p_threshold,
+                a.cfg.hold_ms,
+                a.cfg.timeout_s,
+                a.cfg.fallback,
+                (t - a.state.started_ns) / 1e9,
+                d.held_ms if d else 0.0,
+                0,
+                d.p_looking if d else None,
+                d.looking if d else None,
+                d.in_zone if d else False,
+            )
+        )
+        oc = self._open.get(a.cue_id)
+        if oc is not None:
+            self._cue_event(t, oc, "suppressed", why)
+
+    # status
+
+    def _make_status(self, t: int) -> LiveStatus:
+        run = self._run
+        assert run is not None
+        s = run.stage
+        a = self._armed
+        armed = ""
+        if a is not None:
+            d = a.last
+            held = d.held_ms if d else 0.0
+            waited = (t - a.state.started_ns) / 1e9
+            seen = "nobody seen" if d is None or d.p_looking is None else f"P(Looking) {d.p_looking:.2f}"
+            if a.cfg.condition == "in_zone":
+                seen = "in the zone" if d and d.in_zone else "not in the zone"
+            armed = (
+                f"{a.cue.label}: waiting for {_gate_words(a.cfg)} — held {held:.0f}/{a.cfg.hold_ms:.0f} ms, "
+                f"{waited:.1f}/{a.cfg.timeout_s:g} s; {seen}"
+            )
+        pan, tilt = self._pan_tilt()
+        w = self._writer
+        with self._rec_lock:
+            written, err = self._written, self._record_error
+        perceived = self._perceived
+        stale = perceived is None or t - perceived.t_ns > 2e9
+        return LiveStatus(
+            t_ns=t,
+            protocol=run.protocol.name,
+            condition=run.condition,
+            stage_id=run.stage_id,
+            stage_title=s.title if s else "(end)",
+            stage_description=s.description if s else "",
+            stage_advance=(f"{s.advance} {s.event or s.choice}".strip() if s else ""),
+            stage_elapsed_s=(t - run.stage_started_ns) / 1e9,
+            remaining_s=remaining_s(run, t),
+            finished=run.finished,
+            allowed=allowed_cues(run),
+            choices=run.choices,
+            armed=armed,
+            armed_cue=a.cue.name if a else "",
+            gate_entry_cues=self._gate_entry,
+            robot=self.robot.health(),
+            pan_deg=math.degrees(pan),
+            tilt_deg=math.degrees(tilt),
+            speaking=self.robot.speaking,
+            display=self.robot.display.mode,
+            lights=self.robot.lights,
+            recording_path=str(self.session_path or ""),
+            recording_sensors=self._recording_sensors and w is not None,
+            written=written,
+            dropped=w.dropped if w is not None else {},
+            record_error=err,
+            timings=tuple(self._timings),
+            people=() if stale or perceived is None else perceived.people,
+            log=tuple(self._log),
+            model=self.perception.status,
+            sensor_hz=self._sensor_rate.hz,
+            pipeline_hz=self._pipeline_rate.hz,
+            source=self.source.label,
+            source_finished=self.source.finished,
+            sim_events=tuple(self._sim_events),
+        )
+
+
+def _gate_words(cfg: GateConfig) -> str:
+    cond = f"P(Looking) ≥ {cfg.p_threshold:g}" if cfg.condition == "looking" else "interaction zone"
+    return f"{cond} for {cfg.hold_ms:g} ms (timeout {cfg.timeout_s:g} s, then {cfg.fallback})"
+
+
+def _decision_words(d: GateDecision) -> str:
+    p = "none" if d.p_looking is None else f"{d.p_looking:.3f}"
+    return f"gate={d.status} waited_s={d.waited_s:.3f} held_ms={d.held_ms:.0f} p_looking={p} in_zone={d.in_zone}"
+
+
+def _view_cloud(f: SensorFrame, stride: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """The frame's depth as base-frame points (every ``stride``-th pixel), coloured by the camera."""
+    from pipelines.s1_points import to_sensor
+
+    assert f.depth is not None
+    cloud = to_sensor(f.depth, f.T_base_optical, stride=stride, rng=np.random.default_rng(0))
+    if f.T_base_optical is not None:
+        T = sensor_frame(f.T_base_optical)
+    else:
+        T = np.eye(4)
+        T[2, 3] = cloud.camera_height_m or LEVEL_SENSOR[2, 3]
+    pts = (cloud.xyz_m.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+    if f.color is not None and f.color.intrinsics == f.depth.intrinsics:
+        cols = f.color.rgb.reshape(-1, 3)[cloud.pixel]
+    else:  # no registered colour: shade by height
+        z = np.clip(pts[:, 2] / 2.0, 0, 1)
+        cols = (np.stack([0.3 + 0.7 * z, 0.5 + 0.3 * z, 1.0 - 0.6 * z], 1) * 255).astype(np.uint8)
+    return pts, np.ascontiguousarray(cols, dtype=np.uint8)

@@ -1,0 +1,259 @@
+"""``gazewoz demo`` and ``gazewoz woz``: the Wizard-of-Oz console in the browser."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import socket
+import sys
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from .cli import UserError, add_command
+
+DEFAULT_PORT = 8080
+PROTOCOL_FOR_SCENARIO = {
+    "box-choice": "ch6-box-choice",
+    "ja-drinks": "ch4-gaze",
+    "elevator-foyer": "ch5-observation",
+    "pi-corridor": "ch7-passenger-info",
+}
+"""The thesis protocol each simulated scenario re-enacts (others get ch5's plain observation)."""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = add_command(sub, "demo", demo)
+    p.add_argument(
+        "--scenario", default="box-choice", help="simulated scenario (default box-choice; see: gazewoz sim list)"
+    )
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port on 127.0.0.1 (default {DEFAULT_PORT})")
+    _common(p)
+    p = add_command(sub, "woz", woz)
+    p.add_argument("--robot", default="sim", metavar="sim|rosbridge://HOST:PORT", help="the robot (default sim)")
+    p.add_argument(
+        "--sensor",
+        default="sim:box-choice",
+        metavar="sim[:SCENARIO]|FILE|rosbridge|realsense",
+        help="the sensor: the synthetic world running a scenario (default sim:box-choice), or a recorded "
+        "session FILE (.mcap) replayed as if live",
+    )
+    p.add_argument("--protocol", default=None, metavar="NAME|FILE", help="protocol (default: the scenario's, else ch5)")
+    p.add_argument("--cues", default=None, metavar="NAME|FILE", help="cue library (default: the protocol's)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; others need a token)")
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port (default {DEFAULT_PORT})")
+    p.add_argument("--token", default=None, help="access token (default: generated and printed when one is needed)")
+    p.add_argument("--observer-token", default=None, help="an extra token for read-only observers")
+    p.add_argument("--replay-speed", type=float, default=1.0, help="a replayed FILE's speed (default 1)")
+    p.add_argument("--loop", action="store_true", help="replay FILE over and over")
+    _common(p)
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--record-dir", type=Path, default=Path("sessions"), help="where sessions go (default ./sessions)")
+    p.add_argument("--seconds", type=float, default=None, help="stop by itself after this long (default: at Ctrl-C)")
+    p.add_argument("--participant", type=int, default=1, help="participant number, for the assignment (default 1)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the condition assignment and the simulation (default 0)"
+    )
+    p.add_argument("--condition", default=None, help="the condition (default: assigned by block randomisation)")
+    p.add_argument(
+        "--looking",
+        choices=("pipeline", "truth"),
+        default="pipeline",
+        help="Looking from the Read pipeline (default) or from the simulator's ground truth",
+    )
+    p.add_argument("--gate-ja", action="store_true", help="hold the protocol's JA cues until the participant looks")
+    p.add_argument("--sensor-hz", type=float, default=15.0, help="simulated sensor rate (default 15)")
+    p.add_argument("--pipeline-hz", type=float, default=8.0, help="most Read pipeline runs per second (default 8)")
+    p.add_argument("--view-hz", type=float, default=15.0, help="live view updates per second (default 15)")
+    p.add_argument(
+        "--cloud-stride", type=int, default=4, help="live view: every n-th depth pixel (default 4: ~19k points)"
+    )
+    p.add_argument("--mute", action="store_true", help="show the robot's words only (no espeak-ng)")
+
+
+def demo(args: argparse.Namespace) -> int:
+    """Start the console with the simulated robot in the synthetic world (box-choice), on 127.0.0.1.
+
+    Open the printed URL in a browser. The participant of the scenario enters, the protocol of
+    the thesis study it re-enacts runs stage by stage (box-choice: ch6-box-choice), and the
+    console records everything into one session in --record-dir. Ctrl-C (or --seconds) stops it
+    and finishes the session file. Keys: the cue library's hotkeys, 0 or Esc STOP, PageDown next
+    stage. See docs/console.md.
+    """
+    args.robot, args.sensor, args.host = "sim", f"sim:{args.scenario}", "127.0.0.1"
+    args.protocol = args.cues = args.token = args.observer_token = None
+    args.replay_speed, args.loop = 1.0, False
+    return woz(args)
+
+
+def woz(args: argparse.Namespace) -> int:
+    """Run a study from the browser: protocol, cues, live 3D view, closed-loop cues, recording.
+
+    --sensor sim:SCENARIO runs the synthetic world with the simulated robot; --sensor FILE
+    replays a recorded session as if live. The condition is drawn by seeded block randomisation
+    (--seed, --participant; see: gazewoz protocol assign) unless --condition is given, and is
+    stored in the session. Binding another --host than 127.0.0.1 requires an access token
+    (--token, else one is generated and printed); --observer-token adds read-only observers.
+    Ctrl-C (or --seconds) stops cleanly, leaving a complete session file in --record-dir.
+    """
+    from pipelines.cues import load_cues
+    from pipelines.protocol import assign, load_protocol, protocol_cues
+    from pipelines.session import SessionError
+
+    from .console import Access
+    from .live import LiveConfig, LiveLoop
+    from .perception import TruthPerception
+    from .robot import SimulatedRobot
+    from .sources import ReplaySource, SimSource
+
+    for name in ("sensor_hz", "pipeline_hz", "view_hz", "replay_speed"):
+        if not getattr(args, name) > 0:
+            raise UserError(f"--{name.replace('_', '-')} must be > 0")
+    if args.seconds is not None and not args.seconds > 0:
+        raise UserError("--seconds must be > 0")
+    if args.cloud_stride < 1:
+        raise UserError("--cloud-stride must be at least 1")
+    if args.participant < 1:
+        raise UserError("--participant must be at least 1")
+    if args.robot != "sim":
+        if args.robot.startswith("rosbridge://"):
+            raise UserError(
+                f"--robot {args.robot}: not available in this build (no rosbridge robot yet); use --robot sim"
+            )
+        raise UserError(f"--robot {args.robot!r}: one of sim, rosbridge://HOST:PORT")
+    sensor = args.sensor
+    if sensor in ("rosbridge", "realsense"):
+        raise UserError(f"--sensor {sensor}: not available in this build; use sim[:SCENARIO] or a session FILE")
+    scenario = None
+    if sensor == "sim" or sensor.startswith("sim:"):
+        from pipelines.sim.scenarios import SCENARIOS
+
+        scenario = sensor.partition(":")[2] or "box-choice"
+        if scenario not in SCENARIOS:
+            raise UserError(f"unknown scenario {scenario!r}; one of: {', '.join(SCENARIOS)}")
+    elif not Path(sensor).is_file():
+        raise UserError(f"--sensor {sensor}: no such file (or one of sim[:SCENARIO], rosbridge, realsense)")
+
+    protocol_name = args.protocol or PROTOCOL_FOR_SCENARIO.get(scenario or "", "ch5-observation")
+    try:
+        cues = load_cues(args.cues) if args.cues else None
+        protocol = load_protocol(protocol_name, cues)
+        cues = cues or protocol_cues(protocol)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    if args.condition is not None:
+        if args.condition not in protocol.conditions:
+            raise UserError(
+                f"--condition {args.condition!r}: protocol {protocol.name} has {', '.join(protocol.conditions)}"
+            )
+        condition, assignment = args.condition, "condition given with --condition"
+    else:
+        try:
+            row = assign(protocol, args.participant, args.seed)[args.participant - 1]
+        except ValueError as e:
+            raise UserError(str(e)) from None
+        condition = row.condition
+        assignment = f"assigned: seed={args.seed} participant={args.participant} block={row.block} " + (
+            f"scheme={protocol.counterbalance.scheme}"
+        )
+    try:
+        access = Access(args.host, args.token, args.observer_token)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+
+    source: Any
+    try:
+        if scenario is not None:
+            source = SimSource(scenario, seed=args.seed, condition=condition, rate_hz=args.sensor_hz, mute=args.mute)
+            robot = source.robot
+        else:
+            source = ReplaySource(Path(sensor), speed=args.replay_speed, loop=args.loop)
+            robot = SimulatedRobot(mute=args.mute)
+    except SessionError as e:
+        raise UserError(str(e)) from None
+    perception = None
+    if args.looking == "truth":
+        if scenario is None and "/gazewoz/sim/truth" not in source.session.topics:
+            source.close()
+            raise UserError(f"--looking truth: {sensor} has no ground truth (/gazewoz/sim/truth)")
+        perception = TruthPerception()
+    cfg = LiveConfig(
+        protocol,
+        cues,
+        condition,
+        args.record_dir,
+        participant=f"P{args.participant:02d}",
+        seed=args.seed,
+        assignment=assignment,
+        pipeline_hz=args.pipeline_hz,
+        gate_entry_cues=args.gate_ja,
+        cloud_stride=args.cloud_stride,
+        extra_config={"looking": args.looking, "view_hz": args.view_hz, "host": args.host},
+    )
+    return _serve(args, LiveLoop(cfg, source, robot, perception), access)
+
+
+def _serve(args: argparse.Namespace, loop: Any, access: Any) -> int:
+    from pipelines.session import SessionError
+    from viewer.scene import console_url, start_server, stop_server
+
+    from .console import Console
+
+    try:
+        server = start_server(args.host, args.port)
+    except OSError as e:
+        loop.source.close()
+        loop.robot.close()
+        raise UserError(f"cannot serve on {args.host}:{args.port}: {e.strerror or e}") from None
+    console = Console(server, loop, access, view_hz=args.view_hz)
+    # Ctrl-C and `kill` both stop cleanly. SIGINT is set explicitly: a process started in the
+    # background by a non-interactive shell (a CI job, a script's `&`) inherits it *ignored*.
+    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        try:
+            loop.start()
+        except SessionError as e:
+            raise UserError(str(e)) from None
+        console.start()
+        port = server.get_port()
+        if args.port and port != args.port:  # (port 0 asks for any free one)
+            print(f"gazewoz: port {args.port} is taken; serving on {port}", file=sys.stderr)
+        cfg = loop.cfg
+        print(f"gazewoz console: {console_url(args.host, port, access.token)}")
+        if args.host in ("0.0.0.0", "::", ""):  # every interface: others use this machine's name
+            print(f"  from other machines: {console_url(socket.gethostname(), port, access.token)}")
+        if access.required:
+            print(
+                f"  access token: {access.token}" + ("  (observers: --observer-token)" if access.observer_token else "")
+            )
+        print(f"  {cfg.protocol.name}, condition {cfg.condition} ({cfg.assignment})")
+        print(f"  sensor {loop.source.label}, robot {loop.robot.name}, Looking from {loop.perception.status}")
+        print(f"  recording: {loop.session_path}" if loop.session_path else "  not recording")
+        print("  Ctrl-C stops" + (f" (or after {args.seconds:g} s)" if args.seconds else ""), flush=True)
+        t_end = None if args.seconds is None else time.monotonic() + args.seconds
+        while t_end is None or time.monotonic() < t_end:
+            time.sleep(0.2 if t_end is None else max(0.0, min(0.2, t_end - time.monotonic())))
+    except KeyboardInterrupt:
+        print("gazewoz: stopping", file=sys.stderr)
+    finally:
+        for sig in previous:  # a second Ctrl-C must not cut the session file short
+            signal.signal(sig, signal.SIG_IGN)
+        try:
+            console.stop()
+            stats = loop.stop()
+        finally:
+            stop_server(server)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+    if loop.session_path is not None and stats is not None:
+        s = loop.status()
+        dropped = f", {stats.dropped_total} dropped ({stats.dropped})" if stats.dropped_total else ", nothing dropped"
+        print(f"session: {loop.session_path} ({sum(stats.written.values())} messages{dropped}; {len(s.timings)} cues)")
+    return 0
+
+
+def _interrupt(_signum: int, _frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
