@@ -154,8 +154,9 @@ def test_ja_left_by_button_and_by_hotkey_end_to_end(browser: Any, tmp_path: Path
 
 
 def test_without_the_token_a_browser_gets_nothing_of_the_session(browser: Any, tmp_path: Path) -> None:
+    from viewer.access import Access
     from viewer.scene import console_url, start_server, stop_server
-    from woz.console import Access, Console
+    from woz.console import Console
 
     with live_loop(tmp_path, free_protocol(tmp_path), rate_hz=3.0, cloud_stride=8) as loop:
         server = start_server("127.0.0.1", 0)

@@ -14,7 +14,7 @@ import pytest
 
 from pipelines.messages import CueCommand, DepthFrame, ProtocolEvent, RobotState
 from pipelines.session import Session
-from woz.console import Access
+from viewer.access import Access
 
 from .conftest import ROOT
 from .woz_helpers import free_protocol, stop

@@ -20,66 +20,27 @@ viser itself.
 
 from __future__ import annotations
 
-import hmac
-import ipaddress
 import logging
 import math
-import secrets
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from pipelines.cues import GateConfig
+from viewer.access import Access, Role, TokenGate
 from viewer.frame import SceneFrame
-from viewer.scene import LiveScene, client_url_token
+from viewer.scene import LiveScene
 
 from .live import SAFE_KINDS, LiveLoop, LiveStatus
 from .robot import LIGHTS
 
 log = logging.getLogger("gazewoz.console")
-Role = Literal["wizard", "observer"]
-MAX_TOKEN_TRIES = 5
 NEXT_STAGE_KEY = "pagedown"  # a presentation clicker's "next"
 STOP_KEY = "escape"
-
-
-def is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
-class Access:
-    """Who may see the console: anyone on a loopback address without tokens; else only browsers
-    with the wizard token (``token``, generated when not given) or the observer token."""
-
-    def __init__(self, host: str, token: str | None = None, observer_token: str | None = None) -> None:
-        if token is not None and not token.strip():
-            raise ValueError("the access token is empty")
-        if observer_token is not None and (not observer_token.strip() or observer_token == token):
-            raise ValueError("the observer token must be non-empty and differ from the wizard token")
-        self.required = not is_loopback(host) or token is not None or observer_token is not None
-        self.token = token or (secrets.token_urlsafe(12) if self.required else None)
-        self.observer_token = observer_token
-
-    def role_for(self, given: str | None) -> Role | None:
-        """The role a token gives (None: no admission)."""
-        if not self.required:
-            return "wizard"
-        if not given:
-            return None
-        if self.token and hmac.compare_digest(given.encode(), self.token.encode()):
-            return "wizard"
-        if self.observer_token and hmac.compare_digest(given.encode(), self.observer_token.encode()):
-            return "observer"
-        return None
 
 
 # --------------------------------------------------------------------------------------------
@@ -193,13 +154,6 @@ class _Admitted:
     in_control: bool | None = None
 
 
-@dataclass
-class _Pending:
-    client: Any
-    widgets: list[Any]
-    tries: int = 0
-
-
 class Console:
     """The console's GUI for every browser that connects to ``server`` (see the module docstring)."""
 
@@ -210,13 +164,11 @@ class Console:
         self.view_hz = view_hz
         self._lock = threading.RLock()
         self._admitted: dict[int, _Admitted] = {}
-        self._pending: dict[int, _Pending] = {}
         self.controller: int | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._update_loop, name="console-view", daemon=True)
         self._view_rate: list[float] = []
-        server.on_client_connect(self._on_connect)
-        server.on_client_disconnect(self._on_disconnect)
+        self._gate = TokenGate(server, access, self._admit, self._lock, "gazewoz console", self._on_leave)
 
     def start(self) -> None:
         self._thread.start()
@@ -233,57 +185,10 @@ class Console:
 
     # -- connection and access ----------------------------------------------------------------
 
-    def _on_connect(self, client: Any) -> None:
-        with self._lock:
-            given = client_url_token(self.server, client)
-            role = self.access.role_for(given)
-            if role is not None:
-                self._admit(client, role)
-            else:
-                self._ask_token(client, wrong_url=given is not None)
-
-    def _on_disconnect(self, client: Any) -> None:
-        with self._lock:
-            self._pending.pop(client.client_id, None)
-            gone = self._admitted.pop(client.client_id, None)
-            if gone is not None and self.controller == client.client_id:
-                self.controller = next((c for c, a in self._admitted.items() if a.role == "wizard"), None)
-
-    def _ask_token(self, client: Any, wrong_url: bool = False) -> None:
-        gui = client.gui
-        widgets = [gui.add_markdown("### gazewoz console\nThis console needs its access token.")]
-        if wrong_url:
-            widgets.append(gui.add_markdown("<span style='color:#c00'>The token in the address is wrong.</span>"))
-        text = gui.add_text("Access token", initial_value="")
-        button = gui.add_button("Enter")
-        widgets += [text, button]
-        p = _Pending(client, widgets)
-        self._pending[client.client_id] = p
-
-        def submit(_e: Any) -> None:
-            with self._lock:
-                if client.client_id not in self._pending:
-                    return
-                role = self.access.role_for(text.value.strip())
-                if role is not None:
-                    for w in p.widgets:
-                        w.remove()
-                    del self._pending[client.client_id]
-                    self._admit(client, role)
-                    return
-                p.tries += 1
-                text.value = ""
-                if p.tries >= MAX_TOKEN_TRIES:
-                    for w in p.widgets:
-                        w.remove()
-                    del self._pending[client.client_id]
-                    gui.add_markdown("Too many wrong tokens. Reload the page to try again.")
-                else:
-                    client.add_notification(
-                        "Wrong token", f"{MAX_TOKEN_TRIES - p.tries} tries left", color="red", auto_close_seconds=3.0
-                    )
-
-        button.on_click(submit)
+    def _on_leave(self, client: Any) -> None:  # under self._lock (the gate's)
+        gone = self._admitted.pop(client.client_id, None)
+        if gone is not None and self.controller == client.client_id:
+            self.controller = next((c for c, a in self._admitted.items() if a.role == "wizard"), None)
 
     def take_control(self, client_id: int) -> bool:
         """Make this wizard the one in control (False for an observer or an unknown browser)."""

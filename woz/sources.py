@@ -81,6 +81,23 @@ def _layout_of(scn: Any) -> SceneLayout:
     return SceneLayout(objects, ROBOT_HEAD_M, scn.robot_mounted, device)  # type: ignore[arg-type]
 
 
+def session_layout(session: Any) -> tuple[SceneLayout, str | None]:
+    """The scene (objects, robot) and condition of a recorded simulation, from its config; an
+    empty layout for other recordings (their objects are not known)."""
+    cfg = (session.config or {}).get("sim")
+    if not isinstance(cfg, dict) or "scenario" not in cfg:
+        return SceneLayout(), None
+    from pipelines.sim.people import population
+    from pipelines.sim.scenarios import SCENARIOS
+
+    try:
+        cls = SCENARIOS[cfg["scenario"]]
+        scn = cls(population(cfg.get("population", "test")), int(cfg.get("seed", 0)), 1.0, cfg.get("people"))
+    except (KeyError, ValueError, TypeError):
+        return SceneLayout(), None
+    return _layout_of(scn), cfg.get("condition")
+
+
 class SimSource(Source):
     """The synthetic world (a scenario) rendered in real time, its robot driven by the console.
 
@@ -197,19 +214,9 @@ class ReplaySource(Source):
         self.layout = self._layout()
 
     def _layout(self) -> SceneLayout:
-        cfg = (self.session.config or {}).get("sim")
-        if not isinstance(cfg, dict) or "scenario" not in cfg:
-            return SceneLayout()
-        from pipelines.sim.people import population
-        from pipelines.sim.scenarios import SCENARIOS
-
-        try:
-            cls = SCENARIOS[cfg["scenario"]]
-            scn = cls(population(cfg.get("population", "test")), int(cfg.get("seed", 0)), 1.0, cfg.get("people"))
-        except (KeyError, ValueError, TypeError):
-            return SceneLayout()
-        self.condition = cfg.get("condition")
-        return _layout_of(scn)
+        layout, condition = session_layout(self.session)
+        self.condition = condition or self.condition
+        return layout
 
     def config(self) -> dict[str, Any]:
         return {"replay": {"file": str(self.path), "camera": self.camera, "speed": self.speed, "loop": self.loop}}

@@ -102,8 +102,8 @@ def woz(args: argparse.Namespace) -> int:
     from pipelines.cues import load_cues
     from pipelines.protocol import assign, load_protocol, protocol_cues
     from pipelines.session import SessionError
+    from viewer.access import Access
 
-    from .console import Access
     from .live import LiveConfig, LiveLoop
     from .perception import TruthPerception
     from .robot import SimulatedRobot
