@@ -316,3 +316,67 @@ def from_rows(rows: Iterable[CodeRow], scheme: Scheme, t_ns: np.ndarray) -> dict
         tr.code[r.frame] = g.index(r.code)
         tr.source[r.frame] = SOURCES.index(r.source)
     return {c: CoderCodes(c, scheme, n, tr) for c, tr in out.items()}
+
+
+# --------------------------------------------------------------------------------------------
+# Prefill: codes proposed by the Read pipeline, for the coder to confirm or correct
+
+
+@dataclass(frozen=True)
+class Prefill:
+    """Per frame, the looking group's code the pipeline proposes (-1: no estimate), with the
+    probability of that code (P(Looking) for a Looking code, else 1 - P(Looking))."""
+
+    group: str
+    code: np.ndarray
+    confidence: np.ndarray
+    yaw_deg: np.ndarray
+
+    def review_order(self, how: Literal["confidence", "transitions"]) -> np.ndarray:
+        """Frames to review: lowest confidence first, or each frame where the proposal changes."""
+        has = np.flatnonzero(self.code != UNCODED)
+        if how == "confidence":
+            return has[np.argsort(self.confidence[has], kind="stable")]
+        c = self.code[has]
+        return has[np.concatenate([[True], c[1:] != c[:-1]])] if len(has) else has
+
+
+def prefill_codes(
+    scheme: Scheme,
+    frame_t_ns: np.ndarray,
+    est_t_ns: np.ndarray,
+    p_looking: np.ndarray,
+    target: Sequence[str],
+    yaw_deg: np.ndarray,
+    tolerance_ns: int = 100_000_000,
+) -> Prefill:
+    """Proposals for every frame from the participant's estimates (sorted by ``est_t_ns``; NaN
+    P(Looking) where θ was not estimated): the nearest estimate within ``tolerance_ns``. Looking
+    gives the group's Looking code; otherwise the gaze target when it names one of the group's
+    codes, else ``other`` (or the group's first Not Looking code)."""
+    g = scheme.looking_group
+    if g is None:
+        raise ValueError(f"scheme '{scheme.name}' has no group that says which codes mean Looking")
+    yes = next(i for i, c in enumerate(g.codes) if c.looking)
+    no_codes = [i for i, c in enumerate(g.codes) if c.looking is False]
+    fallback = g.names.index("other") if "other" in g.names else no_codes[0]
+    n = len(frame_t_ns)
+    code = np.full(n, UNCODED, np.int16)
+    conf = np.full(n, np.nan, np.float32)
+    yaw = np.full(n, np.nan, np.float32)
+    if len(est_t_ns) == 0:
+        return Prefill(g.name, code, conf, yaw)
+    j = np.clip(np.searchsorted(est_t_ns, frame_t_ns), 1, len(est_t_ns) - 1) if len(est_t_ns) > 1 else np.zeros(n, int)
+    if len(est_t_ns) > 1:
+        j = np.where(np.abs(est_t_ns[j - 1] - frame_t_ns) <= np.abs(est_t_ns[j] - frame_t_ns), j - 1, j)
+    near = (np.abs(est_t_ns[j] - frame_t_ns) <= tolerance_ns) & np.isfinite(p_looking[j])
+    for i in np.flatnonzero(near):
+        p = float(p_looking[j[i]])
+        if p >= 0.5:
+            code[i], conf[i] = yes, p
+        else:
+            t = target[j[i]]
+            code[i] = g.names.index(t) if t in g.names and g.codes[g.names.index(t)].looking is False else fallback
+            conf[i] = 1.0 - p
+        yaw[i] = yaw_deg[j[i]]
+    return Prefill(g.name, code, conf, yaw)

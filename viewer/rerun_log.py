@@ -1,4 +1,5 @@
-"""The one module that talks to Rerun: visual debugging of the Read pipeline on a recording.
+"""The one module that talks to Rerun: visual debugging of the Read pipeline on a recording, and
+the coding workstation's replay (``CodingReplay``, at the end).
 
 Entity paths follow the data flow: ``world/scene`` (the frame's points), ``world/person/<id>``
 (the person cloud), ``.../head`` (the head cloud), ``.../pca_plane`` and ``.../pca_normal`` (the
@@ -11,14 +12,22 @@ never the archive: it can always be made again from the session.
 
 from __future__ import annotations
 
+import contextlib
+import logging
+import queue
+import shutil
+import sys
+import threading
+import urllib.parse
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from pipelines.messages import DepthFrame, PersonTruth
+from pipelines.messages import ColorFrame, DepthFrame, PersonTruth
 from pipelines.pipeline import Estimate
 from pipelines.s3_head import face_plane
 
@@ -113,3 +122,223 @@ def log_debug(
     rec.flush()
     rec.disconnect()
     return n
+
+
+# --------------------------------------------------------------------------------------------
+# The coding workstation's Rerun side: a replay of the session being coded, with the codes
+
+
+class CodingReplay:
+    """The session a coder is coding, in Rerun, on the timelines ``frame`` (the frame index
+    coded) and ``time``; the coder's codes as tracks ``/codes/<coder>/<group>`` (the code's index
+    in its group, NaN where not coded; every change is appended, so the last row at a frame is
+    its code) and ``/codes/<coder>/looking`` (1 L, 0 !L).
+
+    Up front: robot head pan and tilt, protocol stages, choices and cues (not for a blind coder),
+    the prefill's θ and P(Looking). The images (colour, and depth drawn as a cloud under the
+    camera's pinhole) are logged around the coder's cursor as it moves, so an hour-long session
+    never has to fit in the viewer. ``viewer`` chooses the sink:
+
+    - ``native``: spawns the native Rerun viewer and drives its time cursor to the frame being
+      coded (``rerun.experimental.ViewerClient.set_time``) — the viewer follows the coder;
+    - ``headless``: the same without a window (tests, screenshots);
+    - ``web``: serves Rerun's web viewer (offline, from the wheel); it cannot be driven from
+      Python, so it shows the data and codes but its cursor is the coder's to move;
+    - ``none``: only ``rrd`` (when given): everything sent is also written to that ``.rrd`` file.
+    """
+
+    AHEAD, BEHIND = 45, 15  # frames logged around the cursor
+
+    def __init__(self, ws: Any, viewer: str = "native", rrd: Path | None = None, port: int = 9876) -> None:
+        self.ws = ws
+        tl = ws.timeline
+        self.rec = rr.RecordingStream("gazewoz_coding", recording_id=f"{tl.ref.session_id}:{ws.coder}")
+        self.client: Any = None
+        self.url = ""
+        sinks: list[Any] = [rr.FileSink(str(rrd))] if rrd is not None else []
+        if viewer in ("native", "headless"):
+            from rerun.experimental import ViewerClient
+
+            exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+            self.client = ViewerClient.spawn(
+                headless=viewer == "headless", port=port, hide_welcome_screen=True, executable_path=exe
+            )
+            sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
+            self.url = f"native viewer (gRPC port {port})"
+        elif viewer == "web":
+            uri = self.rec.serve_grpc(grpc_port=port)
+            rr.serve_web_viewer(web_port=port + 1, open_browser=False, connect_to=uri)
+            self.url = f"http://127.0.0.1:{port + 1}/?url={urllib.parse.quote(uri, safe='')}"
+        elif viewer != "none":
+            raise ValueError(f"viewer must be native, headless, web or none, not {viewer!r}")
+        if sinks:
+            self.rec.set_sinks(*sinks, default_blueprint=self._blueprint())
+        elif viewer == "web":
+            self.rec.send_blueprint(self._blueprint())
+        self._logged: set[int] = set()
+        self._sent = {g: np.full(tl.n_frames, -2, np.int16) for g in ws.tracks}
+        self._queue: queue.Queue[str] = queue.Queue()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="coding-rerun", daemon=True)
+        self._flushed: threading.Event | None = None
+
+    def _blueprint(self) -> rrb.Blueprint:
+        return rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Vertical(
+                    rrb.Spatial2DView(name="colour", origin="/camera/color"),
+                    rrb.Spatial3DView(name="depth (3D)", origin="/world"),
+                ),
+                rrb.Vertical(
+                    rrb.TimeSeriesView(name="codes", origin="/codes"),
+                    rrb.TimeSeriesView(name="estimate", origin="/signals"),
+                    rrb.TextLogView(name="events", origin="/events"),
+                ),
+                column_shares=[3, 2],
+            ),
+            rrb.TimePanel(state="expanded", timeline="frame"),
+            collapse_panels=False,
+        )
+
+    def start(self) -> None:
+        self._log_static()
+        self.ws.listeners.append(self._queue.put)
+        self._queue.put("cursor")
+        self._queue.put("codes")
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._queue.put("stop")
+        self._thread.join(timeout=10.0)
+        self.rec.flush()
+        self.rec.disconnect()
+        if self.client is not None:
+            with contextlib.suppress(Exception):
+                self.client.quit()
+
+    def flush(self) -> None:
+        """Wait until everything asked of the logger so far has been sent."""
+        self._flushed = done = threading.Event()
+        self._queue.put("flush")
+        done.wait(10.0)
+        self.rec.flush()
+
+    def _frames(self, idx: np.ndarray) -> list[rr.TimeColumn]:
+        t = self.ws.timeline.t_ns[idx]
+        return [rr.TimeColumn("frame", sequence=idx), rr.TimeColumn("time", timestamp=t.astype("datetime64[ns]"))]
+
+    def _log_static(self) -> None:
+        ws, tl, rec = self.ws, self.ws.timeline, self.rec
+        rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for g in ws.scheme.frame_groups:
+            names = " · ".join(f"{i}={c.name}" for i, c in enumerate(g.codes))
+            rec.log(f"/codes/{ws.coder}/{g.name}", rr.SeriesLines(names=[f"{g.name} ({names})"]), static=True)
+        s = ws.session
+        if not ws.blind and "/joint_states" in s.topics:
+            js = [m for m in s.messages(["/joint_states"]) if hasattr(m, "position_rad")]
+            if js:
+                t = np.array([m.t_ns for m in js], np.int64)
+                idx = np.clip(np.searchsorted(tl.t_ns, t), 0, tl.n_frames - 1)
+                for joint in ("head_pan", "head_tilt"):
+                    with contextlib.suppress(ValueError):
+                        v = np.degrees([m.position_rad(joint) for m in js])
+                        rec.send_columns(
+                            f"/signals/robot/{joint}_deg",
+                            indexes=self._frames(idx),
+                            columns=rr.Scalars.columns(scalars=v),
+                        )
+        if ws.prefill is not None:
+            ok = np.flatnonzero(ws.prefill.code >= 0)
+            if len(ok):
+                rec.send_columns(
+                    "/signals/prefill/yaw_deg",
+                    indexes=self._frames(ok),
+                    columns=rr.Scalars.columns(scalars=ws.prefill.yaw_deg[ok]),
+                )
+        for f in np.flatnonzero(np.diff(tl.stage_of_frame, prepend=-2) != 0):
+            if tl.stage_of_frame[f] >= 0:
+                rec.set_time("frame", sequence=int(f))
+                rec.log("/events", rr.TextLog(f"stage {tl.stage(int(f))}", level="INFO"))
+        for f, v in tl.choices:
+            rec.set_time("frame", sequence=int(f))
+            rec.log("/events", rr.TextLog(f"choice {v}", level="INFO"))
+        if not ws.blind:
+            for c in tl.cues:
+                rec.set_time("frame", sequence=c.frame)
+                rec.log("/events", rr.TextLog(f"cue {c.cue}", level="WARN"))
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            what = self._queue.get()
+            pending = {what}
+            while not self._queue.empty():  # coalesce: only the newest cursor matters
+                pending.add(self._queue.get_nowait())
+            try:
+                if "codes" in pending:
+                    self._log_codes()
+                if "cursor" in pending:
+                    self._log_around(self.ws.cursor)
+            except Exception as e:  # the viewer went away: coding goes on without it
+                logging.getLogger("gazewoz.coding").warning("rerun: %s", e)
+            if "flush" in pending and self._flushed is not None:
+                self._flushed.set()
+            if "stop" in pending:
+                return
+
+    def _log_codes(self) -> None:
+        ws = self.ws
+        with ws.lock:
+            tracks = {g: t.code.copy() for g, t in ws.tracks.items()}
+            looking = ws.snapshot().looking() if ws.scheme.looking_group is not None else None
+        for g, code in tracks.items():
+            changed = np.flatnonzero(code != self._sent[g])
+            if len(changed) == 0:
+                continue
+            v = np.where(code[changed] < 0, np.nan, code[changed]).astype(np.float64)
+            self.rec.send_columns(
+                f"/codes/{ws.coder}/{g}", indexes=self._frames(changed), columns=rr.Scalars.columns(scalars=v)
+            )
+            if looking is not None and g == ws.scheme.looking_group.name:
+                lv = np.where(looking[changed] < 0, np.nan, looking[changed]).astype(np.float64)
+                self.rec.send_columns(
+                    f"/codes/{ws.coder}/looking", indexes=self._frames(changed), columns=rr.Scalars.columns(scalars=lv)
+                )
+            self._sent[g] = code
+
+    def _log_around(self, cursor: int) -> None:
+        ws, tl, rec = self.ws, self.ws.timeline, self.rec
+        if self.client is not None:
+            self.client.set_time("frame", sequence=int(cursor), play_state="paused")
+        lo, hi = max(0, cursor - self.BEHIND), min(tl.n_frames, cursor + self.AHEAD)
+        s = ws.session
+        depth = s.depth(tl.camera)
+        for f in sorted(range(lo, hi), key=lambda f: abs(f - cursor)):  # the cursor's frame first
+            if f in self._logged:
+                continue
+            self._logged.add(f)
+            t = int(tl.t_ns[f])
+            rec.set_time("frame", sequence=f)
+            rec.set_time("time", timestamp=np.datetime64(t, "ns"))
+            msg = s.stream(tl.ref.frame_topic)[f]
+            if isinstance(msg, ColorFrame):
+                if isinstance(msg.image, bytes):
+                    rec.log("/camera/color", rr.EncodedImage(contents=msg.image, media_type="image/jpeg"))
+                else:
+                    rec.log("/camera/color", rr.Image(msg.image))
+            d = msg if isinstance(msg, DepthFrame) else depth.sample(t, "nearest", tolerance_ns=50_000_000)
+            if isinstance(d, DepthFrame):
+                k = d.intrinsics
+                rec.log(
+                    "/world/camera",
+                    rr.Pinhole(
+                        focal_length=[k.fx, k.fy],
+                        principal_point=[k.cx, k.cy],
+                        width=k.width,
+                        height=k.height,
+                        camera_xyz=rr.ViewCoordinates.RDF,
+                    ),
+                )
+                rec.log("/world/camera/depth", rr.DepthImage(d.depth_mm, meter=1000.0))
+            if f != cursor and self._queue.qsize():
+                return  # the coder moved on: serve the new cursor first

@@ -56,6 +56,8 @@ def add_population(p: argparse.ArgumentParser, default: str, help: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from coding import cli as coding_cli
+
     from . import hye_cmd, protocol_cmd, session_cmd, sim_cmd, woz_cmd
 
     parser = _Parser(prog="gazewoz", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -68,12 +70,15 @@ def build_parser() -> argparse.ArgumentParser:
     hye_cmd.register(sub)
     protocol_cmd.register(sub)
     woz_cmd.register(sub)
+    coding_cli.register(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from coding.cli import route
+
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(route(list(sys.argv[1:] if argv is None else argv)))
     from pipelines.session import SessionError
 
     try:

@@ -1,0 +1,283 @@
+"""The coding workstation in the browser: a thin viser GUI over ``coding.workstation``.
+
+What the coder sees: the frame (colour image), what the recording says about it (time, frame
+index, stage, condition, robot look direction, the choices so far, the last cue — the last three
+and the condition not for a blind coder), the codes of the frame with their source, the prefill's
+proposal, a frame slider, navigation, play at several speeds, one button and one hotkey per code,
+the per-session codes, and the thesis ch.6 window mode (the frames of the 1.5 s before each JA cue
+together, one Looking / Not Looking decision per cue).
+
+Keys: the scheme's hotkeys code the frame; → / ← next / previous frame; Shift+→ / Shift+← ±10
+frames; ↓ / ↑ next / previous stage; PageDown / PageUp next / previous cue; Enter next
+disagreement with another coder; Shift+Enter next frame to review (prefill); Space play / pause.
+
+Access is ``viewer.access``'s: on another address than 127.0.0.1 a browser without the token is
+sent nothing (participants' images are personal data). A blind coder's browser is never sent the
+condition, cues or robot look direction (the server leaves them out; the page does not hide them).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pipelines.session.timeline import CueMark
+from viewer.access import Access, Role, TokenGate
+
+from .workstation import SPEEDS, FrameInfo, Workstation
+
+IMAGE_WIDTH = 640  # sent at most this wide (a 640x480 frame goes as it is)
+
+
+def info_markdown(i: FrameInfo) -> str:
+    parts = [f"**frame {i.frame + 1} / {i.n_frames}** · {i.t_s:.3f} s · `t_ns {i.t_ns}`"]
+    parts.append(f"stage **{i.stage or '–'}**" + (f" · condition **{i.condition}**" if i.condition else ""))
+    if i.robot_pan_tilt_deg is not None:
+        pan, tilt = i.robot_pan_tilt_deg
+        side = "its left" if pan > 5 else "its right" if pan < -5 else "ahead"
+        cue = f" · cue **{i.cue}**" if i.cue else ""
+        parts.append(f"robot looks {side}: pan {pan:+.0f}°, tilt {tilt:+.0f}°{cue}")
+    if i.choices:
+        parts.append(f"choices: {i.choices}")
+    return "  \n".join(parts)
+
+
+def codes_markdown(i: FrameInfo) -> str:
+    rows = []
+    for g, v in i.codes.items():
+        if v is None:
+            rows.append(f"{g}: –")
+        else:
+            rows.append(f"{g}: **{v[0]}**" + ("" if v[1] == "manual" else f" _({v[1].replace('_', ' ')})_"))
+    if i.proposal is not None:
+        rows.append(f"prefill: {i.proposal[0]} (p = {i.proposal[1]:.2f})")
+    if i.others_disagree:
+        rows.append(f"<span style='color:#c00'>differs from {', '.join(i.others_disagree)}</span>")
+    return "  \n".join(rows)
+
+
+@dataclass
+class _Client:
+    client: Any
+    widgets: dict[str, Any] = field(default_factory=dict)
+    last: dict[str, Any] = field(default_factory=dict)
+    window_cue: CueMark | None = None
+
+
+class CodingApp:
+    """The GUI for every admitted browser of ``server``; all of them show the one cursor."""
+
+    def __init__(self, server: Any, ws: Workstation, access: Access, replay_note: str = "") -> None:
+        self.server, self.ws, self.access, self.replay_note = server, ws, access, replay_note
+        self._lock = ws.lock
+        self._clients: dict[int, _Client] = {}
+        self.playing = False
+        self.speed = 1.0
+        self._stop = threading.Event()
+        self._player = threading.Thread(target=self._play_loop, name="coding-play", daemon=True)
+        self.shown: dict[int, tuple[int, float]] = {}
+        """client id -> (frame, monotonic time) of the last image sent (the benchmark reads it)."""
+        ws.listeners.append(self._changed)
+        self._gate = TokenGate(server, access, self._admit, self._lock, "gazewoz coding", self._leave)
+
+    def start(self) -> None:
+        self._player.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._player.is_alive():
+            self._player.join(timeout=2.0)
+
+    # -- building one browser's page -------------------------------------------------------------
+
+    def _admit(self, client: Any, _role: Role) -> None:
+        gui, ws = client.gui, self.ws
+        gui.configure_theme(control_width="large", show_share_button=False, show_logo=False)
+        c = _Client(client)
+        w = c.widgets
+        blind = " · **blind**" if ws.blind else ""
+        w["title"] = gui.add_markdown(f"### {ws.path.name}\ncoder **{ws.coder}**{blind} · `{ws.sidecar.name}`")
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Frames"):
+            w["image"] = gui.add_image(self._image(), format="jpeg", jpeg_quality=85)
+            w["info"] = gui.add_markdown("")
+            w["slider"] = gui.add_slider("Frame", min=1, max=ws.timeline.n_frames, step=1, initial_value=1)
+            w["slider"].on_update(self._cb(lambda e: ws.goto(int(e.target.value) - 1), skip=self._slider_echo))
+            w["codes"] = gui.add_markdown("")
+            for g in ws.scheme.frame_groups:
+                opts = [f"{x.label} [{x.hotkey.upper()}]" for x in g.codes]
+                bg = gui.add_button_group(g.label, options=opts)
+                pick = lambda e, g=g, opts=opts: ws.label(g.name, g.codes[opts.index(e.target.value)].name)  # noqa: E731
+                bg.on_click(self._cb(pick))
+                for x in g.codes:
+                    cmd = gui.add_command(f"{g.label}: {x.label}", hotkey=x.hotkey.upper(), description=g.name)
+                    cmd.on_trigger(self._cb(lambda e, g=g, x=x: ws.label(g.name, x.name)))
+            nav = [("⏮ stage", "stage", -1), ("◀ 10", "step", -10), ("◀", "step", -1), ("▶", "step", 1)]
+            nav += [("10 ▶", "step", 10), ("stage ⏭", "stage", 1)]
+            bg = gui.add_button_group("Go", options=[n[0] for n in nav])
+            bg.on_click(self._cb(lambda e: self._nav(*next(n[1:] for n in nav if n[0] == e.target.value))))
+            jumps = ["next disagreement", "previous disagreement"]
+            if not ws.blind:
+                jumps = ["next cue", "previous cue", *jumps]
+            if ws.prefill is not None:
+                jumps += ["next to review"]
+            jb = gui.add_button_group("Jump", options=jumps)
+            jb.on_click(self._cb(lambda e: self._jump_named(e.target.value)))
+            for label, key, mod, act in [
+                ("Next frame", "arrowright", None, ("step", 1)),
+                ("Previous frame", "arrowleft", None, ("step", -1)),
+                ("+10 frames", "arrowright", "shift", ("step", 10)),
+                ("-10 frames", "arrowleft", "shift", ("step", -10)),
+                ("Next stage", "arrowdown", None, ("stage", 1)),
+                ("Previous stage", "arrowup", None, ("stage", -1)),
+                ("Next disagreement", "enter", None, ("disagreement", 1)),
+                *([] if ws.blind else [("Next cue", "pagedown", None, ("cue", 1))]),
+                *([] if ws.blind else [("Previous cue", "pageup", None, ("cue", -1))]),
+                *([] if ws.prefill is None else [("Next to review", "enter", "shift", ("review", 1))]),
+            ]:
+                cmd = gui.add_command(label, hotkey=key, modifier=mod, description="navigate")
+                cmd.on_trigger(self._cb(lambda e, act=act: self._nav(*act)))
+            w["play"] = gui.add_button("Play ▶ [Space]")
+            w["play"].on_click(self._cb(lambda e: self.toggle_play()))
+            gui.add_command("Play / pause", hotkey="space", description="play").on_trigger(
+                self._cb(lambda e: self.toggle_play())
+            )
+            sp = gui.add_dropdown("Speed", options=[f"{s:g}×" for s in SPEEDS], initial_value="1×")
+            sp.on_update(self._cb(lambda e: setattr(self, "speed", float(e.target.value.rstrip("×")))))
+        with tabs.add_tab("Session"):
+            for g in ws.scheme.session_groups:
+                current = ws.session_codes.get(g.name)
+                options = ["–", *[x.name for x in g.codes]]
+                dd = gui.add_dropdown(g.label, options=options, initial_value=current or "–")
+                dd.on_update(self._cb(lambda e, g=g: e.target.value != "–" and ws.label(g.name, e.target.value)))
+            w["summary"] = gui.add_markdown("")
+            if self.replay_note:
+                gui.add_markdown(f"Rerun: {self.replay_note}")
+        cues = ws.timeline.ja_cues
+        if cues:
+            with tabs.add_tab("JA windows"):
+                labels = [self._cue_label(k, q) for k, q in enumerate(cues)]
+                dd = gui.add_dropdown("JA cue", options=labels, initial_value=labels[0])
+                c.window_cue = cues[0]
+                w["sheet"] = gui.add_image(ws.window_sheet(cues[0]), format="jpeg", jpeg_quality=80)
+                w["window"] = gui.add_markdown("")
+                dd.on_update(self._cb(lambda e, c=c: self._pick_window(c, cues[labels.index(e.target.value)])))
+                yes = gui.add_button("Looking (L)")
+                no = gui.add_button("Not Looking (!L)", color="gray")
+                yes.on_click(self._cb(lambda e, c=c: c.window_cue and ws.decide_window(c.window_cue, True)))
+                no.on_click(self._cb(lambda e, c=c: c.window_cue and ws.decide_window(c.window_cue, False)))
+        self._clients[client.client_id] = c
+        self._refresh(c, force=True)
+
+    def _cue_label(self, k: int, q: CueMark) -> str:
+        t = (q.t_ns - int(self.ws.timeline.t_ns[0])) / 1e9
+        return f"#{k + 1} at {t:.1f} s" + ("" if self.ws.blind else f" ({q.cue})")
+
+    def _leave(self, client: Any) -> None:
+        self._clients.pop(client.client_id, None)
+
+    def _cb(self, f: Any, skip: Any = None) -> Any:
+        def run(e: Any) -> None:
+            if e.client is None or e.client.client_id not in self._clients:
+                return  # a browser not let in acts on nothing
+            with self._lock:
+                if skip is not None and skip(e):
+                    return
+                f(e)
+
+        return run
+
+    def _slider_echo(self, e: Any) -> bool:
+        return int(e.target.value) - 1 == self.ws.cursor
+
+    # -- actions ---------------------------------------------------------------------------------
+
+    def _nav(self, what: str, n: int) -> None:
+        if what == "step":
+            self.ws.step(n)
+        else:
+            self.ws.jump(what, n)  # type: ignore[arg-type]
+
+    def _jump_named(self, name: str) -> None:
+        what, direction = {
+            "next cue": ("cue", 1),
+            "previous cue": ("cue", -1),
+            "next disagreement": ("disagreement", 1),
+            "previous disagreement": ("disagreement", -1),
+            "next to review": ("review", 1),
+        }[name]
+        self.ws.reload_others()
+        self.ws.jump(what, direction)  # type: ignore[arg-type]
+
+    def toggle_play(self) -> None:
+        self.playing = not self.playing
+        for c in self._clients.values():
+            c.widgets["play"].label = "Pause ⏸ [Space]" if self.playing else "Play ▶ [Space]"
+
+    def _play_loop(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            if not self.playing:
+                time.sleep(0.05)
+                next_t = time.monotonic()
+                continue
+            fps = self.ws.timeline.n_frames / max(1e-3, (self.ws.timeline.t_ns[-1] - self.ws.timeline.t_ns[0]) / 1e9)
+            next_t += 1.0 / (fps * self.speed)
+            with self._lock:
+                if self.ws.cursor >= self.ws.timeline.n_frames - 1:
+                    self.toggle_play()
+                else:
+                    self.ws.step(1)
+            time.sleep(max(0.0, next_t - time.monotonic()))
+
+    def _pick_window(self, c: _Client, cue: CueMark) -> None:
+        c.window_cue = cue
+        c.widgets["sheet"].image = self.ws.window_sheet(cue)
+        self._refresh(c)
+
+    # -- what is shown ---------------------------------------------------------------------------
+
+    def _image(self) -> np.ndarray:
+        img = self.ws.image()
+        if img.shape[1] > IMAGE_WIDTH:
+            step = int(np.ceil(img.shape[1] / IMAGE_WIDTH))
+            img = np.ascontiguousarray(img[::step, ::step])
+        return img
+
+    def _changed(self, what: str) -> None:  # a Workstation listener: runs under the lock
+        img = self._image() if what == "cursor" else None
+        for c in list(self._clients.values()):
+            try:
+                if img is not None and c.last.get("frame") != self.ws.cursor:
+                    c.widgets["image"].image = img
+                    c.last["frame"] = self.ws.cursor
+                    self.shown[c.client.client_id] = (self.ws.cursor, time.monotonic())
+                self._refresh(c)
+            except Exception:  # a browser that just left
+                continue
+
+    def _refresh(self, c: _Client, force: bool = False) -> None:
+        ws, w = self.ws, c.widgets
+        i = ws.info()
+        if force:
+            w["image"].image = self._image()
+            c.last["frame"] = ws.cursor
+        texts = {"info": info_markdown(i), "codes": codes_markdown(i)}
+        snap_counts = {g: int((t.code >= 0).sum()) for g, t in ws.tracks.items()}
+        texts["summary"] = "coded frames: " + ", ".join(f"{g} {n}" for g, n in snap_counts.items())
+        if "window" in w and c.window_cue is not None:
+            d = next((x for x in ws.windows if x.cue_t_ns == c.window_cue.t_ns), None)
+            first, last = ws.timeline.window(c.window_cue)
+            texts["window"] = f"frames {first + 1}–{last + 1} (1.5 s before the cue): " + (
+                "**undecided**" if d is None else f"**{'Looking' if d.looking else 'Not Looking'}**"
+            )
+        for k, v in texts.items():
+            if k in w and c.last.get(k) != v:
+                w[k].content = v
+                c.last[k] = v
+        if int(w["slider"].value) != ws.cursor + 1:
+            w["slider"].value = ws.cursor + 1

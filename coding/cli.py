@@ -1,0 +1,150 @@
+"""``gazewoz code``: frame-by-frame coding of recorded sessions, interchange and agreement."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+from types import FrameType
+
+from woz.cli import UserError, add_command, add_group
+
+DEFAULT_PORT = 8081
+COMMANDS = ("open",)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    group = add_group(
+        sub,
+        "code",
+        "Code recorded sessions frame by frame (browser + Rerun), exchange codes, and measure agreement.",
+        "gazewoz code SESSION --coder NAME opens the coding workstation (the same as `gazewoz code open`).\n"
+        "Codes go to one sidecar per coder next to the session (SESSION.codes.CODER.json); the session\n"
+        "file is never written. See docs/coding.md.",
+    )
+    p = add_command(group, "open", open_)
+    p.add_argument("session", type=Path, metavar="SESSION", help="recorded session (.mcap)")
+    p.add_argument("--coder", required=True, help="your name (letters, digits, _ -): your codes go to your own sidecar")
+    p.add_argument("--scheme", default="thesis", metavar="NAME|FILE", help="coding scheme (default: the thesis')")
+    p.add_argument("--prefill", action="store_true", help="propose codes from the head-yaw pipeline to confirm")
+    p.add_argument(
+        "--review", choices=("confidence", "transitions"), default="confidence", help="review order with --prefill"
+    )
+    p.add_argument("--model", type=Path, default=None, help="head-yaw model for --prefill (default: the shipped one)")
+    p.add_argument("--blind", action="store_true", help="hide the condition, the cues and the robot's gaze")
+    p.add_argument("--camera", default=None, help="camera whose frames are coded (default: the first)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; others need a token)")
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port (default {DEFAULT_PORT})")
+    p.add_argument("--token", default=None, help="access token (default: generated and printed when one is needed)")
+    p.add_argument(
+        "--rerun",
+        choices=("native", "headless", "web", "none"),
+        default=None,
+        help="the Rerun viewer: native (default with a display; follows the frame being coded), headless, "
+        "web (served on --rerun-port+1; not driven), none",
+    )
+    p.add_argument("--rerun-port", type=int, default=9876, help="Rerun gRPC port (default 9876)")
+    p.add_argument("--rrd", type=Path, default=None, help="also write everything sent to Rerun to this .rrd file")
+    p.add_argument("--seconds", type=float, default=None, help="stop by itself after this long (default: Ctrl-C)")
+
+
+def open_(args: argparse.Namespace) -> int:
+    """Open the coding workstation on a session: a browser page to code in and a Rerun replay.
+
+    The page (http://127.0.0.1:8081) shows the frame, what the recording says about it, and
+    one button and hotkey per code; the Rerun viewer replays the same session (colour, depth in
+    3D, θ, the robot's head, stages and cues on the timeline) with your codes as tracks, its time
+    cursor on the frame you code. Every label is saved at once to SESSION.codes.CODER.json.
+    Ctrl-C (or --seconds) stops.
+    """
+    from pipelines.codes import load_scheme
+    from pipelines.session import SessionError
+    from viewer.access import Access
+    from viewer.scene import console_url, start_server, stop_server
+
+    from .app import CodingApp
+    from .workstation import Workstation
+
+    if not args.session.is_file():
+        raise UserError(f"{args.session}: no such file")
+    try:
+        scheme = load_scheme(args.scheme)
+        access = Access(args.host, args.token)
+        ws = Workstation(args.session, args.coder, scheme, blind=args.blind, camera=args.camera)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    replay = None
+    server = None
+    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        if args.prefill:
+            from .prefill import compute_prefill
+
+            try:
+                ws.prefill = compute_prefill(ws.session, ws.timeline, scheme, args.model)
+            except ValueError as e:
+                raise UserError(str(e)) from None
+            ws.review_how = args.review
+        mode = args.rerun or ("native" if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") else "none")
+        if mode != "none" or args.rrd is not None:
+            from viewer.rerun_log import CodingReplay
+
+            try:
+                replay = CodingReplay(ws, mode, args.rrd, port=args.rerun_port)
+            except Exception as e:  # no viewer binary, no graphics: say so, and code without Rerun
+                raise UserError(f"cannot start the Rerun viewer ({mode}): {str(e).splitlines()[0]}") from None
+            replay.start()
+        try:
+            server = start_server(args.host, args.port, label="gazewoz coding")
+        except OSError as e:
+            raise UserError(f"cannot serve on {args.host}:{args.port}: {e.strerror or e}") from None
+        app = CodingApp(server, ws, access, replay.url if replay else "")
+        app.start()
+        port = server.get_port()
+        print(f"gazewoz coding: {console_url(args.host, port, access.token)}")
+        if access.required:
+            print(f"  access token: {access.token}")
+        tl = ws.timeline
+        print(f"  {args.session.name}: {tl.n_frames} frames of {tl.ref.frame_topic}, coder {ws.coder}")
+        print(f"  codes: {ws.sidecar}")
+        print(f"  Rerun: {replay.url if replay and replay.url else 'not started (--rerun native|web)'}")
+        if args.rrd:
+            print(f"  Rerun recording: {args.rrd}")
+        print("  Ctrl-C stops" + (f" (or after {args.seconds:g} s)" if args.seconds else ""), flush=True)
+        t_end = None if args.seconds is None else time.monotonic() + args.seconds
+        while t_end is None or time.monotonic() < t_end:
+            time.sleep(0.2 if t_end is None else max(0.0, min(0.2, t_end - time.monotonic())))
+        app.stop()
+    except KeyboardInterrupt:
+        print("gazewoz: stopping", file=sys.stderr)
+    except SessionError as e:
+        raise UserError(str(e)) from None
+    finally:
+        for sig in previous:
+            signal.signal(sig, signal.SIG_IGN)
+        try:
+            if replay is not None:
+                replay.close()
+            if server is not None:
+                stop_server(server)
+            ws.close()
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+    coded = {g: int((t.code >= 0).sum()) for g, t in ws.tracks.items()}
+    print(f"codes: {ws.sidecar} ({', '.join(f'{g} {n}' for g, n in coded.items())} frames coded)")
+    return 0
+
+
+def _interrupt(_signum: int, _frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
+def route(argv: list[str]) -> list[str]:
+    """``gazewoz code SESSION ...`` is ``gazewoz code open SESSION ...``."""
+    if len(argv) >= 2 and argv[0] == "code" and argv[1] not in COMMANDS and not argv[1].startswith("-"):
+        return ["code", "open", *argv[1:]]
+    return argv

@@ -1,0 +1,47 @@
+"""Prefilled codes from the Read pipeline: the session's depth run through ``pipelines.pipeline``.
+
+The participant in each depth frame is the person nearest the robot with a head-yaw estimate.
+Their P(Looking) gives the looking group's proposal; their gaze target (when the session's scene
+is known, as for the synthetic world's recordings) says which Not Looking code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from pipelines.codes import Prefill, Scheme, prefill_codes
+from pipelines.pipeline import Models, State, step
+from pipelines.session import Session
+from pipelines.session.timeline import Timeline
+
+
+def compute_prefill(s: Session, tl: Timeline, scheme: Scheme, model: Path | None = None) -> Prefill:
+    from woz.perception import landmarks, load_models
+    from woz.sources import session_layout
+
+    fusion, fine, status = load_models(model)
+    if fusion is None:
+        raise ValueError(f"--prefill needs the head-yaw model: {status}")
+    layout, _condition = session_layout(s)
+    models = Models(fusion=fusion, fine=fine)
+    state = State()
+    t, p, target, yaw = [], [], [], []
+    n = len(s.depth(tl.camera))
+    frames = tqdm(s.depth_with_pose(tl.camera), total=n, unit="frame", desc="prefill", disable=None)
+    for depth, pose in frames:
+        T = pose.T_parent_child if pose is not None else None
+        m = dataclasses.replace(models, landmarks_m=landmarks(layout, T) if layout.objects else {})
+        state, estimates = step(m, state, depth, T)
+        seen = [e for e in estimates if e.p_looking is not None]
+        if not seen:
+            continue
+        e = min(seen, key=lambda e: np.hypot(e.x_m, e.y_m))
+        t.append(depth.t_ns)
+        p.append(e.p_looking)
+        target.append(e.target)
+        yaw.append(np.degrees(e.yaw_rad) if e.yaw_rad is not None else np.nan)
+    return prefill_codes(scheme, tl.t_ns, np.array(t, np.int64), np.array(p, float), target, np.array(yaw, float))

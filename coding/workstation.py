@@ -1,0 +1,339 @@
+"""One coder coding one session: the cursor, the codes, saving, prefill and review — no UI here.
+
+``coding.app`` (the browser) and ``viewer.rerun_log.CodingReplay`` (Rerun) are views of a
+``Workstation``; every action goes through its methods, under one lock (viser runs callbacks on a
+thread pool), and each change of a code is saved to the coder's sidecar before the method returns.
+
+Codes are states that hold until changed: a forward move (Next, +10, play) carries each group's
+code at the frame being left onto the frames stepped over that have no code yet; jumps (to a
+stage, a cue, a disagreement, a review frame) carry nothing. With a prefill, each frame shows the
+pipeline's proposal; a forward move confirms the proposal of the frame left if the coder gave it
+no code, and a code typed where a proposal is shown is stored as ``prefill_changed`` (or
+``prefill_confirmed`` when it is the proposal).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+
+from pipelines.codes import SOURCES, UNCODED, CoderCodes, Prefill, Scheme, Track, WindowDecision
+from pipelines.messages import ColorFrame, DepthFrame
+from pipelines.session import Session
+from pipelines.session.errors import SessionError
+from pipelines.session.sidecar import check_coder, find_sidecars, load_codes, save_codes, sidecar_path
+from pipelines.session.timeline import CueMark, Timeline, next_mark, open_timeline, robot_look
+
+MANUAL, CONFIRMED, CHANGED = (SOURCES.index(s) for s in SOURCES)
+SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0)
+
+
+@dataclass(frozen=True)
+class FrameInfo:
+    """What is shown alongside a frame (None: hidden from a blind coder, or not in the recording)."""
+
+    frame: int
+    n_frames: int
+    t_ns: int
+    t_s: float
+    stage: str
+    condition: str | None
+    robot_pan_tilt_deg: tuple[float, float] | None
+    cue: str | None
+    """The last cue started at or before this frame (and within 3 s)."""
+    choices: str
+    codes: dict[str, tuple[str, str] | None]
+    """group -> (code, source) at this frame."""
+    proposal: tuple[str, float] | None
+    """The prefill's code and its probability."""
+    others_disagree: tuple[str, ...]
+    """Other coders whose code of a frame group differs here."""
+
+
+class Workstation:
+    def __init__(
+        self,
+        session_path: Path,
+        coder: str,
+        scheme: Scheme,
+        *,
+        blind: bool = False,
+        camera: str | None = None,
+        prefill: Prefill | None = None,
+    ) -> None:
+        self.path = Path(session_path)
+        self.coder = check_coder(coder)
+        self.session = Session.open(self.path)
+        try:
+            self.timeline: Timeline = open_timeline(self.session, camera)
+        except SessionError:
+            self.session.close()
+            raise
+        self.blind = blind
+        self.prefill = prefill
+        self.sidecar = sidecar_path(self.path, coder)
+        self.lock = threading.RLock()
+        self.listeners: list[Callable[[str], None]] = []
+        """Called (under the lock) after every change with what changed: "cursor" or "codes"."""
+        n = self.timeline.n_frames
+        if self.sidecar.exists():
+            codes = load_codes(self.sidecar, self.timeline.ref)
+            if codes.scheme.to_dict() != scheme.to_dict():
+                raise SessionError(
+                    f"{self.sidecar}: coded with scheme '{codes.scheme.name}', which differs from "
+                    f"'{scheme.name}'; code with --scheme of that file or another coder name"
+                )
+            self.codes = codes
+        else:
+            self.codes = CoderCodes.empty(coder, scheme, n)
+        self.scheme = scheme
+        # the working copy: writable arrays (the frozen CoderCodes are rebuilt for every save)
+        self.tracks = {g: Track(t.code.copy(), t.source.copy()) for g, t in self.codes.tracks.items()}
+        self.session_codes = dict(self.codes.session_codes)
+        self.windows: list[WindowDecision] = list(self.codes.windows)
+        self.cursor = 0
+        self.others: list[CoderCodes] = []
+        self.reload_others()
+        self._review: np.ndarray | None = None
+        self.saves = 0
+
+    def close(self) -> None:
+        self.session.close()
+
+    # -- state ---------------------------------------------------------------------------------
+
+    def snapshot(self) -> CoderCodes:
+        with self.lock:
+            tracks = {g: Track(t.code.copy(), t.source.copy()) for g, t in self.tracks.items()}
+            return CoderCodes(
+                self.coder, self.scheme, self.timeline.n_frames, tracks, dict(self.session_codes), tuple(self.windows)
+            )
+
+    def save(self) -> None:
+        save_codes(self.sidecar, self.snapshot(), self.timeline.ref)
+        self.saves += 1
+
+    def reload_others(self) -> None:
+        """Other coders' sidecars (for "next disagreement"); a blind coder is not shown them."""
+        out = []
+        for coder, p in find_sidecars(self.path).items():
+            if coder == self.coder:
+                continue
+            try:
+                out.append(load_codes(p, self.timeline.ref))
+            except SessionError:
+                continue  # another scheme or a damaged file: not comparable, and not ours to fix
+        self.others = [o for o in out if o.scheme.to_dict() == self.scheme.to_dict()]
+
+    def _notify(self, what: str) -> None:
+        for f in self.listeners:
+            f(what)
+
+    # -- moving ----------------------------------------------------------------------------------
+
+    def goto(self, frame: int) -> int:
+        with self.lock:
+            self.cursor = int(np.clip(frame, 0, self.timeline.n_frames - 1))
+            self._notify("cursor")
+            return self.cursor
+
+    def step(self, n: int) -> int:
+        """Move by ``n`` frames; forward moves carry codes (or confirm the proposal) as described above."""
+        with self.lock:
+            a = self.cursor
+            b = int(np.clip(a + n, 0, self.timeline.n_frames - 1))
+            changed = False
+            if b > a:
+                for g, t in self.tracks.items():
+                    if self.prefill is not None and g == self.prefill.group and t.code[a] == UNCODED:
+                        if self.prefill.code[a] != UNCODED:
+                            t.code[a], t.source[a] = self.prefill.code[a], CONFIRMED
+                            changed = True
+                        continue
+                    if self.prefill is not None and g == self.prefill.group:
+                        continue  # with a prefill, each frame has its own proposal: nothing carries
+                    if t.code[a] == UNCODED:
+                        continue
+                    empty = t.code[a + 1 : b + 1] == UNCODED
+                    if empty.any():
+                        t.code[a + 1 : b + 1][empty] = t.code[a]
+                        t.source[a + 1 : b + 1][empty] = MANUAL
+                        changed = True
+            if changed:
+                self.save()
+                self._notify("codes")
+            self.cursor = b
+            self._notify("cursor")
+            return b
+
+    def jump(self, to: Literal["stage", "cue", "disagreement", "review"], direction: int = 1) -> int | None:
+        """The next (or previous) stage start, cue, disagreement with another coder, or frame to review."""
+        with self.lock:
+            f = self.cursor
+            if to == "stage":
+                target = self.timeline.next_stage(f, direction)
+            elif to == "cue":
+                if self.blind:
+                    return None
+                target = self.timeline.next_cue(f, direction)
+            elif to == "disagreement":
+                target = next_mark(np.flatnonzero(self.disagreement_mask()), f, direction)
+            else:
+                target = self._next_review(direction)
+            if target is not None:
+                self.goto(target)
+            return target
+
+    def disagreement_mask(self) -> np.ndarray:
+        """Frames where this coder's code of some frame group differs from another coder's."""
+        mask = np.zeros(self.timeline.n_frames, bool)
+        if self.blind:
+            return mask
+        for o in self.others:
+            for g, t in self.tracks.items():
+                u = o.tracks[g].code
+                mask |= (t.code != UNCODED) & (u != UNCODED) & (t.code != u)
+        return mask
+
+    review_how: Literal["confidence", "transitions"] = "confidence"
+
+    def _next_review(self, direction: int) -> int | None:
+        if self.prefill is None:
+            return None
+        order = self.prefill.review_order(self.review_how)
+        if self.review_how == "transitions":
+            return next_mark(np.sort(order), self.cursor, direction)
+        # lowest confidence first: the next frame in that order the coder has not coded yet
+        g = self.tracks[self.prefill.group]
+        todo = order[g.code[order] == UNCODED]
+        return int(todo[0]) if len(todo) else None
+
+    # -- coding ----------------------------------------------------------------------------------
+
+    def label(self, group: str, code: str) -> None:
+        """Code the frame at the cursor (the state holds from here until changed)."""
+        with self.lock:
+            g = self.scheme.group(group)
+            k = g.index(code)
+            if g.scope == "session":
+                self.session_codes[group] = code
+            else:
+                t = self.tracks[group]
+                source = MANUAL
+                if self.prefill is not None and self.prefill.group == group:
+                    proposal = int(self.prefill.code[self.cursor])
+                    if proposal != UNCODED:
+                        source = CONFIRMED if proposal == k else CHANGED
+                t.code[self.cursor], t.source[self.cursor] = k, source
+            self.save()
+            self._notify("codes")
+
+    def hotkey(self, key: str) -> bool:
+        hit = self.scheme.by_hotkey(key)
+        if hit is None:
+            return False
+        self.label(hit[0].name, hit[1].name)
+        return True
+
+    def decide_window(self, cue: CueMark, looking: bool) -> WindowDecision:
+        """Thesis ch.6 window mode: one Looking / Not Looking decision for the frames before a JA cue."""
+        with self.lock:
+            first, last = self.timeline.window(cue)
+            d = WindowDecision(cue.t_ns, cue.cue if not self.blind else "", looking, first, last)
+            self.windows = [w for w in self.windows if w.cue_t_ns != cue.t_ns] + [d]
+            self.windows.sort(key=lambda w: w.cue_t_ns)
+            self.save()
+            self._notify("codes")
+            return d
+
+    # -- what is shown -----------------------------------------------------------------------------
+
+    def info(self, frame: int | None = None) -> FrameInfo:
+        with self.lock:
+            f = self.cursor if frame is None else frame
+            tl = self.timeline
+            t_ns = int(tl.t_ns[f])
+            codes: dict[str, tuple[str, str] | None] = {}
+            for g in self.scheme.groups:
+                if g.scope == "session":
+                    v = self.session_codes.get(g.name)
+                    codes[g.name] = None if v is None else (v, "manual")
+                else:
+                    t = self.tracks[g.name]
+                    codes[g.name] = None if t.code[f] == UNCODED else (g.codes[t.code[f]].name, SOURCES[t.source[f]])
+            proposal = None
+            if self.prefill is not None and self.prefill.code[f] != UNCODED:
+                g = self.scheme.group(self.prefill.group)
+                proposal = (g.codes[self.prefill.code[f]].name, float(self.prefill.confidence[f]))
+            cue = None
+            if not self.blind:
+                recent = [c for c in tl.cues if c.t_ns <= t_ns and t_ns - c.t_ns <= 3_000_000_000]
+                cue = recent[-1].cue if recent else None
+            disagree = ()
+            if not self.blind:
+                disagree = tuple(
+                    o.coder
+                    for o in self.others
+                    if any(
+                        o.tracks[g].code[f] != UNCODED and t.code[f] != UNCODED and o.tracks[g].code[f] != t.code[f]
+                        for g, t in self.tracks.items()
+                    )
+                )
+            return FrameInfo(
+                f,
+                tl.n_frames,
+                t_ns,
+                (t_ns - int(tl.t_ns[0])) / 1e9,
+                tl.stage(f),
+                None if self.blind else tl.condition,
+                None if self.blind else robot_look(self.session, t_ns),
+                cue,
+                tl.choices_at(f),
+                codes,
+                proposal,
+                disagree,
+            )
+
+    def image(self, frame: int | None = None) -> np.ndarray:
+        """The frame as an RGB array (a depth-only session's depth, false-coloured)."""
+        f = self.cursor if frame is None else frame
+        msg = self.session.stream(self.timeline.ref.frame_topic)[f]
+        if isinstance(msg, ColorFrame):
+            return np.asarray(msg.rgb)
+        assert isinstance(msg, DepthFrame)
+        d = np.clip(msg.depth_mm.astype(np.float32) / 5000.0 * 255.0, 0, 255).astype(np.uint8)
+        rgb = cv2.applyColorMap(d, cv2.COLORMAP_TURBO)[:, :, ::-1]
+        rgb[msg.depth_mm == 0] = 0
+        return np.ascontiguousarray(rgb)
+
+    def window_sheet(self, cue: CueMark, columns: int = 5, width: int = 200) -> np.ndarray:
+        """The frames of the window before a cue side by side (one image), for one decision."""
+        first, last = self.timeline.window(cue)
+        picks = np.unique(np.linspace(first, last, min(10, last - first + 1)).round().astype(int))
+        tiles = []
+        for f in picks:
+            img = self.image(int(f))
+            h = round(img.shape[0] * width / img.shape[1])
+            tiles.append(cv2.resize(img, (width, h), interpolation=cv2.INTER_AREA))
+        rows = [tiles[i : i + columns] for i in range(0, len(tiles), columns)]
+        blank = np.zeros_like(tiles[0])
+        return np.vstack([np.hstack(r + [blank] * (columns - len(r))) for r in rows])
+
+
+def describe(ws: Workstation) -> dict[str, Any]:
+    """A summary for the terminal: how much of each group is coded."""
+    snap = ws.snapshot()
+    return {
+        "session": ws.path.name,
+        "coder": ws.coder,
+        "frames": ws.timeline.n_frames,
+        "coded": {g: int(t.coded.sum()) for g, t in snap.tracks.items()},
+        "windows": len(snap.windows),
+        "sidecar": str(ws.sidecar),
+    }

@@ -1,0 +1,137 @@
+"""Coders' sidecar files: one JSON file per coder next to the session, never the session itself.
+
+``p01.mcap`` coded by alice gives ``p01.codes.alice.json``::
+
+    {"format": "gazewoz.codes", "version": 1,
+     "session": {"file": "p01.mcap", "session_id": "...", "frame_topic": "/camera/color/...",
+                 "n_frames": 1800, "first_t_ns": ..., "last_t_ns": ...},
+     "coder": "alice", "scheme": {...the scheme, in full...},
+     "tracks": {"gaze": [[first_frame, last_frame, code_index, source_index], ...], ...},
+     "session_codes": {"gender": "female"},
+     "windows": [{"cue_t_ns": ..., "cue": "ja_left", "looking": true, "first_frame": .., "last_frame": ..}],
+     "saved_ns": ...}
+
+Tracks are run-length encoded (a one-hour session is a few kB). Every save writes a temporary file
+in the same folder, fsyncs it and renames it over the old one, so a kill at any moment leaves
+either the previous or the new file, whole: at most the label being entered is lost.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from ..codes import SOURCES, CoderCodes, WindowDecision, from_runs, parse_scheme, runs
+from .errors import SessionError
+
+FORMAT = "gazewoz.codes"
+VERSION = 1
+CODER_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
+
+
+@dataclass(frozen=True)
+class SessionRef:
+    """Which session, and which frames of it, a coder's codes index."""
+
+    file: str
+    session_id: str
+    frame_topic: str
+    n_frames: int
+    first_t_ns: int
+    last_t_ns: int
+
+
+def check_coder(coder: str) -> str:
+    if not CODER_RE.match(coder):
+        raise ValueError(f"coder name {coder!r}: use letters, digits, _ and - (it becomes part of a file name)")
+    return coder
+
+
+def sidecar_path(session: Path, coder: str) -> Path:
+    return session.with_name(f"{session.stem}.codes.{check_coder(coder)}.json")
+
+
+def find_sidecars(session: Path) -> dict[str, Path]:
+    """Every coder's sidecar of a session, by coder."""
+    prefix = f"{session.stem}.codes."
+    out = {}
+    for p in sorted(session.parent.glob(f"{session.stem}.codes.*.json")):
+        coder = p.name[len(prefix) : -len(".json")]
+        if CODER_RE.match(coder):
+            out[coder] = p
+    return out
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Replace ``path`` with ``text`` so that a crash leaves the old file or the new one, whole."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    dir_fd = os.open(path.parent, os.O_RDONLY)  # the rename itself survives a power cut only once the folder is synced
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def save_codes(path: Path, codes: CoderCodes, ref: SessionRef) -> None:
+    doc = {
+        "format": FORMAT,
+        "version": VERSION,
+        "session": asdict(ref),
+        "coder": codes.coder,
+        "scheme": codes.scheme.to_dict(),
+        "sources": list(SOURCES),
+        "tracks": {g: [list(r) for r in runs(t)] for g, t in codes.tracks.items()},
+        "session_codes": dict(codes.session_codes),
+        "windows": [asdict(w) for w in codes.windows],
+        "saved_ns": time.time_ns(),
+    }
+    write_atomic(path, json.dumps(doc, separators=(",", ":")) + "\n")
+
+
+def load_codes(path: Path, ref: SessionRef | None = None) -> CoderCodes:
+    """A coder's codes; with ``ref``, refused (one line) unless they index that session's frames."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SessionError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise SessionError(f"{path}: not a gazewoz codes file ({e})") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise SessionError(f"{path}: not a gazewoz codes file")
+    if doc.get("version") != VERSION:
+        raise SessionError(f"{path}: codes format version {doc.get('version')} (this gazewoz reads {VERSION})")
+    try:
+        got = SessionRef(**doc["session"])
+        if ref is not None:
+            if got.n_frames != ref.n_frames or got.first_t_ns != ref.first_t_ns or got.frame_topic != ref.frame_topic:
+                raise SessionError(
+                    f"{path}: codes of another session or other frames ({got.file}: {got.n_frames} frames of "
+                    f"{got.frame_topic}; this session has {ref.n_frames} of {ref.frame_topic})"
+                )
+        scheme = parse_scheme(doc["scheme"], f"{path}: scheme")
+        tracks = {g.name: from_runs(got.n_frames, doc["tracks"].get(g.name, [])) for g in scheme.frame_groups}
+        session_codes = {str(k): str(v) for k, v in doc.get("session_codes", {}).items()}
+        for g, v in session_codes.items():
+            scheme.group(g).index(v)
+        windows = tuple(WindowDecision(**w) for w in doc.get("windows", []))
+        return CoderCodes(str(doc["coder"]), scheme, got.n_frames, tracks, session_codes, windows)
+    except SessionError:
+        raise
+    except (KeyError, TypeError, ValueError) as e:
+        raise SessionError(f"{path}: damaged codes file ({type(e).__name__}: {e})") from None
+
+
+def load_all(session: Path, ref: SessionRef | None = None) -> list[CoderCodes]:
+    return [load_codes(p, ref) for p in find_sidecars(session).values()]
