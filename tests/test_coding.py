@@ -297,8 +297,8 @@ def track_from_rrd(rrd: Path, entity: str, n_frames: int) -> list[int]:
         ids = rb.column(names.index("rerun.controls.RowId")).to_pylist()
         frames = rb.column(names.index("frame")).to_pylist()
         values = rb.column(names.index("Scalars:scalars")).to_pylist()
-        rows += [(str(i), f, v[0]) for i, f, v in zip(ids, frames, values, strict=True)]
+        rows += [(bytes(i), f, v[0]) for i, f, v in zip(ids, frames, values, strict=True)]
     out = [-1] * n_frames
-    for _id, f, v in sorted(rows, key=lambda r: r[0]):  # RowIds sort in logging order
+    for _id, f, v in sorted(rows, key=lambda r: r[0]):  # RowIds (big-endian time, counter) sort in logging order
         out[f] = -1 if v != v else int(v)
     return out

@@ -178,7 +178,6 @@ class CodingReplay:
         self._logged: set[int] = set()
         self._sent = {g: np.full(tl.n_frames, -2, np.int16) for g in ws.tracks}
         self._queue: queue.Queue[str] = queue.Queue()
-        self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="coding-rerun", daemon=True)
         self._flushed: threading.Event | None = None
 
@@ -208,7 +207,6 @@ class CodingReplay:
         self._thread.start()
 
     def close(self) -> None:
-        self._stop.set()
         self._queue.put("stop")
         self._thread.join(timeout=10.0)
         self.rec.flush()
@@ -269,7 +267,7 @@ class CodingReplay:
                 rec.log("/events", rr.TextLog(f"cue {c.cue}", level="WARN"))
 
     def _run(self) -> None:
-        while not self._stop.is_set():
+        while True:  # until "stop", after everything queued before it (the last codes included)
             what = self._queue.get()
             pending = {what}
             while not self._queue.empty():  # coalesce: only the newest cursor matters

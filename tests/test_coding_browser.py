@@ -1,0 +1,127 @@
+"""The coding workstation in a real browser (Playwright driving Debian's chromium, headless), with
+a headless native Rerun viewer (Vulkan through Mesa's lavapipe: apt-get install mesa-vulkan-drivers).
+
+End to end: ``gazewoz code`` serves the page and drives the viewer; 10 frames are coded with
+hotkeys; the sidecar holds the codes, the Rerun recording's code track holds the same, and the
+viewer's time cursor is on the frame being coded. And access: without the token a browser is
+sent nothing of the recording; a blind coder's page never shows the condition or the cues.
+"""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from pipelines.session.sidecar import load_codes, sidecar_path
+
+from .coding_helpers import JA_FRAME, coding_session
+from .conftest import ROOT
+from .test_coding import track_from_rrd
+from .test_woz_browser import UI_TIMEOUT_MS, _open, browser  # noqa: F401 - the browser fixture
+from .woz_helpers import stop, wait_until
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _start(session: Path, *args: str) -> tuple[subprocess.Popen[str], str]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "woz.cli", "code", str(session), "--port", "0", "--seconds", "600", *args],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None
+    url = ""
+    for line in proc.stdout:
+        if line.startswith("gazewoz coding: "):
+            url = line.split(": ", 1)[1].strip()
+        if "Ctrl-C stops" in line:
+            break
+    if not url:
+        stop(proc, 9)
+        raise AssertionError(proc.stderr.read() if proc.stderr else "no URL printed")
+    return proc, url
+
+
+@pytest.fixture
+def session(tmp_path: Path) -> Iterator[Path]:
+    yield coding_session(tmp_path / "p03.mcap")
+
+
+def test_code_ten_frames_with_hotkeys_sidecar_and_rerun(browser: Any, session: Path, tmp_path: Path) -> None:  # noqa: F811
+    from rerun.experimental import ViewerClient
+
+    rrd, rerun_port = tmp_path / "alice.rrd", _free_port()
+    proc, url = _start(
+        session, "--coder", "alice", "--rerun", "headless", "--rerun-port", str(rerun_port), "--rrd", str(rrd)
+    )
+    try:
+        page, _ = _open(browser, url)
+        page.get_by_text("frame 1 / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        page.evaluate("document.activeElement && document.activeElement.blur()")
+        page.keyboard.press("s")  # robot
+        for _ in range(4):
+            page.keyboard.press("ArrowRight")
+        page.keyboard.press("a")  # left object, from frame 5 on
+        for _ in range(5):
+            page.keyboard.press("ArrowRight")
+        page.get_by_text("frame 10 / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        page.keyboard.press("d")  # right object at frame 10
+        page.get_by_text("gaze: right_object").wait_for(timeout=UI_TIMEOUT_MS)
+        body = page.inner_text("body")
+        assert "stage stage1" in body and "condition JA" in body and "robot looks ahead" in body
+        viewer = ViewerClient(f"rerun+http://127.0.0.1:{rerun_port}/proxy")
+        wait_until(
+            lambda: any(r.current_time == 9 for r in viewer.get_state().recordings), 60, "Rerun's cursor on frame 10"
+        )
+        page.keyboard.press("PageDown")  # next cue: the JA cue
+        page.get_by_text(f"frame {JA_FRAME + 1} / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        wait_until(
+            lambda: any(r.current_time == JA_FRAME for r in viewer.get_state().recordings), 60, "Rerun following"
+        )
+        page.close()
+    finally:
+        out, err = stop(proc, 2, timeout_s=90)
+    assert proc.returncode == 0, err
+    codes = load_codes(sidecar_path(session, "alice"))
+    names = codes.names("gaze")
+    assert list(names[:10]) == ["robot"] * 4 + ["left_object"] * 5 + ["right_object"]
+    assert all(n is None for n in names[10:])
+    assert "gaze 10" in out
+    assert track_from_rrd(rrd, "/codes/alice/gaze", 90) == list(codes.tracks["gaze"].code)
+
+
+def test_token_and_blind(browser: Any, session: Path) -> None:  # noqa: F811
+    proc, url = _start(session, "--coder", "cy", "--blind", "--rerun", "none", "--token", "tok-123")
+    try:
+        stranger, got = _open(browser, url.split("?")[0])
+        stranger.get_by_text("needs its access token").wait_for(timeout=UI_TIMEOUT_MS)
+        body = stranger.inner_text("body")
+        assert "frame 1" not in body and "p03.mcap" not in body
+        assert sum(got) < 100_000  # no images sent
+        stranger.close()
+        page, got = _open(browser, url)  # the printed URL carries the token
+        page.get_by_text("frame 1 / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        assert sum(got) > 100_000 or page.locator("img").count() > 0
+        page.evaluate("document.activeElement && document.activeElement.blur()")
+        for _ in range(JA_FRAME):
+            page.keyboard.press("ArrowRight")
+        page.get_by_text(f"frame {JA_FRAME + 1} / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        body = page.inner_text("body")
+        for secret in ("condition", "ja_left", "robot looks", "next cue", "cue **"):
+            assert secret not in body, secret
+        page.close()
+    finally:
+        stop(proc, 2, timeout_s=90)
+    assert not sidecar_path(session, "cy").exists()  # moving alone codes nothing
