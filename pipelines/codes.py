@@ -309,7 +309,9 @@ def from_rows(rows: Iterable[CodeRow], scheme: Scheme, t_ns: np.ndarray) -> dict
             raise ValueError(f"row {k}: group '{r.group}' is coded once per session, not per frame")
         if r.source not in SOURCES:
             raise ValueError(f"row {k}: source '{r.source}' is not one of {', '.join(SOURCES)}")
-        tracks = out.setdefault(r.coder, {x.name: Track.empty(n) for x in scheme.frame_groups})
+        if r.coder not in out:  # not setdefault: its default (n-frame tracks) would be built for every row
+            out[r.coder] = {x.name: Track.empty(n) for x in scheme.frame_groups}
+        tracks = out[r.coder]
         tr = tracks[g.name]
         if tr.code[r.frame] != UNCODED:
             raise ValueError(f"row {k}: coder '{r.coder}' codes frame {r.frame} of '{r.group}' twice")
