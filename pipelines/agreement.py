@@ -22,8 +22,9 @@ also what scikit-learn's ``cohen_kappa_score`` gives (NaN) in that case.
 ``agreement_report`` computes all of them per code group of the scheme (plus the Looking view
 ``looking``, L/!L from ``CoderCodes.looking()``, where the scheme has a looking group), overall
 (scope ``"all"``) and per stratum value (scope ``"stage=GL"``, ``"condition=JA"``). Codes of several
-sessions pool frame by frame (``concat``). All counting is vectorised (``np.bincount``), one pass per
-group and stratum, so 100 sessions of 10,000 frames take well under a second.
+sessions pool frame by frame (``concat``). All counting is vectorised (``np.bincount``): every
+statistic is a sum over frames, so it is counted once per cell of all strata jointly and summed per
+scope (``benchmarks/bench_agreement.py`` times 100 sessions against the issue's 2 s).
 """
 
 from __future__ import annotations

@@ -28,7 +28,9 @@ that covers no frame, overlaps another, or holds a value not in the scheme is re
 **BORIS**: the flat tabular events export (BORIS 7's "Export events" layout) with the columns
 ``BORIS_COLUMNS``: each coder is one observation (``Observation id`` = ``observation_id/coder``),
 each run a state event as a START and a STOP row (``Behavior`` = code, ``Behavioral category`` =
-group, ``Comment`` on START = the source), ``Time`` in seconds from the first frame, 3 decimals.
+group, ``Comment`` on START = the source), ``Time`` in seconds from the first frame, 3 decimals;
+``Observation date`` is the first frame's time (UTC), ``Total length`` the session's, ``FPS`` from
+the median frame interval.
 STOP is at the start of the frame after the run (the state holds until changed), so the next
 code's START has the same time and is listed after it. BORIS 8 and later export more columns
 (``Observation duration``, ``Media duration (s)``, ``Behavior type`` for START/STOP, ...);
