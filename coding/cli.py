@@ -9,11 +9,12 @@ import sys
 import time
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 from woz.cli import UserError, add_command, add_group
 
 DEFAULT_PORT = 8081
-COMMANDS = ("open",)
+COMMANDS = ("open", "import-csv", "import-eaf", "export", "agreement")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,6 +50,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rerun-port", type=int, default=9876, help="Rerun gRPC port (default 9876)")
     p.add_argument("--rrd", type=Path, default=None, help="also write everything sent to Rerun to this .rrd file")
     p.add_argument("--seconds", type=float, default=None, help="stop by itself after this long (default: Ctrl-C)")
+    for name, func in (("import-csv", import_csv), ("import-eaf", import_eaf)):
+        p = add_command(group, name, func)
+        p.add_argument("session", type=Path, metavar="SESSION")
+        p.add_argument("file", type=Path, metavar="FILE")
+        p.add_argument("--scheme", default="thesis", metavar="NAME|FILE", help="coding scheme (default: the thesis')")
+        p.add_argument("--replace", action="store_true", help="replace coders' sidecars that exist already")
+    p = add_command(group, "export", export)
+    p.add_argument("session", type=Path, metavar="SESSION")
+    p.add_argument("--format", choices=("csv", "eaf", "boris"), required=True)
+    p.add_argument("--out", type=Path, required=True, help="file to write")
+    p.add_argument("--coder", action="append", default=None, help="only this coder (repeat for several)")
+    p.add_argument("--consensus", action="store_true", help="add the coders' majority vote as coder 'consensus'")
+    p = add_command(group, "agreement", agreement)
+    p.add_argument("sessions", type=Path, nargs="+", metavar="SESSION")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
 
 
 def open_(args: argparse.Namespace) -> int:
@@ -148,3 +164,131 @@ def route(argv: list[str]) -> list[str]:
     if len(argv) >= 2 and argv[0] == "code" and argv[1] not in COMMANDS and not argv[1].startswith("-"):
         return ["code", "open", *argv[1:]]
     return argv
+
+
+def _timeline(path: Path) -> Any:
+    from pipelines.session import Session
+    from pipelines.session.timeline import open_timeline
+
+    if not path.is_file():
+        raise UserError(f"{path}: no such file")
+    with Session.open(path) as s:
+        return open_timeline(s)
+
+
+def _import(args: argparse.Namespace, read: Any) -> int:
+    from pipelines.codes import load_scheme
+    from pipelines.session.sidecar import save_codes, sidecar_path
+
+    tl = _timeline(args.session)
+    if not args.file.is_file():
+        raise UserError(f"{args.file}: no such file")
+    try:
+        scheme = load_scheme(args.scheme)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    from pipelines.session.sidecar import RESERVED
+
+    coders = read(args.file, scheme, tl.t_ns)
+    for name in RESERVED:
+        if coders.pop(name, None) is not None:
+            print(f"{name}: skipped (a majority vote is recomputed from the coders, not imported)")
+    if not coders:
+        raise UserError(f"{args.file}: no codes in it")
+    paths = {c: sidecar_path(args.session, c) for c in coders}
+    taken = [str(p) for p in paths.values() if p.exists()]
+    if taken and not args.replace:  # nothing is lost: refuse before writing any of them
+        raise UserError(f"{taken[0]} exists; --replace replaces it (or rename the coder in the file)")
+    for c, codes in coders.items():
+        save_codes(paths[c], codes, tl.ref)
+        print(f"{c}: {sum(int(t.coded.sum()) for t in codes.tracks.values())} frame codes -> {paths[c]}")
+    return 0
+
+
+def import_csv(args: argparse.Namespace) -> int:
+    """Import codes from a tidy CSV (t_ns,frame,coder,group,code,source) into coders' sidecars.
+
+    One row per frame per coder per code group; each row's t_ns must be its frame's time in this
+    session (a table made for another session is refused, not misaligned). Every coder in the
+    file gets their own sidecar next to the session; existing ones are kept unless --replace.
+    """
+    from pipelines.session.interchange import read_csv
+
+    return _import(args, read_csv)
+
+
+def import_eaf(args: argparse.Namespace) -> int:
+    """Import codes from an ELAN .eaf file (tiers CODER/GROUP, as `code export --format eaf` writes).
+
+    Annotation times are milliseconds from the session's first frame; each frame takes the
+    annotation its time falls in. Files from another session are refused.
+    """
+    from pipelines.session.interchange import read_eaf
+
+    return _import(args, read_eaf)
+
+
+def _coders(session: Path, only: list[str] | None) -> list[Any]:
+    from pipelines.session.sidecar import find_sidecars, load_codes
+
+    tl = _timeline(session)
+    found = find_sidecars(session)
+    if only:
+        missing = [c for c in only if c not in found]
+        if missing:
+            raise UserError(f"{session}: no codes of coder {missing[0]!r} (coded by: {', '.join(found) or 'nobody'})")
+        found = {c: found[c] for c in only}
+    if not found:
+        raise UserError(f"{session}: nobody has coded it yet (no {session.stem}.codes.*.json)")
+    return [tl, [load_codes(p, tl.ref) for p in found.values()]]
+
+
+def export(args: argparse.Namespace) -> int:
+    """Export coders' codes: tidy CSV, ELAN .eaf (one tier per code group per coder), or BORIS events.
+
+    CSV columns: t_ns,frame,coder,group,code,source, one row per coded frame per coder per
+    group. BORIS: its tabular events export (state events as START/STOP pairs). --consensus adds
+    the majority vote of the coders as coder "consensus".
+    """
+    from pipelines.agreement import consensus_codes
+    from pipelines.session.interchange import write_boris, write_csv, write_eaf
+
+    tl, coders = _coders(args.session, args.coder)
+    if args.consensus:
+        if len(coders) < 2:
+            raise UserError("--consensus needs the codes of at least two coders")
+        coders.append(consensus_codes(coders))
+    if args.format == "csv":
+        write_csv(args.out, coders, tl.t_ns)
+    elif args.format == "eaf":
+        write_eaf(args.out, coders, tl.t_ns, media=str(args.session))
+    else:
+        write_boris(args.out, coders, tl.t_ns, observation_id=args.session.stem, media_file=args.session.name)
+    print(f"{len(coders)} coders ({', '.join(c.coder for c in coders)}) -> {args.out}")
+    return 0
+
+
+def agreement(args: argparse.Namespace) -> int:
+    """Agreement between coders: Cohen's κ per pair, Fleiss' κ and Krippendorff's α for 3+, per group.
+
+    Per frame, over the frames both (all) coders coded; for every code group of the scheme and
+    for Looking / Not Looking; overall, per stage and per condition, with percent agreement and
+    confusion matrices. Several sessions pool their frames. --json prints one object whose
+    `pairwise` list has {coders, group, scope, kappa, percent_agreement, n_frames, confusion}.
+    """
+    from pipelines.agreement import agreement_report
+
+    per_session, strata = [], []
+    for path in args.sessions:
+        tl, coders = _coders(path, None)
+        per_session.append(coders)
+        strata.append({"stage": tl.stage_labels(), "condition": tl.condition})
+    names = {c.coder for cs in per_session for c in cs}
+    if len(names) < 2:
+        raise UserError(f"agreement needs at least two coders (found: {', '.join(sorted(names))})")
+    try:
+        report = agreement_report(per_session, strata)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    print(report.to_json() if args.json else report.to_markdown())
+    return 0

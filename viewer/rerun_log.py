@@ -232,6 +232,16 @@ class CodingReplay:
         for g in ws.scheme.frame_groups:
             names = " · ".join(f"{i}={c.name}" for i, c in enumerate(g.codes))
             rec.log(f"/codes/{ws.coder}/{g.name}", rr.SeriesLines(names=[f"{g.name} ({names})"]), static=True)
+        if ws.others and not ws.blind:  # the other coders, and where anyone differs, as they were at the start
+            from pipelines.agreement import disagreement_track
+
+            for o in ws.others:
+                for g, t in o.tracks.items():
+                    done = np.flatnonzero(t.coded)
+                    v = rr.Scalars.columns(scalars=t.code[done].astype(np.float64))
+                    rec.send_columns(f"/codes/{o.coder}/{g}", indexes=self._frames(done), columns=v)
+            differ = rr.Scalars.columns(scalars=disagreement_track([ws.snapshot(), *ws.others]).astype(np.float64))
+            rec.send_columns("/codes/disagreement", indexes=self._frames(np.arange(tl.n_frames)), columns=differ)
         s = ws.session
         if not ws.blind and "/joint_states" in s.topics:
             js = [m for m in s.messages(["/joint_states"]) if hasattr(m, "position_rad")]

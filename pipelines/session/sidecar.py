@@ -19,7 +19,6 @@ either the previous or the new file, whole: at most the label being entered is l
 from __future__ import annotations
 
 import json
-import os
 import re
 import time
 from dataclasses import asdict, dataclass
@@ -27,6 +26,7 @@ from pathlib import Path
 
 from ..codes import SOURCES, CoderCodes, WindowDecision, from_runs, parse_scheme, runs
 from .errors import SessionError
+from .interchange import atomic_write
 
 FORMAT = "gazewoz.codes"
 VERSION = 1
@@ -45,7 +45,13 @@ class SessionRef:
     last_t_ns: int
 
 
+RESERVED = ("consensus",)
+"""Not a coder's name: the coders' majority vote goes by it in exports."""
+
+
 def check_coder(coder: str) -> str:
+    if coder in RESERVED:
+        raise ValueError(f"coder name {coder!r} is reserved for the coders' majority vote")
     if not CODER_RE.match(coder):
         raise ValueError(f"coder name {coder!r}: use letters, digits, _ and - (it becomes part of a file name)")
     return coder
@@ -61,27 +67,9 @@ def find_sidecars(session: Path) -> dict[str, Path]:
     out = {}
     for p in sorted(session.parent.glob(f"{session.stem}.codes.*.json")):
         coder = p.name[len(prefix) : -len(".json")]
-        if CODER_RE.match(coder):
+        if CODER_RE.match(coder) and coder not in RESERVED:
             out[coder] = p
     return out
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Replace ``path`` with ``text`` so that a crash leaves the old file or the new one, whole."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    try:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    dir_fd = os.open(path.parent, os.O_RDONLY)  # the rename itself survives a power cut only once the folder is synced
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
 
 
 def save_codes(path: Path, codes: CoderCodes, ref: SessionRef) -> None:
@@ -97,7 +85,8 @@ def save_codes(path: Path, codes: CoderCodes, ref: SessionRef) -> None:
         "windows": [asdict(w) for w in codes.windows],
         "saved_ns": time.time_ns(),
     }
-    write_atomic(path, json.dumps(doc, separators=(",", ":")) + "\n")
+    text = json.dumps(doc, separators=(",", ":")) + "\n"
+    atomic_write(path, lambda f: f.write(text.encode("utf-8")))
 
 
 def load_codes(path: Path, ref: SessionRef | None = None) -> CoderCodes:
