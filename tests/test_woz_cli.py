@@ -29,10 +29,10 @@ def _gazewoz(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--robot", "rosbridge://robot.local:9090"], "not available in this build"),
+        (["--robot", "rosbridge://robot.local:port"], "the port is not a number"),
         (["--robot", "nao"], "one of sim, rosbridge://HOST:PORT"),
         (["--sensor", "realsense"], "not available in this build"),
-        (["--sensor", "rosbridge"], "not available in this build"),
+        (["--sensor", "rosbridge"], "--sensor rosbridge: give rosbridge://HOST:PORT"),
         (["--sensor", "nowhere.mcap"], "no such file"),
         (["--sensor", "sim:no-such-scenario"], "unknown scenario"),
         (["--protocol", "no-such-protocol"], "protocol"),

@@ -35,9 +35,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--sensor",
         default="sim:box-choice",
-        metavar="sim[:SCENARIO]|FILE|rosbridge|realsense",
-        help="the sensor: the synthetic world running a scenario (default sim:box-choice), or a recorded "
-        "session FILE (.mcap) replayed as if live",
+        metavar="sim[:SCENARIO]|FILE|rosbridge[://HOST:PORT]|realsense",
+        help="the sensor: the synthetic world running a scenario (default sim:box-choice), a recorded "
+        "session FILE (.mcap) replayed as if live, or a ROS camera through rosbridge (without an address: "
+        "the --robot's bridge)",
+    )
+    p.add_argument(
+        "--ros-config",
+        type=Path,
+        default=None,
+        metavar="FILE.toml",
+        help="rosbridge topics and timings: [robot] and [sensor] tables (see docs/console.md)",
     )
     p.add_argument("--protocol", default=None, metavar="NAME|FILE", help="protocol (default: the scenario's, else ch5)")
     p.add_argument("--cues", default=None, metavar="NAME|FILE", help="cue library (default: the protocol's)")
@@ -85,7 +93,7 @@ def demo(args: argparse.Namespace) -> int:
     """
     args.robot, args.sensor, args.host = "sim", f"sim:{args.scenario}", "127.0.0.1"
     args.protocol = args.cues = args.token = args.observer_token = None
-    args.replay_speed, args.loop = 1.0, False
+    args.replay_speed, args.loop, args.ros_config = 1.0, False, None
     return woz(args)
 
 
@@ -93,7 +101,9 @@ def woz(args: argparse.Namespace) -> int:
     """Run a study from the browser: protocol, cues, live 3D view, closed-loop cues, recording.
 
     --sensor sim:SCENARIO runs the synthetic world with the simulated robot; --sensor FILE
-    replays a recorded session as if live. The condition is drawn by seeded block randomisation
+    replays a recorded session as if live. --robot rosbridge://HOST:PORT drives a ROS robot
+    through rosbridge, and --sensor rosbridge[://HOST:PORT] reads a ROS camera (topics in
+    --ros-config; needs the ros extra). The condition is drawn by seeded block randomisation
     (--seed, --participant; see: gazewoz protocol assign) unless --condition is given, and is
     stored in the session. Binding another --host than 127.0.0.1 requires an access token
     (--token, else one is generated and printed); --observer-token adds read-only observers.
@@ -107,6 +117,7 @@ def woz(args: argparse.Namespace) -> int:
     from .live import LiveConfig, LiveLoop
     from .perception import TruthPerception
     from .robot import SimulatedRobot
+    from .rosbridge import RosbridgeRobot, RosbridgeSource
     from .sources import ReplaySource, SimSource
 
     for name in ("sensor_hz", "pipeline_hz", "view_hz", "replay_speed"):
@@ -118,23 +129,40 @@ def woz(args: argparse.Namespace) -> int:
         raise UserError("--cloud-stride must be at least 1")
     if args.participant < 1:
         raise UserError("--participant must be at least 1")
+    from .rosbridge import load_ros_config, parse_url
+
+    robot_url = sensor_url = None
     if args.robot != "sim":
-        if args.robot.startswith("rosbridge://"):
-            raise UserError(
-                f"--robot {args.robot}: not available in this build (no rosbridge robot yet); use --robot sim"
-            )
-        raise UserError(f"--robot {args.robot!r}: one of sim, rosbridge://HOST:PORT")
+        if not args.robot.startswith("rosbridge:"):
+            raise UserError(f"--robot {args.robot!r}: one of sim, rosbridge://HOST:PORT")
+        try:
+            robot_url = parse_url(args.robot)
+        except ValueError as e:
+            raise UserError(f"--robot: {e}") from None
     sensor = args.sensor
-    if sensor in ("rosbridge", "realsense"):
+    if sensor == "realsense":
         raise UserError(f"--sensor {sensor}: not available in this build; use sim[:SCENARIO] or a session FILE")
+    if sensor == "rosbridge":
+        if robot_url is None:
+            raise UserError("--sensor rosbridge: give rosbridge://HOST:PORT, or drive the robot through rosbridge too")
+        sensor_url = robot_url
+    elif sensor.startswith("rosbridge:"):
+        try:
+            sensor_url = parse_url(sensor)
+        except ValueError as e:
+            raise UserError(f"--sensor: {e}") from None
+    try:
+        ros_robot, ros_sensor = load_ros_config(args.ros_config)
+    except ValueError as e:
+        raise UserError(str(e)) from None
     scenario = None
-    if sensor == "sim" or sensor.startswith("sim:"):
+    if sensor_url is None and (sensor == "sim" or sensor.startswith("sim:")):
         from pipelines.sim.scenarios import SCENARIOS
 
         scenario = sensor.partition(":")[2] or "box-choice"
         if scenario not in SCENARIOS:
             raise UserError(f"unknown scenario {scenario!r}; one of: {', '.join(SCENARIOS)}")
-    elif not Path(sensor).is_file():
+    elif sensor_url is None and not Path(sensor).is_file():
         raise UserError(f"--sensor {sensor}: no such file (or one of sim[:SCENARIO], rosbridge, realsense)")
 
     protocol_name = args.protocol or PROTOCOL_FOR_SCENARIO.get(scenario or "", "ch5-observation")
@@ -164,20 +192,34 @@ def woz(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise UserError(str(e)) from None
 
-    source: Any
+    if args.looking == "truth" and sensor_url is not None:
+        raise UserError(f"--looking truth: {sensor} has no ground truth (only a simulation or its recording has)")
+    for url in dict.fromkeys(u for u in (robot_url, sensor_url) if u is not None):
+        _reachable(url)  # before anything starts: one line, not a console without its robot
+
+    source: Any = None
+    robot: Any = None
     try:
+        if robot_url is not None:
+            robot = _rosbridge(lambda: RosbridgeRobot(robot_url, ros_robot), "--robot")
         if scenario is not None:
             source = SimSource(scenario, seed=args.seed, condition=condition, rate_hz=args.sensor_hz, mute=args.mute)
-            robot = source.robot
+            robot = robot or source.robot
+        elif sensor_url is not None:
+            source = _rosbridge(lambda: RosbridgeSource(sensor_url, ros_sensor, rate_hz=args.sensor_hz), "--sensor")
         else:
             source = ReplaySource(Path(sensor), speed=args.replay_speed, loop=args.loop)
-            robot = SimulatedRobot(mute=args.mute)
-    except SessionError as e:
+        robot = robot or SimulatedRobot(mute=args.mute)
+    except (SessionError, UserError) as e:
+        for part in (source, robot):
+            if part is not None:
+                part.close()
         raise UserError(str(e)) from None
     perception = None
     if args.looking == "truth":
         if scenario is None and "/gazewoz/sim/truth" not in source.session.topics:
             source.close()
+            robot.close()
             raise UserError(f"--looking truth: {sensor} has no ground truth (/gazewoz/sim/truth)")
         perception = TruthPerception()
     cfg = LiveConfig(
@@ -194,6 +236,31 @@ def woz(args: argparse.Namespace) -> int:
         extra_config={"looking": args.looking, "view_hz": args.view_hz, "host": args.host},
     )
     return _serve(args, LiveLoop(cfg, source, robot, perception), access)
+
+
+def _reachable(url: Any) -> None:
+    from .rosbridge import RosbridgeError, check_reachable
+
+    try:
+        check_reachable(url)
+    except RosbridgeError as e:
+        raise UserError(str(e)) from None
+
+
+def _rosbridge(make: Any, option: str) -> Any:
+    """A rosbridge robot or sensor, once its websocket is up (else one line: roslibpy missing, or
+    something that is not rosbridge listens there)."""
+    from .rosbridge import RosbridgeError
+
+    try:
+        part = make()
+    except RosbridgeError as e:
+        raise UserError(f"{option}: {e}") from None
+    if not part.wait_connected():
+        part.close()
+        timeout = part.cfg.connect_timeout_s
+        raise UserError(f"{option} {part.url}: no rosbridge websocket answered at {part.url.ws} within {timeout:g} s")
+    return part
 
 
 def _serve(args: argparse.Namespace, loop: Any, access: Any) -> int:
