@@ -375,6 +375,29 @@ def test_the_console_records_the_fake_robots_joint_states(tmp_path: Path) -> Non
     assert any(s.positions_rad[0] not in (0.0, math.radians(30)) for s in states)  # seen on the way there
 
 
+def test_the_console_with_the_robots_camera_records_its_depth_frames(tmp_path: Path) -> None:
+    cam = SimCamera(frames=2, rate_hz=10.0)
+    b = FakeRosbridge(camera=cam).start()
+    try:
+        r = _gazewoz(
+            "woz", "--robot", b.url, "--sensor", "rosbridge", "--seconds", "6", "--port", "0",
+            "--record-dir", str(tmp_path / "rec"), "--mute", "--sensor-hz", "5",
+            "--protocol", str(free_protocol(tmp_path)),  # records from the start (ch5 waits for someone)
+        )  # fmt: skip
+    finally:
+        b.stop()
+    assert r.returncode == 0, r.stderr
+    assert f"sensor rosbridge:127.0.0.1:{b.port}, robot {b.url}" in r.stdout
+    (path,) = (tmp_path / "rec").glob("*.mcap")
+    with Session.open(path) as s:
+        assert s.metadata.source == f"rosbridge:127.0.0.1:{b.port}" and s.metadata.protocol == "free"
+        assert s.config is not None and s.config["rosbridge_sensor"]["depth_topic"] == cam.depth_topic
+        depth = [m for m in s.messages() if isinstance(m, DepthFrame)]
+    assert len(depth) >= 5  # 5 Hz for ~5 s, fewer on a busy machine
+    assert all(any(np.array_equal(d.depth_mm, c.depth_mm) for c in cam.depth) for d in depth)
+    assert dataclasses.replace(depth[0].intrinsics, distortion=()) == cam.depth[0].intrinsics
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
