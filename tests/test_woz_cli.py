@@ -31,7 +31,6 @@ def _gazewoz(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str
     [
         (["--robot", "rosbridge://robot.local:port"], "the port is not a number"),
         (["--robot", "nao"], "one of sim, rosbridge://HOST:PORT"),
-        (["--sensor", "realsense"], "not available in this build"),
         (["--sensor", "rosbridge"], "--sensor rosbridge: give rosbridge://HOST:PORT"),
         (["--sensor", "nowhere.mcap"], "no such file"),
         (["--sensor", "sim:no-such-scenario"], "unknown scenario"),

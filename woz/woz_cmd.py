@@ -37,8 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="sim:box-choice",
         metavar="sim[:SCENARIO]|FILE|rosbridge[://HOST:PORT]|realsense",
         help="the sensor: the synthetic world running a scenario (default sim:box-choice), a recorded "
-        "session FILE (.mcap) replayed as if live, or a ROS camera through rosbridge (without an address: "
-        "the --robot's bridge)",
+        "session FILE (.mcap) replayed as if live, a ROS camera through rosbridge (without an address: "
+        "the --robot's bridge), or a RealSense camera (the realsense extra)",
     )
     p.add_argument(
         "--ros-config",
@@ -140,8 +140,6 @@ def woz(args: argparse.Namespace) -> int:
         except ValueError as e:
             raise UserError(f"--robot: {e}") from None
     sensor = args.sensor
-    if sensor == "realsense":
-        raise UserError(f"--sensor {sensor}: not available in this build; use sim[:SCENARIO] or a session FILE")
     if sensor == "rosbridge":
         if robot_url is None:
             raise UserError("--sensor rosbridge: give rosbridge://HOST:PORT, or drive the robot through rosbridge too")
@@ -156,13 +154,14 @@ def woz(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise UserError(str(e)) from None
     scenario = None
-    if sensor_url is None and (sensor == "sim" or sensor.startswith("sim:")):
+    live_camera = sensor_url is not None or sensor == "realsense"
+    if not live_camera and (sensor == "sim" or sensor.startswith("sim:")):
         from pipelines.sim.scenarios import SCENARIOS
 
         scenario = sensor.partition(":")[2] or "box-choice"
         if scenario not in SCENARIOS:
             raise UserError(f"unknown scenario {scenario!r}; one of: {', '.join(SCENARIOS)}")
-    elif sensor_url is None and not Path(sensor).is_file():
+    elif not live_camera and not Path(sensor).is_file():
         raise UserError(f"--sensor {sensor}: no such file (or one of sim[:SCENARIO], rosbridge, realsense)")
 
     protocol_name = args.protocol or PROTOCOL_FOR_SCENARIO.get(scenario or "", "ch5-observation")
@@ -192,7 +191,7 @@ def woz(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise UserError(str(e)) from None
 
-    if args.looking == "truth" and sensor_url is not None:
+    if args.looking == "truth" and live_camera:
         raise UserError(f"--looking truth: {sensor} has no ground truth (only a simulation or its recording has)")
     for url in dict.fromkeys(u for u in (robot_url, sensor_url) if u is not None):
         _reachable(url)  # before anything starts: one line, not a console without its robot
@@ -207,6 +206,8 @@ def woz(args: argparse.Namespace) -> int:
             robot = robot or source.robot
         elif sensor_url is not None:
             source = _rosbridge(lambda: RosbridgeSource(sensor_url, ros_sensor, rate_hz=args.sensor_hz), "--sensor")
+        elif sensor == "realsense":
+            source = _realsense(args.sensor_hz)
         else:
             source = ReplaySource(Path(sensor), speed=args.replay_speed, loop=args.loop)
         robot = robot or SimulatedRobot(mute=args.mute)
@@ -244,6 +245,15 @@ def _reachable(url: Any) -> None:
     try:
         check_reachable(url)
     except RosbridgeError as e:
+        raise UserError(str(e)) from None
+
+
+def _realsense(rate_hz: float) -> Any:
+    from .realsense import RealsenseError, RealsenseSource
+
+    try:
+        return RealsenseSource(rate_hz=rate_hz)
+    except RealsenseError as e:
         raise UserError(str(e)) from None
 
 
