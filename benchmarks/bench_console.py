@@ -33,8 +33,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pipelines.protocol import load_protocol, protocol_cues  # noqa: E402
+from viewer.access import Access  # noqa: E402
 from viewer.scene import start_server, stop_server  # noqa: E402
-from woz.console import Access, Console  # noqa: E402
+from woz.console import Console  # noqa: E402
 from woz.live import LiveConfig, LiveLoop  # noqa: E402
 from woz.perception import TruthPerception  # noqa: E402
 from woz.sources import SimSource  # noqa: E402

@@ -3,14 +3,18 @@
 # Usage: bash scripts/test.sh [pytest args...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
-# The console's browser test drives Debian's chromium headless (never Playwright's own download).
-if ! command -v chromium >/dev/null 2>&1; then
+# The browser tests drive Debian's chromium headless (never Playwright's own download); the coding
+# workstation's test runs a headless native Rerun viewer, which needs Vulkan (Mesa's lavapipe).
+need=()
+command -v chromium >/dev/null 2>&1 || need+=(chromium)
+ls /usr/share/vulkan/icd.d/lvp_icd.*.json >/dev/null 2>&1 || need+=(mesa-vulkan-drivers)
+if [ ${#need[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     export DEBIAN_FRONTEND=noninteractive
     apt-get update -qq >/dev/null
-    apt-get install -y -qq chromium >/dev/null
+    apt-get install -y -qq "${need[@]}" >/dev/null
   else
-    echo "scripts/test.sh: chromium is missing and this is not root: apt-get install chromium" >&2
+    echo "scripts/test.sh: ${need[*]} missing and this is not root: apt-get install ${need[*]}" >&2
   fi
 fi
 bash scripts/setup.sh test

@@ -9,6 +9,7 @@ sent nothing of the recording; a blind coder's page never shows the condition or
 
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
 import sys
@@ -61,6 +62,11 @@ def session(tmp_path: Path) -> Iterator[Path]:
 
 def test_code_ten_frames_with_hotkeys_sidecar_and_rerun(browser: Any, session: Path, tmp_path: Path) -> None:  # noqa: F811
     from rerun.experimental import ViewerClient
+
+    if not list(Path("/usr/share/vulkan/icd.d").glob("lvp_icd.*.json")):
+        if os.environ.get("CI"):
+            pytest.fail("no Vulkan for the headless Rerun viewer: apt-get install mesa-vulkan-drivers")
+        pytest.skip("no Vulkan for the headless Rerun viewer: apt-get install mesa-vulkan-drivers")
 
     rrd, rerun_port = tmp_path / "alice.rrd", _free_port()
     proc, url = _start(
