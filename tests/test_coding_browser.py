@@ -25,7 +25,7 @@ from .coding_helpers import JA_FRAME, coding_session
 from .conftest import ROOT
 from .test_coding import track_from_rrd
 from .test_woz_browser import UI_TIMEOUT_MS, _open, browser  # noqa: F401 - the browser fixture
-from .woz_helpers import stop, wait_until
+from .woz_helpers import banner, stop, url_in, wait_until
 
 
 def _free_port() -> int:
@@ -42,13 +42,7 @@ def _start(session: Path, *args: str) -> tuple[subprocess.Popen[str], str]:
         stderr=subprocess.PIPE,
         text=True,
     )
-    assert proc.stdout is not None
-    url = ""
-    for line in proc.stdout:
-        if line.startswith("gazewoz coding: "):
-            url = line.split(": ", 1)[1].strip()
-        if "Ctrl-C stops" in line:
-            break
+    url = url_in(banner(proc), "gazewoz coding: ")
     if not url:
         stop(proc, 9)
         raise AssertionError(proc.stderr.read() if proc.stderr else "no URL printed")

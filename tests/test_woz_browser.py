@@ -28,7 +28,7 @@ from pipelines.messages import CueCommand, CueEvent
 from woz.perception import aim
 
 from .conftest import ROOT
-from .woz_helpers import check_ja_motion, free_protocol, live_loop, read, stop, wait_until
+from .woz_helpers import banner, check_ja_motion, free_protocol, live_loop, read, stop, url_in, wait_until
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
@@ -95,13 +95,7 @@ def test_ja_left_by_button_and_by_hotkey_end_to_end(browser: Any, tmp_path: Path
         text=True,
     )
     try:
-        assert proc.stdout is not None
-        url = ""
-        for line in proc.stdout:
-            if line.startswith("gazewoz console: "):
-                url = line.split(": ", 1)[1].strip()
-            if "Ctrl-C stops" in line:
-                break
+        url = url_in(banner(proc), "gazewoz console: ")
         assert url.startswith("http://127.0.0.1:"), proc.stderr.read() if proc.stderr else ""
         page, _ = _open(browser, url)
         page.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)

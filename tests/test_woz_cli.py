@@ -17,7 +17,7 @@ from pipelines.session import Session
 from viewer.access import Access
 
 from .conftest import ROOT
-from .woz_helpers import free_protocol, stop
+from .woz_helpers import banner, free_protocol, stop
 
 
 def _gazewoz(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
@@ -100,13 +100,8 @@ def test_ctrl_c_or_kill_leaves_a_complete_session(sig: int, inherited: Any, tmp_
         text=True,
         preexec_fn=inherited,
     )
-    lines = []
     try:
-        assert p.stdout is not None
-        for line in p.stdout:
-            lines.append(line)
-            if "Ctrl-C stops" in line:
-                break
+        lines = banner(p)
         time.sleep(2.0)
     finally:
         out, err = stop(p, sig)

@@ -53,6 +53,22 @@ def stop(p: subprocess.Popen[str], sig: int, timeout_s: float = 60) -> tuple[str
         raise AssertionError(f"the console did not stop on signal {sig} within {timeout_s:g} s") from None
 
 
+def banner(p: subprocess.Popen[str]) -> list[str]:
+    """The lines a console or coding page prints up to "Ctrl-C stops" (it is serving by then)."""
+    assert p.stdout is not None
+    lines = []
+    for line in p.stdout:
+        lines.append(line)
+        if "Ctrl-C stops" in line:
+            break
+    return lines
+
+
+def url_in(lines: list[str], prefix: str) -> str:
+    """The URL printed after ``prefix`` ("gazewoz console: ", "gazewoz coding: "), or ""."""
+    return next((x.split(": ", 1)[1].strip() for x in lines if x.startswith(prefix)), "")
+
+
 def wait_until(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
     t_end = time.monotonic() + timeout_s
     while time.monotonic() < t_end:
