@@ -1,0 +1,146 @@
+"""pipelines.stats against scipy, pingouin and statsmodels on hand-made tables."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pingouin as pg
+import pytest
+from scipy import stats as sps
+from statsmodels.stats.anova import AnovaRM
+
+from pipelines import stats
+
+# 8 subjects x 3 stage groups (pre, cue-issuing, post), percentages: the shape of thesis §4.3.7.
+RM = np.array(
+    [
+        [40.0, 61.0, 35.0],
+        [22.0, 45.0, 30.0],
+        [55.0, 58.0, 41.0],
+        [31.0, 62.0, 29.0],
+        [18.0, 20.0, 25.0],
+        [47.0, 71.0, 50.0],
+        [36.0, 39.0, 44.0],
+        [29.0, 57.0, 21.0],
+    ]
+)
+
+
+def _long(x: np.ndarray, levels: list[str]) -> pd.DataFrame:
+    return pd.DataFrame(
+        [{"s": i, "level": levels[j], "y": x[i, j]} for i in range(x.shape[0]) for j in range(x.shape[1])]
+    )
+
+
+def test_rm_anova_equals_pingouin_and_statsmodels() -> None:
+    r = stats.rm_anova(RM)
+    df = _long(RM, ["pre", "cue", "post"])
+    ref = pg.rm_anova(df, dv="y", within="level", subject="s", correction=False)
+    assert r.statistic == pytest.approx(float(ref["F"].iloc[0]), rel=1e-10)
+    assert r.p == pytest.approx(float(ref["p_unc"].iloc[0]), rel=1e-8)
+    assert (r.df1, r.df2) == (2, 14)
+    sm = AnovaRM(df, "y", "s", within=["level"]).fit().anova_table
+    assert r.statistic == pytest.approx(float(sm["F Value"].iloc[0]), rel=1e-10)
+    assert r.p == pytest.approx(float(sm["Pr > F"].iloc[0]), rel=1e-8)
+
+
+def test_planned_contrast_is_the_rm_anova_of_the_contrasted_means() -> None:
+    r = stats.planned_contrast(RM, [-0.5, 1.0, -0.5], "cue vs pre+post")
+    two = np.column_stack([(RM[:, 0] + RM[:, 2]) / 2, RM[:, 1]])
+    sm = AnovaRM(_long(two, ["prepost", "cue"]), "y", "s", within=["level"]).fit().anova_table
+    assert r.statistic == pytest.approx(float(sm["F Value"].iloc[0]), rel=1e-10)
+    assert r.p == pytest.approx(float(sm["Pr > F"].iloc[0]), rel=1e-8)
+    assert (r.df1, r.df2) == (1, 7)  # F(1,7) as the thesis reports with 8 JA participants
+    t = sps.ttest_rel(two[:, 1], two[:, 0])
+    assert r.statistic == pytest.approx(t.statistic**2, rel=1e-10)
+    assert r.mean_difference == pytest.approx(float((two[:, 1] - two[:, 0]).mean()))
+    assert r.report().startswith("F(1,7)=")
+
+
+def test_contrast_weights_are_checked() -> None:
+    with pytest.raises(ValueError, match="sum to 0"):
+        stats.planned_contrast(RM, [1, 1, 1])
+    with pytest.raises(ValueError, match="weights for 3 levels"):
+        stats.planned_contrast(RM, [1, -1])
+
+
+# 3 conditions (unequal sizes) x Entry/Pass/Final displacement (m): the shape of ch.7.
+MIXED = np.array(
+    [
+        [0.0, 0.12, 0.10],
+        [0.0, -0.05, 0.02],
+        [0.0, 0.20, 0.15],
+        [0.0, 0.08, 0.11],
+        [0.0, 0.61, 0.66],
+        [0.0, 0.75, 0.70],
+        [0.0, 0.52, 0.58],
+        [0.0, 0.90, 0.83],
+        [0.0, 1.20, 1.31],
+        [0.0, 1.05, 1.15],
+        [0.0, 1.32, 1.25],
+    ]
+)
+GROUPS = ["Static"] * 4 + ["Dynamic"] * 4 + ["Responsive"] * 3
+
+
+def test_mixed_anova_equals_pingouin() -> None:
+    r = stats.mixed_anova(MIXED, GROUPS)
+    df = pd.DataFrame(
+        [
+            {"s": i, "g": GROUPS[i], "point": p, "y": MIXED[i, j]}
+            for i in range(len(GROUPS))
+            for j, p in enumerate(["E", "P", "F"])
+        ]
+    )
+    ref = pg.mixed_anova(df, dv="y", within="point", between="g", subject="s", correction=False).set_index("Source")
+    for ours, name in ((r.between, "g"), (r.within, "point"), (r.interaction, "Interaction")):
+        assert ours.statistic == pytest.approx(float(ref.loc[name, "F"]), rel=1e-9), name
+        assert ours.p == pytest.approx(float(ref.loc[name, "p_unc"]), rel=1e-6, abs=1e-300), name
+        assert (ours.df1, ours.df2) == (int(ref.loc[name, "DF1"]), int(ref.loc[name, "DF2"])), name
+
+
+def test_pairwise_between_uses_the_between_subjects_error() -> None:
+    r = stats.mixed_anova(MIXED, GROUPS)
+    pw = {t.effect: t for t in stats.pairwise_between(MIXED, GROUPS, r.ms_between_error)}
+    # By hand: subject means per group, pooled MS of subjects within groups (k = 3 levels).
+    means = MIXED.mean(axis=1)
+    g = np.array(GROUPS)
+    ss = sum(((means[g == n] - means[g == n].mean()) ** 2).sum() for n in set(GROUPS)) * 3
+    ms = ss / (len(GROUPS) - 3)
+    assert r.ms_between_error == pytest.approx(ms)
+    d = means[g == "Static"].mean() - means[g == "Dynamic"].mean()
+    t = d / math.sqrt(ms / 3 * (1 / 4 + 1 / 4))
+    got = pw["Static - Dynamic"]
+    assert got.mean_difference == pytest.approx(d)
+    assert got.statistic == pytest.approx(t)
+    assert got.p == pytest.approx(2 * sps.t.sf(abs(t), len(GROUPS) - 3))
+
+
+def test_fisher_exact_equals_scipy() -> None:
+    table = [[9, 11], [1, 19]]
+    r = stats.fisher_exact(table)
+    odds, p = sps.fisher_exact(table)
+    assert (r.statistic, r.p, r.n) == (pytest.approx(odds), pytest.approx(p), 40)
+    assert stats.fisher_exact(table, alternative="greater").p == pytest.approx(
+        sps.fisher_exact(table, alternative="greater")[1]
+    )
+    with pytest.raises(ValueError, match="2x2"):
+        stats.fisher_exact([[1, 2, 3], [4, 5, 6]])
+    assert math.isnan(stats.fisher_exact([[0, 0], [0, 0]]).p)
+
+
+@pytest.mark.parametrize("alternative", ["two-sided", "greater", "less"])
+@pytest.mark.parametrize("equal_var", [True, False])
+def test_independent_t_equals_scipy_and_pingouin(alternative: str, equal_var: bool) -> None:
+    control = [3, 2, 4, 3, 5, 1, 3, 4, 2, 6, 3]
+    ja = [5, 7, 4, 6, 6, 3, 7, 5]
+    r = stats.independent_t(control, ja, alternative=alternative, equal_var=equal_var)  # type: ignore[arg-type]
+    ref = sps.ttest_ind(ja, control, alternative=alternative, equal_var=equal_var)
+    assert r.statistic == pytest.approx(ref.statistic)
+    assert r.p == pytest.approx(ref.pvalue)
+    alt = {"two-sided": "two-sided", "greater": "greater", "less": "less"}[alternative]
+    pgr = pg.ttest(ja, control, alternative=alt, correction=not equal_var)
+    assert r.df1 == pytest.approx(float(pgr["dof"].iloc[0]))
+    assert r.p == pytest.approx(float(pgr["p_val"].iloc[0]))
