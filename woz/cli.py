@@ -56,6 +56,7 @@ def add_population(p: argparse.ArgumentParser, default: str, help: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from coding import analysis as coding_analysis
     from coding import cli as coding_cli
 
     from . import hye_cmd, protocol_cmd, session_cmd, sim_cmd, woz_cmd
@@ -71,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     protocol_cmd.register(sub)
     woz_cmd.register(sub)
     coding_cli.register(sub)
+    coding_analysis.register(sub)
     return parser
 
 
