@@ -230,7 +230,7 @@ def load_study_session(
                 raise ValueError(f"{path}: estimates need one code per frame ({tl.n_frames})")
             whole = np.asarray(frame_codes, dtype=object)
         else:
-            per_person, roles, ys = _truth(s, tl)
+            per_person, roles, _ys = _truth(s, tl)
         md = s.metadata
     base = md.participant_id or path.stem
     spans = trial_spans(events, tl.n_frames)
@@ -265,24 +265,21 @@ def load_study_session(
         cond = next((v for f, v in reversed(conditions) if f < b), tl.condition)
         name = base if len(pieces) == 1 else f"{base}#{k}"
         units.append(Unit(name, path.name, cond, tl.t_ns[a:b].copy(), code, stage, choices, cues, dict(decisions), pid))
-    corridor = _corridor(events, base, tl, ys)
+    corridor = _corridor(events, base, tl)
     return StudySession(path, tl, tuple(units), corridor)
 
 
-def _corridor(
-    events: Sequence[tuple[int, ProtocolEvent]], base: str, tl: Timeline, ys: dict[int, np.ndarray]
-) -> tuple[Corridor, ...]:
+def _corridor(events: Sequence[tuple[int, ProtocolEvent]], base: str, tl: Timeline) -> tuple[Corridor, ...]:
     """Entry / Pass / Final lateral positions from the notes the tracker (or the simulator) wrote:
-    ``person<id> entry_y_m=<y>``; with ground truth at hand, the true position at those instants."""
+    ``person<id> entry_y_m=<y>``, whatever the gaze source. (The simulator notes the planned
+    positions of the points; its ground-truth body lags them on the diagonal, so the truth at the
+    note's instant would be another measure.)"""
     got: dict[int, dict[str, float]] = {}
-    for f, e in events:
+    for _f, e in events:
         m = NOTE_RE.match(e.value) if e.kind == "note" else None
         if m is None:
             continue
         pid, point = int(m.group(1)), m.group(2)
-        y = float(m.group(3))
-        if pid in ys and np.isfinite(ys[pid][f]):
-            y = float(ys[pid][f])
-        got.setdefault(pid, {})[point] = y
+        got.setdefault(pid, {})[point] = float(m.group(3))
     complete = [p for p in sorted(got) if set(got[p]) == {"entry", "pass", "final"}]
     return tuple(Corridor(f"{base}#p{p}", tl.condition, p, got[p]) for p in complete)
