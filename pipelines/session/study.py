@@ -216,7 +216,6 @@ def load_study_session(
         decisions: dict[int, bool] = {}
         per_person: dict[int, np.ndarray] = {}
         roles: dict[int, str] = {}
-        ys: dict[int, np.ndarray] = {}
         whole: np.ndarray | None = None
         if source == "codes":
             codes, coders = coders_codes(path, tl)
