@@ -1,11 +1,14 @@
 """The coding workstation in the browser: a thin viser GUI over ``coding.workstation``.
 
-What the coder sees: the frame (colour image), what the recording says about it (time, frame
+What the coder sees: the frame (colour image); what the recording says about it (time, frame
 index, stage, condition, robot look direction, the choices so far, the last cue — the last three
-and the condition not for a blind coder), the codes of the frame with their source, the prefill's
-proposal, a frame slider, navigation, play at several speeds, one button and one hotkey per code,
-the per-session codes, and the thesis ch.6 window mode (the frames of the 1.5 s before each JA cue
-together, one Looking / Not Looking decision per cue).
+and the condition not for a blind coder); the codes of the frame with their source, the prefill's
+proposal; a frame slider, navigation, play at several speeds, one button and one hotkey per code;
+the per-session codes; and the thesis ch.6 window mode (the frames of the 1.5 s before each JA cue
+together, one Looking / Not Looking decision per cue). With ``scene=True`` (``--scene``), also the
+shared 3D scene of ``viewer.scene`` behind the panel: the frame's depth as points, the robot's
+head as recorded, and with a prefill each person the pipeline saw with their head-yaw arrow,
+uncertainty wedge and Looking — drawn once the cursor has rested 0.4 s, so stepping stays quick.
 
 Keys: the scheme's hotkeys code the frame; → / ← next / previous frame; Shift+→ / Shift+← ±10
 frames; ↓ / ↑ next / previous stage; PageDown / PageUp next / previous cue; Enter next
@@ -18,6 +21,7 @@ condition, cues or robot look direction (the server leaves them out; the page do
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from dataclasses import dataclass, field
@@ -27,10 +31,14 @@ import numpy as np
 
 from pipelines.session.timeline import CueMark
 from viewer.access import Access, Role, TokenGate
+from viewer.scene import LiveScene
 
 from .workstation import SPEEDS, FrameInfo, Workstation
 
+log = logging.getLogger("gazewoz.coding")
 IMAGE_WIDTH = 640  # sent at most this wide (a 640x480 frame goes as it is)
+SCENE_SETTLE_S = 0.4  # the 3D view follows once the cursor rests this long: stepping stays quick
+SCENE_STRIDE = 8  # every 8th depth pixel: ~4,800 points
 
 
 def info_markdown(i: FrameInfo) -> str:
@@ -66,19 +74,28 @@ class _Client:
     widgets: dict[str, Any] = field(default_factory=dict)
     last: dict[str, Any] = field(default_factory=dict)
     window_cue: CueMark | None = None
+    scene: LiveScene | None = None
 
 
 class CodingApp:
     """The GUI for every admitted browser of ``server``; all of them show the one cursor."""
 
-    def __init__(self, server: Any, ws: Workstation, access: Access, replay_note: str = "") -> None:
+    def __init__(
+        self, server: Any, ws: Workstation, access: Access, replay_note: str = "", scene: bool = False
+    ) -> None:
         self.server, self.ws, self.access, self.replay_note = server, ws, access, replay_note
+        self.scene = scene
         self._lock = ws.lock
         self._clients: dict[int, _Client] = {}
         self.playing = False
         self.speed = 1.0
         self._stop = threading.Event()
         self._player = threading.Thread(target=self._play_loop, name="coding-play", daemon=True)
+        self._scene_wanted = threading.Event()  # the 3D view is drawn after the image, newest cursor only
+        self._scene_thread = threading.Thread(target=self._scene_loop, name="coding-scene", daemon=True)
+        from woz.sources import session_layout
+
+        self.layout = session_layout(ws.session)[0]
         self.shown: dict[int, tuple[int, float]] = {}
         """client id -> (frame, monotonic time) of the last image sent (the benchmark reads it)."""
         ws.listeners.append(self._changed)
@@ -86,11 +103,15 @@ class CodingApp:
 
     def start(self) -> None:
         self._player.start()
+        if self.scene:
+            self._scene_thread.start()
 
     def stop(self) -> None:
         self._stop.set()
-        if self._player.is_alive():
-            self._player.join(timeout=2.0)
+        self._scene_wanted.set()
+        for t in (self._player, self._scene_thread):
+            if t.is_alive():
+                t.join(timeout=2.0)
 
     # -- building one browser's page -------------------------------------------------------------
 
@@ -98,6 +119,13 @@ class CodingApp:
         gui, ws = client.gui, self.ws
         gui.configure_theme(control_width="large", show_share_button=False, show_logo=False)
         c = _Client(client)
+        if self.scene:
+            c.scene = LiveScene(client.scene, self.layout)
+            try:
+                client.camera.position = (-1.9, -1.4, 3.3)  # behind and above the robot, the room ahead
+                client.camera.look_at = (1.8, 0.0, 0.5)
+            except Exception:  # a browser that left already
+                pass
         w = c.widgets
         blind = " · **blind**" if ws.blind else ""
         w["title"] = gui.add_markdown(f"### {ws.path.name}\ncoder **{ws.coder}**{blind} · `{ws.sidecar.name}`")
@@ -172,6 +200,7 @@ class CodingApp:
                 no.on_click(self._cb(lambda e, c=c: c.window_cue and ws.decide_window(c.window_cue, False)))
         self._clients[client.client_id] = c
         self._refresh(c, force=True)
+        self._scene_wanted.set()
 
     def _cue_label(self, k: int, q: CueMark) -> str:
         t = (q.t_ns - int(self.ws.timeline.t_ns[0])) / 1e9
@@ -248,7 +277,37 @@ class CodingApp:
             img = np.ascontiguousarray(img[::step, ::step])
         return img
 
+    def _scene_loop(self) -> None:
+        drawn = -1
+        while not self._stop.is_set():
+            self._scene_wanted.wait()
+            self._scene_wanted.clear()
+            while not self._stop.is_set() and self._scene_wanted.wait(SCENE_SETTLE_S):
+                self._scene_wanted.clear()  # still moving: wait until the cursor rests
+            if self._stop.is_set():
+                return
+            frame = self.ws.cursor
+            if frame == drawn and not self._new_clients():
+                continue
+            try:
+                with self._lock:
+                    view = self.ws.scene_frame(frame, stride=SCENE_STRIDE)
+                    clients = list(self._clients.values())
+                if view is not None:
+                    for c in clients:
+                        if c.scene is not None:
+                            c.scene.update(view)
+                            c.last["scene"] = frame
+                drawn = frame
+            except Exception as e:  # a browser that left, a frame without depth: the page goes on
+                log.debug("3D view: %s", e)
+
+    def _new_clients(self) -> bool:
+        return any(c.last.get("scene") != self.ws.cursor for c in self._clients.values())
+
     def _changed(self, what: str) -> None:  # a Workstation listener: runs under the lock
+        if what == "cursor":
+            self._scene_wanted.set()
         img = self._image() if what == "cursor" else None
         for c in list(self._clients.values()):
             try:

@@ -37,6 +37,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", type=Path, default=None, help="head-yaw model for --prefill (default: the shipped one)")
     p.add_argument("--blind", action="store_true", help="hide the condition, the cues and the robot's gaze")
     p.add_argument("--camera", default=None, help="camera whose frames are coded (default: the first)")
+    p.add_argument(
+        "--scene",
+        action="store_true",
+        help="also draw the frame in 3D behind the panel (depth, robot, with --prefill the head-yaw wedges); "
+        "heavy for a browser without a GPU",
+    )
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; others need a token)")
     p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port (default {DEFAULT_PORT})")
     p.add_argument("--token", default=None, help="access token (default: generated and printed when one is needed)")
@@ -100,7 +106,7 @@ def open_(args: argparse.Namespace) -> int:
             from .prefill import compute_prefill
 
             try:
-                ws.prefill = compute_prefill(ws.session, ws.timeline, scheme, args.model)
+                ws.prefill, ws.people = compute_prefill(ws.session, ws.timeline, scheme, args.model)
             except ValueError as e:
                 raise UserError(str(e)) from None
             ws.review_how = args.review
@@ -117,7 +123,7 @@ def open_(args: argparse.Namespace) -> int:
             server = start_server(args.host, args.port, label="gazewoz coding")
         except OSError as e:
             raise UserError(f"cannot serve on {args.host}:{args.port}: {e.strerror or e}") from None
-        app = CodingApp(server, ws, access, replay.url if replay else "")
+        app = CodingApp(server, ws, access, replay.url if replay else "", scene=args.scene)
         app.start()
         port = server.get_port()
         print(f"gazewoz coding: {console_url(args.host, port, access.token)}")

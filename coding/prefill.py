@@ -2,7 +2,8 @@
 
 The participant in each depth frame is the person nearest the robot with a head-yaw estimate.
 Their P(Looking) gives the looking group's proposal; their gaze target (when the session's scene
-is known, as for the synthetic world's recordings) says which Not Looking code.
+is known, as for the synthetic world's recordings) says which Not Looking code. Everyone seen is
+kept for the page's 3D view (head-yaw arrow, uncertainty wedge, Looking).
 """
 
 from __future__ import annotations
@@ -17,10 +18,15 @@ from pipelines.codes import Prefill, Scheme, prefill_codes
 from pipelines.pipeline import Models, State, step
 from pipelines.session import Session
 from pipelines.session.timeline import Timeline
+from viewer.frame import PersonView
 
 
-def compute_prefill(s: Session, tl: Timeline, scheme: Scheme, model: Path | None = None) -> Prefill:
-    from woz.perception import landmarks, load_models
+def compute_prefill(
+    s: Session, tl: Timeline, scheme: Scheme, model: Path | None = None
+) -> tuple[Prefill, dict[int, tuple[PersonView, ...]]]:
+    """The proposals, and the people the pipeline saw in each depth frame (by its ``t_ns``, in
+    the robot's base frame, for the page's 3D view)."""
+    from woz.perception import landmarks, load_models, perceive
     from woz.sources import session_layout
 
     fusion, fine, status = load_models(model)
@@ -30,12 +36,14 @@ def compute_prefill(s: Session, tl: Timeline, scheme: Scheme, model: Path | None
     models = Models(fusion=fusion, fine=fine)
     state = State()
     t, p, target, yaw = [], [], [], []
+    views: dict[int, tuple[PersonView, ...]] = {}
     n = len(s.depth(tl.camera))
     frames = tqdm(s.depth_with_pose(tl.camera), total=n, unit="frame", desc="prefill", disable=None)
     for depth, pose in frames:
         T = pose.T_parent_child if pose is not None else None
         m = dataclasses.replace(models, landmarks_m=landmarks(layout, T) if layout.objects else {})
         state, estimates = step(m, state, depth, T)
+        views[depth.t_ns] = perceive(estimates, T, depth.t_ns, state.frame).people
         seen = [e for e in estimates if e.p_looking is not None]
         if not seen:
             continue
@@ -44,4 +52,5 @@ def compute_prefill(s: Session, tl: Timeline, scheme: Scheme, model: Path | None
         p.append(e.p_looking)
         target.append(e.target)
         yaw.append(np.degrees(e.yaw_rad) if e.yaw_rad is not None else np.nan)
-    return prefill_codes(scheme, tl.t_ns, np.array(t, np.int64), np.array(p, float), target, np.array(yaw, float))
+    pf = prefill_codes(scheme, tl.t_ns, np.array(t, np.int64), np.array(p, float), target, np.array(yaw, float))
+    return pf, views

@@ -24,11 +24,12 @@ import cv2
 import numpy as np
 
 from pipelines.codes import SOURCES, UNCODED, CoderCodes, Prefill, Scheme, Track, WindowDecision
-from pipelines.messages import ColorFrame, DepthFrame
+from pipelines.messages import ColorFrame, DepthFrame, Transform
 from pipelines.session import Session
 from pipelines.session.errors import SessionError
 from pipelines.session.sidecar import check_coder, find_sidecars, load_codes, save_codes, sidecar_path
 from pipelines.session.timeline import CueMark, Timeline, next_mark, open_timeline, robot_look
+from viewer.frame import PersonView, SceneFrame
 
 MANUAL, CONFIRMED, CHANGED = (SOURCES.index(s) for s in SOURCES)
 SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0)
@@ -77,6 +78,9 @@ class Workstation:
             raise
         self.blind = blind
         self.prefill = prefill
+        self.people: dict[int, tuple[PersonView, ...]] = {}
+        """Who the pipeline saw in each depth frame (by t_ns; with a prefill), for the 3D view."""
+        self._static = {t.child_frame: t for t in self.session.static_transforms()}
         self.sidecar = sidecar_path(self.path, coder)
         self.lock = threading.RLock()
         self.listeners: list[Callable[[str], None]] = []
@@ -311,6 +315,33 @@ class Workstation:
         rgb = cv2.applyColorMap(d, cv2.COLORMAP_TURBO)[:, :, ::-1]
         rgb[msg.depth_mm == 0] = 0
         return np.ascontiguousarray(rgb)
+
+    def scene_frame(self, frame: int | None = None, stride: int = 4) -> SceneFrame | None:
+        """The 3D view of a frame: its depth as points in the robot's base frame, the people the
+        pipeline saw (with a prefill), and the robot's head as recorded (level for a blind coder)."""
+        from woz.live import view_cloud
+
+        f = self.cursor if frame is None else frame
+        t = int(self.timeline.t_ns[f])
+        depth = self.session.depth(self.timeline.camera).sample(t, "nearest", tolerance_ns=100_000_000)
+        if not isinstance(depth, DepthFrame):
+            return None
+        pose = self._pose(depth)
+        msg = self.session.stream(self.timeline.ref.frame_topic)[f]
+        pts, cols = view_cloud(depth, msg if isinstance(msg, ColorFrame) else None, pose, stride)
+        look = None if self.blind else robot_look(self.session, t)
+        pan, tilt = (np.radians(look[0]), np.radians(look[1])) if look else (0.0, 0.0)
+        return SceneFrame(t, f, pts, cols, self.people.get(depth.t_ns, ()), float(pan), float(tilt))
+
+    def _pose(self, depth: DepthFrame) -> np.ndarray | None:
+        """T_base_optical at the frame: from /tf where the camera moves (a robot's head), else /tf_static."""
+        if "/tf" in self.session.topics:
+            got = self.session.stream("/tf").sample(depth.t_ns, "before")
+            for m in got if isinstance(got, list) else [got]:
+                if isinstance(m, Transform) and m.child_frame == depth.frame_id:
+                    return m.T_parent_child
+        st = self._static.get(depth.frame_id)
+        return None if st is None else st.T_parent_child
 
     def window_sheet(self, cue: CueMark, columns: int = 5, width: int = 200) -> np.ndarray:
         """The frames of the window before a cue side by side (one image), for one decision."""

@@ -302,3 +302,16 @@ def track_from_rrd(rrd: Path, entity: str, n_frames: int) -> list[int]:
     for _id, f, v in sorted(rows, key=lambda r: r[0]):  # RowIds (big-endian time, counter) sort in logging order
         out[f] = -1 if v != v else int(v)
     return out
+
+
+def test_the_3d_view_of_a_frame(session: Path) -> None:
+    ws = Workstation(session, "ann", SCHEME)
+    view = ws.scene_frame(JA_FRAME + 2)
+    assert view is not None and view.frame == JA_FRAME + 2 and len(view.points_m) > 0
+    assert view.points_m.shape[1] == 3 and view.colors.shape == view.points_m.shape
+    assert view.head_pan_rad == pytest.approx(0.5)  # the recorded glance, from /joint_states
+    ws.close()
+    blind = Workstation(session, "cy", SCHEME, blind=True)
+    view = blind.scene_frame(JA_FRAME + 2)
+    assert view is not None and view.head_pan_rad == 0.0  # not even the robot's head gives the cue away
+    blind.close()
