@@ -481,6 +481,20 @@ def _camera(args: argparse.Namespace, session: Any) -> str:
     return camera
 
 
+def debug_frames(session: Any, camera: str, models: Any, max_frames: int | None = None) -> Iterator[Any]:
+    """(depth, scene points, estimates, truths) per frame, for ``log_debug`` (``hye debug``, ``batch debug``)."""
+    from pipelines.pipeline import State, step
+    from pipelines.s1_points import to_sensor
+    from pipelines.training import session_frames
+
+    state = State()
+    for i, (depth, pose, truths) in enumerate(session_frames(session, [camera])):
+        if max_frames is not None and i >= max_frames:
+            return
+        state, est = step(models, state, depth, pose)
+        yield depth, to_sensor(depth, pose, stride=4).xyz_m, est, truths
+
+
 def debug(args: argparse.Namespace) -> int:
     """Log a recording through the pipeline to Rerun, for visual debugging of the estimator.
 
@@ -490,9 +504,7 @@ def debug(args: argparse.Namespace) -> int:
     """
     from tqdm import tqdm
 
-    from pipelines.pipeline import Models, State, step
-    from pipelines.s1_points import to_sensor
-    from pipelines.training import session_frames
+    from pipelines.pipeline import Models
     from viewer.rerun_log import log_debug
 
     with _session(args) as s:
@@ -500,22 +512,58 @@ def debug(args: argparse.Namespace) -> int:
         camera = _camera(args, s)
         models = Models(fusion=model, fine=fine)
         total = len(s.depth(camera)) if args.max_frames is None else min(args.max_frames, len(s.depth(camera)))
-
-        def frames() -> Iterator[Any]:
-            state = State()
-            for i, (depth, pose, truths) in enumerate(session_frames(s, [camera])):
-                if i >= total:
-                    return
-                state, est = step(models, state, depth, pose)
-                yield depth, to_sensor(depth, pose, stride=4).xyz_m, est, truths
-
         n = log_debug(
             args.out,
-            tqdm(frames(), total=total, unit="frame", leave=False, disable=None),
+            tqdm(debug_frames(s, camera, models, total), total=total, unit="frame", leave=False, disable=None),
             recording_id=f"{args.input.name}:{camera}",
         )
     print(f"logged {n} frames of {args.input} ({camera}) -> {args.out}; open it with: rerun {args.out}")
     return 0
+
+
+def read_landmarks(path: Path | None) -> dict[str, tuple[float, float, float]]:
+    """A landmarks JSON file ({"robot": [x, y, z], ...}, sensor frame) as a dict; {} for None."""
+    if path is None:
+        return {}
+    try:
+        return {str(k): tuple(float(x) for x in v) for k, v in json.loads(path.read_text()).items()}
+    except (OSError, ValueError, TypeError, AttributeError) as e:
+        raise UserError(f"{path}: not a landmarks JSON file ({e})") from None
+
+
+def write_estimates(f: Any, frames: Any, models: Any) -> int:
+    """The estimates CSV (``CSV_COLUMNS``) of a stream of (depth, pose) into the text file ``f``; the rows.
+
+    The one writer of the format, so that ``hye estimate`` and ``batch estimate`` cannot differ.
+    """
+    import numpy as np
+
+    from pipelines.pipeline import run
+
+    deg = np.degrees
+    w = csv.writer(f)
+    w.writerow(CSV_COLUMNS)
+    rows = 0
+    for e in run(frames, models):
+        w.writerow(
+            [
+                e.t_ns,
+                e.frame,
+                e.person,
+                f"{e.x_m:.3f}",
+                f"{e.y_m:.3f}",
+                _cell(None if e.yaw_rad is None else deg(e.yaw_rad), ".2f"),
+                _cell(None if e.yaw_std_rad is None else deg(e.yaw_std_rad), ".2f"),
+                "" if e.looking is None else int(e.looking),
+                _cell(e.p_looking, ".3f"),
+                e.target,
+                _cell(None if e.fine_rad is None else deg(e.fine_rad), ".2f"),
+                _cell(None if e.fpye_rad is None else deg(e.fpye_rad), ".2f"),
+                _cell(None if e.fpye_prime_rad is None else deg(e.fpye_prime_rad), ".2f"),
+            ]
+        )
+        rows += 1
+    return rows
 
 
 def estimate(args: argparse.Namespace) -> int:
@@ -527,48 +575,20 @@ def estimate(args: argparse.Namespace) -> int:
     estimator does not operate: beyond its range or too few head pixels). A frame with nobody in
     it gives no row.
     """
-    import numpy as np
     from tqdm import tqdm
 
-    from pipelines.pipeline import Models, run
+    from pipelines.pipeline import Models
 
-    landmarks: dict[str, tuple[float, float, float]] = {}
-    if args.landmarks:
-        try:
-            landmarks = {str(k): tuple(float(x) for x in v) for k, v in json.loads(args.landmarks.read_text()).items()}
-        except (OSError, ValueError, TypeError) as e:
-            raise UserError(f"{args.landmarks}: not a landmarks JSON file ({e})") from None
+    landmarks = read_landmarks(args.landmarks)
     tmp = args.out.with_name(f".{args.out.name}.partial")
-    rows = 0
     with _session(args) as s:
         model, fine, _card = _load(args.model)
         camera = _camera(args, s)
         frames = tqdm(s.depth_with_pose(camera), total=len(s.depth(camera)), unit="frame", leave=False, disable=None)
-        deg = np.degrees
         try:
             with open(tmp, "w", newline="") as f:
-                w = csv.writer(f)
-                w.writerow(CSV_COLUMNS)
                 models = Models(fusion=model, fine=fine, landmarks_m=landmarks, temporal_filter=args.filter)
-                for e in run(frames, models):
-                    w.writerow(
-                        [
-                            e.t_ns,
-                            e.frame,
-                            e.person,
-                            f"{e.x_m:.3f}",
-                            f"{e.y_m:.3f}",
-                            _cell(None if e.yaw_rad is None else deg(e.yaw_rad), ".2f"),
-                            _cell(None if e.yaw_std_rad is None else deg(e.yaw_std_rad), ".2f"),
-                            "" if e.looking is None else int(e.looking),
-                            _cell(e.p_looking, ".3f"),
-                            e.target,
-                            _cell(None if e.fine_rad is None else deg(e.fine_rad), ".2f"),
-                            _cell(None if e.fpye_rad is None else deg(e.fpye_rad), ".2f"),
-                            _cell(None if e.fpye_prime_rad is None else deg(e.fpye_prime_rad), ".2f"),
-                        ]
-                    )
-                    rows += 1
+                rows = write_estimates(f, frames, models)
             os.replace(tmp, args.out)
         finally:
             tmp.unlink(missing_ok=True)

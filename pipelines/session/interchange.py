@@ -39,13 +39,14 @@ the analysis columns keep their names.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import mimetypes
 import os
 import re
 import secrets
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any
@@ -82,23 +83,27 @@ class InterchangeError(SessionError, ValueError):
 # Shared
 
 
-def atomic_write(path: str | Path, write: Callable[[IO[bytes]], None]) -> None:
-    """Write ``path`` through ``write(binary_file)``: temp file in the same folder, fsync, os.replace.
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """A temp path in ``path``'s folder to write, by any means (a library that writes files by name);
+    on leaving the block it is fsynced and renamed onto ``path``; on an exception it is removed.
 
-    The temp file is opened with mode 0o666 (less the umask) so the result has the usual
-    permissions; it is removed if ``write`` fails.
+    The temp file is created empty with mode 0o666 (less the umask), so the result has the usual
+    permissions.
     """
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.partial")
     try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
     except OSError as e:
         raise InterchangeError(f"{path}: cannot write ({e.strerror})") from None
     try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -113,6 +118,13 @@ def atomic_write(path: str | Path, write: Callable[[IO[bytes]], None]) -> None:
         pass
     finally:
         os.close(dfd)
+
+
+def atomic_write(path: str | Path, write: Callable[[IO[bytes]], None]) -> None:
+    """Write ``path`` through ``write(binary_file)``: temp file in the same folder, fsync, os.replace
+    (``atomic_path``); the temp file is removed if ``write`` fails."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        write(f)
 
 
 def _as_list(codes: CoderCodes | Sequence[CoderCodes]) -> list[CoderCodes]:
@@ -494,6 +506,7 @@ __all__ = [
     "BORIS_COLUMNS",
     "CSV_COLUMNS",
     "InterchangeError",
+    "atomic_path",
     "atomic_write",
     "boris_events",
     "read_csv",
