@@ -58,7 +58,7 @@ def add_population(p: argparse.ArgumentParser, default: str, help: str) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from coding import cli as coding_cli
 
-    from . import hye_cmd, protocol_cmd, session_cmd, sim_cmd, woz_cmd
+    from . import batch_cmd, hye_cmd, protocol_cmd, session_cmd, sim_cmd, woz_cmd
 
     parser = _Parser(prog="gazewoz", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     from pipelines.session import software_version
@@ -71,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     protocol_cmd.register(sub)
     woz_cmd.register(sub)
     coding_cli.register(sub)
+    batch_cmd.register(sub)
     return parser
 
 

@@ -1,0 +1,291 @@
+"""Batch tasks: what ``gazewoz batch KIND`` does to one session, whichever engine runs it.
+
+A task is a pure function of (session path, parameters) to one output file: ``run_task(Task)``
+returns a ``TaskResult`` and never raises, so an engine (a process pool, a Dask cluster) only has
+to call it and collect what comes back. The kinds of task are the entries of ``TASKS``; a new
+kind (``analyze``) is one more ``TaskKind`` there, and ``gazewoz batch`` grows its command.
+
+Up to date: next to each output, ``<output>.manifest.json`` records what it was made from: the
+task kind, the gazewoz version, the sha256 of the session and of every other input file (the
+model), the parameters, and the output's own sha256. A task whose manifest matches (and whose
+output is still the one it describes) is skipped; anything else is redone. The output is
+written atomically, then the manifest; a crash between the two leaves a manifest that does not
+describe the output, so the task is redone.
+
+One task per session, never chunks of frames: the pipeline's state (people tracks, the learned
+background, the temporal filter) runs through a whole session, so splitting it would change the
+results. Each task uses one core (BLAS and OpenCV threads limited to one): parallelism comes
+from the engine's workers, and the results do not depend on how many threads a worker has.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+MANIFEST_FORMAT = 1
+STATUSES = ("done", "skipped", "failed")
+
+Params = dict[str, Any]
+
+
+@dataclass(frozen=True)
+class TaskKind:
+    """One kind of batch task: what ``gazewoz batch NAME`` runs on each session."""
+
+    name: str
+    suffix: str
+    """The output's name after the session's stem, e.g. ``.estimates.csv``."""
+    doc: str
+    """The command's help: first line short, the rest long."""
+    run: Callable[[Path, Path, Mapping[str, Any]], int]
+    """(session, path to write, params) -> rows written; writes the output at that path."""
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    """The kind's own options (beyond the sessions and the engine's)."""
+    params: Callable[[argparse.Namespace], Params]
+    """The options as JSON values, checked once in the driver (bad ones raise ``UserError``)."""
+    depends: Callable[[Path, Mapping[str, Any]], dict[str, Path]] = lambda _session, _params: {}
+    """Input files besides the session whose content the output depends on: {param name: path}."""
+
+
+@dataclass(frozen=True)
+class Task:
+    kind: str
+    session: Path
+    output: Path
+    params: Params = field(default_factory=dict)
+    force: bool = False
+
+
+@dataclass(frozen=True)
+class TaskResult:
+    session: Path
+    output: Path
+    status: str
+    """done, skipped or failed."""
+    seconds: float
+    rows: int | None = None
+    error: str = ""
+
+
+def output_path(kind: str, session: Path, out_dir: Path | None) -> Path:
+    """Where a task writes: next to the session, or under ``out_dir``, as ``<stem><suffix>``."""
+    return (out_dir or session.parent) / f"{session.stem}{TASKS[kind].suffix}"
+
+
+def manifest_path(output: Path) -> Path:
+    return output.with_name(f"{output.name}.manifest.json")
+
+
+def inputs_key(task: Task) -> dict[str, Any]:
+    """Everything the output is a function of, by content: what the manifest must match."""
+    from pipelines.session import software_version
+    from pipelines.session.model_io import file_sha256
+
+    files = TASKS[task.kind].depends(task.session, task.params)
+    return {
+        "task": task.kind,
+        "gazewoz": software_version(),
+        "session_sha256": file_sha256(task.session),
+        "files_sha256": {name: file_sha256(p) for name, p in sorted(files.items())},
+        # file parameters count by their content above, not by where the file lies
+        "params": {k: v for k, v in sorted(task.params.items()) if k not in files},
+    }
+
+
+def _up_to_date(output: Path, key: Mapping[str, Any]) -> int | None:
+    """The rows of an output its manifest says is made from exactly ``key``; None if not so."""
+    from pipelines.session.model_io import file_sha256
+
+    try:
+        manifest = json.loads(manifest_path(output).read_text())
+        if manifest.get("format") != MANIFEST_FORMAT or manifest.get("inputs") != key:
+            return None
+        if file_sha256(output) != manifest["output"]["sha256"]:
+            return None  # the output was edited or replaced since
+        return int(manifest["output"]["rows"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _one_line(e: BaseException) -> str:
+    from pipelines.session import SessionError
+
+    from .cli import UserError
+
+    text = (str(e).strip().splitlines() or [""])[0]
+    # ours name the file and the problem already; anything else also says what kind of error it was
+    return text if isinstance(e, SessionError | UserError) and text else f"{type(e).__name__}: {text}".rstrip(": ")
+
+
+def run_task(task: Task) -> TaskResult:
+    """Run one task (or skip it when up to date); never raises: a failure is a ``failed`` result."""
+    from threadpoolctl import threadpool_limits
+
+    from pipelines.session.interchange import atomic_path, atomic_write
+    from pipelines.session.model_io import file_sha256
+
+    t0 = time.perf_counter()
+    try:
+        kind = TASKS[task.kind]
+        key = inputs_key(task)
+        rows = None if task.force else _up_to_date(task.output, key)
+        if rows is not None:
+            return TaskResult(task.session, task.output, "skipped", time.perf_counter() - t0, rows)
+        import cv2
+
+        cv2.setNumThreads(1)
+        task.output.parent.mkdir(parents=True, exist_ok=True)  # a worker may see a folder the driver did not make
+        with threadpool_limits(1), atomic_path(task.output) as tmp:
+            rows = kind.run(task.session, tmp, task.params)
+        manifest = {
+            "format": MANIFEST_FORMAT,
+            "inputs": key,
+            "output": {"file": task.output.name, "sha256": file_sha256(task.output), "rows": rows},
+        }
+        text = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
+        atomic_write(manifest_path(task.output), lambda f: f.write(text.encode()))
+        return TaskResult(task.session, task.output, "done", time.perf_counter() - t0, rows)
+    except Exception as e:
+        return TaskResult(task.session, task.output, "failed", time.perf_counter() - t0, None, _one_line(e))
+
+
+# --------------------------------------------------------------------------------------------
+# The head-yaw tasks (the same code as `gazewoz hye estimate` and `hye debug`)
+
+
+@functools.lru_cache(maxsize=4)
+def _models_cached(path: str, size: int, mtime_ns: int) -> tuple[Any, Any]:
+    from .hye_cmd import _load
+
+    fusion, fine, _card = _load(Path(path))
+    return fusion, fine
+
+
+def _models(path: str) -> tuple[Any, Any]:
+    """(fusion, fine forest) of a model file, loaded once per worker (again if the file changed)."""
+    st = Path(path).stat()
+    return _models_cached(path, st.st_size, st.st_mtime_ns)
+
+
+def _camera(session: Any, path: Path, camera: str | None) -> str:
+    from .cli import UserError
+
+    cameras = session.cameras()
+    if not cameras:
+        raise UserError(f"{path}: no depth stream")
+    if camera is not None and camera not in cameras:
+        raise UserError(f"{path}: no camera {camera!r} (has {', '.join(cameras)})")
+    return camera or cameras[0]
+
+
+def _model_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", type=Path, default=None, help="model file (default: the one shipped)")
+    p.add_argument("--camera", default=None, help="camera of each session to read (default: its first)")
+
+
+def _model_params(args: argparse.Namespace) -> Params:
+    from .hye_cmd import DEFAULT_MODEL, _load
+
+    model = (args.model or DEFAULT_MODEL).resolve()
+    fusion, _fine, _card = _load(model)  # refuse a bad model once, up front, not once per session
+    if fusion is None:
+        from .cli import UserError
+
+        raise UserError(f"{model}: a fine forest alone; use a model from `gazewoz hye train`")
+    return {"model": str(model), "camera": args.camera}
+
+
+def _model_depends(_session: Path, params: Mapping[str, Any]) -> dict[str, Path]:
+    return {"model": Path(params["model"])}
+
+
+def _estimate_args(p: argparse.ArgumentParser) -> None:
+    _model_args(p)
+    p.add_argument("--filter", action="store_true", help="smooth each person's θ over time (constant-rate Kalman)")
+    p.add_argument(
+        "--landmarks", type=Path, default=None, help="JSON of gaze targets in the sensor frame (see `hye estimate`)"
+    )
+
+
+def _estimate_params(args: argparse.Namespace) -> Params:
+    from .hye_cmd import read_landmarks
+
+    # the landmarks' values, not their file, are the parameter: JSON lists, as the manifest keeps them
+    landmarks = {k: list(v) for k, v in read_landmarks(args.landmarks).items()}
+    return {**_model_params(args), "filter": bool(args.filter), "landmarks": landmarks}
+
+
+def _estimate(session: Path, out: Path, params: Mapping[str, Any]) -> int:
+    from pipelines.pipeline import Models
+    from pipelines.session import Session
+
+    from .hye_cmd import write_estimates
+
+    fusion, fine = _models(params["model"])
+    landmarks = {k: (float(v[0]), float(v[1]), float(v[2])) for k, v in params["landmarks"].items()}
+    models = Models(fusion=fusion, fine=fine, landmarks_m=landmarks, temporal_filter=params["filter"])
+    with Session.open(session) as s, open(out, "w", newline="") as f:
+        return write_estimates(f, s.depth_with_pose(_camera(s, session, params["camera"])), models)
+
+
+def _debug_args(p: argparse.ArgumentParser) -> None:
+    _model_args(p)
+    p.add_argument("--max-frames", type=int, default=None, help="stop each session after this many frames")
+
+
+def _debug_params(args: argparse.Namespace) -> Params:
+    from .cli import UserError
+
+    if args.max_frames is not None and args.max_frames < 1:
+        raise UserError(f"--max-frames must be at least 1, not {args.max_frames}")
+    return {**_model_params(args), "max_frames": args.max_frames}
+
+
+def _debug(session: Path, out: Path, params: Mapping[str, Any]) -> int:
+    from pipelines.pipeline import Models
+    from pipelines.session import Session
+    from viewer.rerun_log import log_debug
+
+    from .hye_cmd import debug_frames
+
+    fusion, fine = _models(params["model"])
+    with Session.open(session) as s:
+        camera = _camera(s, session, params["camera"])
+        frames = debug_frames(s, camera, Models(fusion=fusion, fine=fine), params["max_frames"])
+        return log_debug(out, frames, recording_id=f"{session.name}:{camera}")
+
+
+TASKS: dict[str, TaskKind] = {
+    "estimate": TaskKind(
+        "estimate",
+        ".estimates.csv",
+        """Head yaw, Looking and target of every person in every frame of many sessions, to CSV.
+
+        Each SESSION.mcap gives SESSION.estimates.csv, with the columns of `gazewoz hye
+        estimate` (t_ns, frame, person, x_m, y_m, yaw_deg, yaw_std_deg, looking, p_looking,
+        target, fine_deg, fpye_deg, fpye_prime_deg), next to the session or under --out.""",
+        _estimate,
+        _estimate_args,
+        _estimate_params,
+        _model_depends,
+    ),
+    "debug": TaskKind(
+        "debug",
+        ".debug.rrd",
+        """Log many sessions through the pipeline to Rerun, one SESSION.debug.rrd each.
+
+        The recording of `gazewoz hye debug` (depth, clouds, yaw arrows, θ ± std), next to each
+        session or under --out; open one with `rerun FILE.rrd`.""",
+        _debug,
+        _debug_args,
+        _debug_params,
+        _model_depends,
+    ),
+}
