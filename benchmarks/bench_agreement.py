@@ -13,10 +13,15 @@ of 5 runs. Then our Cohen's κ next to scikit-learn's ``cohen_kappa_score`` on t
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python benchmarks/bench_agreement.py`
+
+from benchmarks._common import Row
 from pipelines.agreement import agreement_report, cohen_kappa, concat, concat_strata
 from pipelines.codes import CoderCodes, Track, load_scheme
 
@@ -49,6 +54,46 @@ def synthetic(n_sessions: int, n_frames: int, n_coders: int, seed: int = 0):
         stage = np.array(["GL", "S1", "S2", "S3"], dtype=object)[np.arange(n_frames) * 4 // n_frames]
         strata.append({"stage": stage, "condition": ["JA", "noJA"][s % 2]})
     return sessions, strata
+
+
+def rows(n_sessions: int = 100, n_frames: int = 10_000, n_coders: int = 3, repeats: int = 3) -> list[Row]:
+    """The whole agreement report over many sessions, and Cohen's κ next to scikit-learn's."""
+    from sklearn.metrics import cohen_kappa_score
+
+    sessions, strata = synthetic(n_sessions, n_frames, n_coders)
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        coders = concat(sessions)
+        agreement_report(coders, concat_strata(strata, [s[0].n_frames for s in sessions]))
+        best = min(best, time.perf_counter() - t0)
+    g = coders[0].scheme.frame_groups[0]
+    a, b = coders[0].tracks[g.name].code, coders[1].tracks[g.name].code
+    both = (a >= 0) & (b >= 0)
+    t0 = time.perf_counter()
+    ours = cohen_kappa(a, b, len(g.codes))
+    t1 = time.perf_counter()
+    theirs = cohen_kappa_score(a[both], b[both], labels=list(range(len(g.codes))))
+    t2 = time.perf_counter()
+    n = coders[0].n_frames
+    return [
+        Row(
+            "agreement",
+            f"agreement report, {n_sessions} sessions × {n_frames:,} frames, {n_coders} coders",
+            best,
+            "s",
+            note=f"best of {repeats}; target ≤ 2 s for 100 sessions",
+        ),
+        Row(
+            "agreement",
+            f"Cohen's κ of two coders over {n:,} frames ({g.name})",
+            (t1 - t0) * 1e3,
+            "ms",
+            f"sklearn cohen_kappa_score {(t2 - t1) * 1e3:.1f} ms",
+            (t1 - t0) / (t2 - t1),
+            f"|Δκ| = {abs(ours - theirs):.0e}",
+        ),
+    ]
 
 
 def main() -> None:

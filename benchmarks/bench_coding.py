@@ -29,6 +29,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks._common import Row  # noqa: E402
 from coding.app import CodingApp  # noqa: E402
 from coding.workstation import Workstation  # noqa: E402
 from pipelines.codes import load_scheme  # noqa: E402
@@ -135,6 +136,41 @@ def bench_open(tmp: Path, n: int) -> tuple[float, float, float]:
         times.append(time.perf_counter() - t)
         ws.close()
     return written, min(times), statistics.median(times)
+
+
+def rows(presses: int = 20, hour_frames: int = 36_000) -> list[Row]:
+    """Key press to frame shown (headless chromium; left out without one) and opening a long session."""
+    out = []
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        if presses and Path("/usr/bin/chromium").exists():  # what bench_keypress launches
+            ms, server_ms = bench_keypress(tmp, presses)
+            shown = np.array([m[0] for m in ms])
+            out.append(
+                Row(
+                    "coding",
+                    "key press → next 640×480 frame shown in the browser",
+                    float(np.median(shown)),
+                    "ms",
+                    f"of which the server {np.median(server_ms):.1f} ms",
+                    float(np.median(server_ms) / np.median(shown)),
+                    f"median of {len(ms)}, p95 {np.percentile(shown, 95):.0f} ms; target ≤ 50 ms",
+                )
+            )
+        written, best, _med = bench_open(tmp, hour_frames)
+    minutes = hour_frames / 30 / 60
+    out.append(
+        Row(
+            "coding",
+            f"open a {hour_frames:,}-frame ({minutes:.0f} min) session to its first frame",
+            best,
+            "s",
+            f"writing it {written:.1f} s",
+            best / written,
+            "best of 3; target ≤ 3 s for an hour (108,000)",
+        )
+    )
+    return out
 
 
 def main() -> None:

@@ -32,6 +32,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks._common import Row  # noqa: E402
 from pipelines.protocol import load_protocol, protocol_cues  # noqa: E402
 from viewer.access import Access  # noqa: E402
 from viewer.scene import start_server, stop_server  # noqa: E402
@@ -118,6 +119,34 @@ def run(seconds: float, stride: int, view_hz: float, chromium: str) -> dict[str,
         "sent_p50_ms": float(np.percentile(sent, 50)) if len(sent) else float("nan"),
         "kB_s": kb,
     }
+
+
+def rows(seconds: float = 6.0, stride: int = 8, view_hz: float = 15.0) -> list[Row]:
+    """The live view in headless chromium at one cloud stride (nothing without chromium)."""
+    chromium = shutil.which("chromium") or "/usr/bin/chromium"
+    if not Path(chromium).exists():
+        return []
+    r = run(seconds, stride, view_hz, chromium)
+    return [
+        Row(
+            "console",
+            f"live view: frames shown per second, cloud stride {stride} ({r['points']:.0f} points)",
+            r["browser_hz"],
+            "Hz",
+            f"sensor {r['sensor_hz']:.1f} Hz",
+            r["browser_hz"] / r["sensor_hz"] if r["sensor_hz"] else None,
+            f"console at {view_hz:g} Hz, {seconds:g} s, {r['kB_s']:.0f} kB/s",
+        ),
+        Row(
+            "console",
+            "live view: capture → shown in the browser",
+            r["lat_p50_ms"],
+            "ms",
+            f"capture → handed to viser {r['sent_p50_ms']:.0f} ms",
+            r["sent_p50_ms"] / r["lat_p50_ms"] if r["lat_p50_ms"] else None,
+            f"median, p95 {r['lat_p95_ms']:.0f} ms",
+        ),
+    ]
 
 
 def main() -> None:

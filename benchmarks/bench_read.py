@@ -16,12 +16,16 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python benchmarks/bench_read.py`
+
+from benchmarks._common import Row, one_core
 from pipelines.angles import circular_error_rad
 from pipelines.pipeline import Models, State, step
 from pipelines.s1_points import deproject
@@ -30,10 +34,15 @@ from pipelines.sim.run import SimConfig, Simulation
 from woz.hye_cmd import DEFAULT_MODEL, _load
 
 
-def speed(models: Models, seconds: float = 40.0) -> tuple[float, float, int, float]:
-    """(median ms, ratio to deprojection, frames timed, share of them where θ_fine ran)."""
+def walk_frames(seconds: float) -> list[tuple]:
+    """The evaluation walk's frames of its first sensor: (depth, camera pose)."""
     sim = Simulation(SimConfig("hye-eval-walk", seconds=seconds, seed=1))
-    frames = [(d, T) for d, T, _t in sim.truth_frames() if d.camera == "sensor1"]
+    return [(d, T) for d, T, _t in sim.truth_frames() if d.camera == "sensor1"]
+
+
+def speed(models: Models, seconds: float = 40.0, frames: list[tuple] | None = None) -> tuple[float, float, int, float]:
+    """(median ms, ratio to deprojection, frames timed, share of them where θ_fine ran)."""
+    frames = walk_frames(seconds) if frames is None else frames
     state = State()
     t_step, t_dep, fine = [], [], 0
     for rep in range(2):  # the first pass warms caches; the second is timed
@@ -116,6 +125,29 @@ def real_data(models: Models, shared: Path) -> None:
             )
         if not ahead:
             print(f"| {name} | {seen} | nobody found | | | | |")
+
+
+def rows(seconds: float = 8.0, model: Path = DEFAULT_MODEL) -> list[Row]:
+    """The pipeline per frame (background model on and off) next to deprojecting the same frame, one core."""
+    fusion, fine, _card = _load(model)
+    models = Models(fusion=fusion, fine=fine)
+    out = []
+    with one_core():
+        frames = walk_frames(seconds)
+        for name, m in (("background model on (default)", models), ("off", replace(models, background=False))):
+            ms, ratio, n, fine_share = speed(m, frames=frames)
+            out.append(
+                Row(
+                    "read",
+                    f"pipeline per 640×480 frame, one person, {name}",
+                    ms,
+                    "ms",
+                    f"bare deprojection {ms / ratio:.2f} ms",
+                    ratio,
+                    f"median of {n} frames, one core, θ_fine in {fine_share:.0%}; target ≤ 10 ms",
+                )
+            )
+    return out
 
 
 def main() -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -20,6 +21,9 @@ import cv2
 import numpy as np
 from mcap.reader import make_reader
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python benchmarks/bench_session.py`
+
+from benchmarks._common import Row, one_core
 from pipelines.messages import CameraIntrinsics, ColorFrame, DepthFrame
 from pipelines.session import Session, SessionMetadata, SessionWriter
 
@@ -96,6 +100,41 @@ def best_of(fn, path: Path, repeats: int = 3) -> float:
         fn(path)
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def rows(n_frames: int = 300, compressions: tuple[str, ...] = ("lz4", "zstd", "none")) -> list[Row]:
+    """Write, sample and decode a session of ``n_frames`` pairs per compression, next to raw mcap, one core."""
+    out = []
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with one_core(), tempfile.TemporaryDirectory(prefix="gazewoz-bench-") as d:
+            rng = np.random.default_rng(0)
+            k = CameraIntrinsics.kinect_v1()
+            frames = [scene(i, k, rng) for i in range(30)]
+            for compression in compressions:
+                path = Path(d) / f"bench-{compression}.mcap"
+                rate = bench_write(path, frames, n_frames, compression)
+                med, p95 = bench_sample(path, rng, 100)
+                raw_s, ours_s = best_of(read_raw, path), best_of(read_session, path)
+                mb = path.stat().st_size / 1e6
+                what = f"{n_frames} pairs of 640×480 depth + JPEG colour, {compression}, {mb:.0f} MB"
+                out += [
+                    Row("session", f"write {what}", rate, "pairs/s", "real time 30 pairs/s", rate / 30, "target ≥ 3×"),
+                    Row(
+                        "session",
+                        f"read (decode every message) {what}",
+                        ours_s,
+                        "s",
+                        f"raw mcap library {raw_s:.3f} s",
+                        ours_s / raw_s,
+                        "best of 3; target ≤ 1.5×",
+                    ),
+                    Row("session", f"sample() a random frame, {compression}", med, "ms", note=f"median, p95 {p95:.2f}"),
+                ]
+    finally:
+        cv2.setNumThreads(threads)
+    return out
 
 
 def main() -> None:

@@ -12,10 +12,15 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python benchmarks/bench_sim.py`
+
+from benchmarks._common import Row, one_core
 from pipelines.sim.camera import NoisePool
 from pipelines.sim.people import PersonPose, population
 from pipelines.sim.run import SimConfig, Simulation
@@ -55,6 +60,27 @@ def bench_steps(name: str, seconds: float) -> float:
         sim.step()
         n += 1
     return n / (time.perf_counter() - t0)
+
+
+def rows(seconds: float = 3.0, scenarios: tuple[str, ...] = ("box-choice",)) -> list[Row]:
+    """Render and whole-step rates, one core, each next to real time (30 frames/s)."""
+    with one_core():
+        fps, p95 = bench_render(seconds)
+        out = [
+            Row(
+                "sim",
+                "render 640×480 depth + colour, 2 people",
+                fps,
+                "frames/s",
+                "real time 30 frames/s",
+                fps / 30,
+                f"one core, p95 {p95:.1f} ms; target ≥ 1×",
+            )
+        ]
+        for name in scenarios:
+            rate = bench_steps(name, seconds)
+            out.append(Row("sim", f"whole step: {name}, 2 people", rate, "frames/s", "real time", rate / 30))
+    return out
 
 
 def main() -> None:

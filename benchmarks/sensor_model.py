@@ -8,8 +8,14 @@ step = 2.85e-3 z^2 (issue #3; Khoshelham & Elberink 2012; the steps in ../shared
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python benchmarks/sensor_model.py`
+
+from benchmarks._common import Row
 from pipelines.sim.camera import NoisePool
 from pipelines.sim.geometry import Box, Raster, RayGrid, Surfaces, cast, rot_z
 from pipelines.sim.world import CameraRig, Material, World
@@ -32,6 +38,25 @@ def measure(z0: float, frames: int = 8) -> tuple[float, float, float]:
     levels = np.unique(d[:, np.abs(z - z0) < 0.01 * z0])
     step = np.diff(levels[levels > 0]).mean() / 1000
     return float(sigma), float(step), float(ok.mean())
+
+
+def rows(distances: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0)) -> list[Row]:
+    """The simulated sensor's noise and depth step on flat walls, next to the Kinect v1 model."""
+    out = []
+    for z0 in distances:
+        sigma, step, valid = measure(z0)
+        out.append(
+            Row(
+                "sensor",
+                f"simulated depth noise σ_z / z² at {z0:.0f} m",
+                sigma,
+                "1/m",
+                "Kinect v1 model 1.425e-3",
+                sigma / 1.425e-3,
+                f"step {step * 1000:.1f} mm vs model {2.85 * z0**2:.1f} mm; {valid:.0%} valid",
+            )
+        )
+    return out
 
 
 def main() -> None:

@@ -174,6 +174,15 @@ def _models(path: str) -> tuple[Any, Any]:
     return _models_cached(path, st.st_size, st.st_mtime_ns)
 
 
+def warm(model: str, seconds: float = 0.0) -> None:
+    """Import and load what the head-yaw tasks need in this worker ahead of them (to time the tasks alone);
+    then wait ``seconds``, so that a pool hands the next warm-up to another worker."""
+    import time
+
+    _models(model)
+    time.sleep(seconds)
+
+
 def _camera(session: Any, path: Path, camera: str | None) -> str:
     from .cli import UserError
 

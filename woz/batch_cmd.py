@@ -7,6 +7,7 @@ command, runs the tasks on an engine (``execute``), shows progress and prints th
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import time
@@ -64,16 +65,22 @@ def _failed(task: Task, e: BaseException) -> TaskResult:
     return TaskResult(task.session, task.output, "failed", 0.0, None, f"{type(e).__name__}: {e}".splitlines()[0])
 
 
-def _local(tasks: Sequence[Task], workers: int) -> Iterator[TaskResult]:
-    """A process pool; workers come from a fork server (not a fork of this process and its threads)."""
+def process_pool(workers: int) -> Any:
+    """The local engine's pool; workers come from a fork server (not a fork of this process and its threads)."""
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from concurrent.futures.process import BrokenProcessPool
+    from concurrent.futures import ProcessPoolExecutor
 
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(_PRELOAD)
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+
+
+def _local(tasks: Sequence[Task], workers: int, pool: Any = None) -> Iterator[TaskResult]:
+    from concurrent.futures import as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
     broken: list[Task] = []
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx) as pool:
+    with process_pool(min(workers, len(tasks))) if pool is None else contextlib.nullcontext(pool) as pool:
         futures = {pool.submit(run_task, t): t for t in tasks}
         for fut in as_completed(futures):
             try:
@@ -82,9 +89,9 @@ def _local(tasks: Sequence[Task], workers: int) -> Iterator[TaskResult]:
                 broken.append(futures[fut])
     # Which task killed the pool is unknown: run each of those again alone, so only it fails.
     for task in broken:
-        with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
+        with process_pool(1) as alone:
             try:
-                yield pool.submit(run_task, task).result()
+                yield alone.submit(run_task, task).result()
             except BrokenProcessPool as e:
                 yield _failed(task, RuntimeError(f"the worker process died ({e})"))
 
@@ -116,13 +123,18 @@ def dask_client(scheduler: str | None, workers: int, processes: bool = True) -> 
             return Client(scheduler, timeout="10s")
         except (OSError, ValueError, TimeoutError) as e:
             raise UserError(f"cannot reach the Dask scheduler at {scheduler} ({e})") from None
-    cluster = LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=processes,
-        dashboard_address=None,
-        silence_logs=logging.ERROR,
-    )
+    import dask
+
+    # Dask's statistical profiler samples every worker thread's stack each 10 ms; on the pipeline's
+    # Python loops that doubled a task's time here, and a batch has no use for the profile.
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=processes,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
     return Client(cluster)
 
 
@@ -132,18 +144,20 @@ def execute(
     workers: int | None = None,
     scheduler: str | None = None,
     client: Any = None,
+    pool: Any = None,
 ) -> Iterator[TaskResult]:
     """Run ``tasks`` and yield their results as they finish (in any order).
 
-    ``engine`` "local": a process pool of ``workers`` (default: one per CPU). "dask": ``client``
-    when given, else a client of the scheduler at ``scheduler``, else of a new LocalCluster of
-    ``workers`` processes (closed at the end).
+    ``engine`` "local": ``pool`` when given (a ``process_pool``, left open), else a new process
+    pool of ``workers`` (default: one per CPU). "dask": ``client`` when given, else a client of
+    the scheduler at ``scheduler``, else of a new LocalCluster of ``workers`` processes (closed
+    at the end).
     """
     if not tasks:
         return
     n = workers or default_workers()
     if engine == "local":
-        yield from _local(tasks, n)
+        yield from _local(tasks, n, pool)
         return
     if engine != "dask":
         raise ValueError(f"engine must be one of {ENGINES}, not {engine!r}")
@@ -252,4 +266,4 @@ def batch(kind: TaskKind, args: argparse.Namespace) -> int:
     return 1 if counts["failed"] else 0
 
 
-__all__ = ["ENGINES", "dask_client", "default_workers", "execute", "register", "summary_table"]
+__all__ = ["ENGINES", "dask_client", "default_workers", "execute", "process_pool", "register", "summary_table"]
