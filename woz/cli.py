@@ -59,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     from coding import analysis as coding_analysis
     from coding import cli as coding_cli
 
-    from . import hye_cmd, protocol_cmd, session_cmd, sim_cmd, woz_cmd
+    from . import batch_cmd, hye_cmd, protocol_cmd, session_cmd, sim_cmd, woz_cmd
 
     parser = _Parser(prog="gazewoz", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     from pipelines.session import software_version
@@ -73,6 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     woz_cmd.register(sub)
     coding_cli.register(sub)
     coding_analysis.register(sub)
+    batch_cmd.register(sub)
     return parser
 
 
