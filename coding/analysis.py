@@ -100,6 +100,42 @@ def analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+TIDY_COLUMNS = ("table", "participant", "condition", "stage", "measure", "value")
+
+
+def tidy_results(res: Any) -> list[tuple[Any, ...]]:
+    """Every per-participant row of the analysis as one long table (``TIDY_COLUMNS``): the §4.2
+    measures, the §5.1 look statistics, the §6.2 choices and outcome, the ch.7 displacements.
+    Sessions' tables concatenate; the tests across participants are `gazewoz analyze`'s."""
+    rows: list[tuple[Any, ...]] = [
+        ("measures", r.participant, r.condition, r.stage, r.measure, r.value) for r in res.measures
+    ]
+    for s in res.looks:
+        for name in ("n_looks", "mean_look_s", "looking_s", "coded_s", "percent_looking"):
+            rows.append(
+                ("looks", s.participant, s.condition, "", name.replace("coded_s", "interaction_s"), getattr(s, name))
+            )
+    for r in res.influence:
+        for name in ("group", "choice1", "choice2", "ja_object", "looking_at_cue", "outcome"):
+            rows.append(("influence", r.participant, r.condition, "", name, getattr(r, name)))
+    for d in res.displacement:
+        for name, v in zip(("entry_m", "pass_m", "final_m"), d.values, strict=True):
+            rows.append(("displacement", d.participant, d.condition, "", name, v))
+    return rows
+
+
+def analyze_one(path: Path, out: Path, source: str, min_dwell_s: float, window_s: float, model: Path | None) -> int:
+    """One session's analysis as a tidy CSV at ``out`` (``gazewoz batch analyze``); rows written."""
+    from pipelines.analysis import analyze as run
+    from pipelines.session.study import load_study_session
+
+    codes = _estimates(path, model, None) if source == "estimates" else None
+    res = run([load_study_session(path, source, frame_codes=codes)], min_dwell_s=min_dwell_s, window_s=window_s)
+    rows = tidy_results(res)
+    _csv(out, TIDY_COLUMNS, rows)
+    return len(rows)
+
+
 def _estimates(path: Path, model: Path | None, camera: str | None) -> np.ndarray:
     """Per-frame gaze codes proposed by the Read pipeline (as the coding workstation's prefill)."""
     from pipelines.codes import UNCODED, load_scheme
@@ -111,7 +147,7 @@ def _estimates(path: Path, model: Path | None, camera: str | None) -> np.ndarray
     scheme = load_scheme("thesis")
     with Session.open(path) as s:
         tl = open_timeline(s, camera)
-        pre = compute_prefill(s, tl, scheme, model)
+        pre, _people = compute_prefill(s, tl, scheme, model)
     names = np.array([*scheme.group(pre.group).names, None], dtype=object)
     return names[np.where(pre.code == UNCODED, -1, pre.code)]
 

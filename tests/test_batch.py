@@ -267,3 +267,38 @@ def test_bad_arguments_one_line_exit_2(sessions: list[Path], tmp_path: Path) -> 
         assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
         assert r.stdout == "", (args, r.stdout)
     assert not (tmp_path / "o").exists()
+
+
+def test_analyze_per_session_on_both_engines_and_redone_on_a_new_code(tmp_path: Path, dask_client: Any) -> None:
+    from coding.workstation import Workstation
+    from pipelines.codes import load_scheme
+    from woz.batch_cmd import execute
+
+    from .coding_helpers import coding_session
+
+    coded = []
+    for k in range(2):
+        s = coding_session(tmp_path / f"p{k}.mcap")
+        ws = Workstation(s, "ann", load_scheme())
+        for key, n in (("s", 20 + 5 * k), ("a", 30), ("s", 10), ("d", 29)):
+            ws.hotkey(key)
+            ws.step(n)
+        ws.close()
+        coded.append(s)
+    r = gazewoz("batch", "analyze", *coded, "--out", tmp_path / "local")
+    assert r.returncode == 0, r.stderr
+    params = TASKS["analyze"].params(argparse.Namespace(source="codes", min_dwell=0.1, window=1.5, model=None))
+    tasks = [Task("analyze", s, output_path("analyze", s, tmp_path / "dask"), params) for s in coded]
+    assert [x.status for x in execute(tasks, "dask", client=dask_client)] == ["done", "done"]
+    for s in coded:
+        a = (tmp_path / "local" / f"{s.stem}.analysis.csv").read_text()
+        assert a == (tmp_path / "dask" / f"{s.stem}.analysis.csv").read_text()
+        assert a.startswith("table,participant,condition,stage,measure,value\n") and "%t(OBvs!OB)" in a
+        assert "looks,P03,JA,,n_looks," in a
+    r = gazewoz("batch", "analyze", *coded, "--out", tmp_path / "local")
+    assert set(_summary(r.stdout).values()) == {"skipped"}, r.stdout
+    ws = Workstation(coded[0], "bob", load_scheme())  # a second coder: the consensus changes
+    ws.hotkey("f")
+    ws.close()
+    r = gazewoz("batch", "analyze", *coded, "--out", tmp_path / "local")
+    assert _summary(r.stdout) == {"p0.mcap": "done", "p1.mcap": "skipped"}, r.stdout

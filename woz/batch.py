@@ -271,6 +271,45 @@ def _debug(session: Path, out: Path, params: Mapping[str, Any]) -> int:
         return log_debug(out, frames, recording_id=f"{session.name}:{camera}")
 
 
+def _analyze_args(p: argparse.ArgumentParser) -> None:
+    from pipelines.measures import MIN_DWELL_S
+    from pipelines.session.study import SOURCES, WINDOW_S
+
+    p.add_argument("--source", choices=SOURCES, default="codes", help="gaze per frame (as `gazewoz analyze`)")
+    p.add_argument("--min-dwell", type=float, default=MIN_DWELL_S, help=f"fixation minimum (s, default {MIN_DWELL_S})")
+    p.add_argument(
+        "--window", type=float, default=WINDOW_S, help=f"L/!L window before a JA cue (s, default {WINDOW_S})"
+    )
+    p.add_argument("--model", type=Path, default=None, help="head-yaw model for --source estimates")
+
+
+def _analyze_params(args: argparse.Namespace) -> Params:
+    from .cli import UserError
+
+    if args.min_dwell < 0 or args.window < 0:
+        raise UserError("--min-dwell and --window must not be negative")
+    params: Params = {"source": args.source, "min_dwell_s": args.min_dwell, "window_s": args.window, "model": None}
+    if args.source == "estimates":
+        params["model"] = _model_params(argparse.Namespace(model=args.model, camera=None))["model"]
+    return params
+
+
+def _analyze_depends(session: Path, params: Mapping[str, Any]) -> dict[str, Path]:
+    """The coders' sidecars (with --source codes: a new label redoes the session), or the model."""
+    from pipelines.session.sidecar import find_sidecars
+
+    if params["source"] == "codes":
+        return {f"codes:{coder}": p for coder, p in find_sidecars(session).items()}
+    return {"model": Path(params["model"])} if params["model"] else {}
+
+
+def _analyze(session: Path, out: Path, params: Mapping[str, Any]) -> int:
+    from coding.analysis import analyze_one
+
+    model = Path(params["model"]) if params["model"] else None
+    return analyze_one(session, out, params["source"], params["min_dwell_s"], params["window_s"], model)
+
+
 TASKS: dict[str, TaskKind] = {
     "estimate": TaskKind(
         "estimate",
@@ -296,5 +335,20 @@ TASKS: dict[str, TaskKind] = {
         _debug_args,
         _debug_params,
         _model_depends,
+    ),
+    "analyze": TaskKind(
+        "analyze",
+        ".analysis.csv",
+        """The thesis' per-participant results of many sessions, one tidy SESSION.analysis.csv each.
+
+        Columns table, participant, condition, stage, measure, value: the §4.2 gaze measures
+        (table measures, in %), the §5.1 look statistics (looks), the §6.2 choices and outcome
+        (influence) and the ch.7 displacements (displacement), as `gazewoz analyze` computes
+        them; the files concatenate. With --source codes (the default) a session is redone when
+        any coder's sidecar changes. The statistics across participants: `gazewoz analyze`.""",
+        _analyze,
+        _analyze_args,
+        _analyze_params,
+        _analyze_depends,
     ),
 }
