@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python benchmar
 from benchmarks._common import Row
 from pipelines.agreement import agreement_report, cohen_kappa, concat, concat_strata
 from pipelines.codes import CoderCodes, Track, load_scheme
+
+
+def kappa_vs_sklearn(coders: Sequence[CoderCodes], group: str) -> tuple[int, float, float, float, float]:
+    """(frames both coded, our κ, scikit-learn's κ, our seconds, scikit-learn's) for the first two coders."""
+    from sklearn.metrics import cohen_kappa_score
+
+    g = coders[0].scheme.group(group)
+    a, b = coders[0].tracks[group].code, coders[1].tracks[group].code
+    both = (a >= 0) & (b >= 0)
+    t0 = time.perf_counter()
+    ours = cohen_kappa(a, b, len(g.codes))
+    t1 = time.perf_counter()
+    theirs = cohen_kappa_score(a[both], b[both], labels=list(range(len(g.codes))))
+    t2 = time.perf_counter()
+    return int(both.sum()), float(ours), float(theirs), t1 - t0, t2 - t1
 
 
 def synthetic(n_sessions: int, n_frames: int, n_coders: int, seed: int = 0):
@@ -58,7 +74,6 @@ def synthetic(n_sessions: int, n_frames: int, n_coders: int, seed: int = 0):
 
 def rows(n_sessions: int = 100, n_frames: int = 10_000, n_coders: int = 3, repeats: int = 3) -> list[Row]:
     """The whole agreement report over many sessions, and Cohen's κ next to scikit-learn's."""
-    from sklearn.metrics import cohen_kappa_score
 
     sessions, strata = synthetic(n_sessions, n_frames, n_coders)
     best = float("inf")
@@ -68,13 +83,8 @@ def rows(n_sessions: int = 100, n_frames: int = 10_000, n_coders: int = 3, repea
         agreement_report(coders, concat_strata(strata, [s[0].n_frames for s in sessions]))
         best = min(best, time.perf_counter() - t0)
     g = coders[0].scheme.frame_groups[0]
-    a, b = coders[0].tracks[g.name].code, coders[1].tracks[g.name].code
-    both = (a >= 0) & (b >= 0)
-    t0 = time.perf_counter()
-    ours = cohen_kappa(a, b, len(g.codes))
-    t1 = time.perf_counter()
-    theirs = cohen_kappa_score(a[both], b[both], labels=list(range(len(g.codes))))
-    t2 = time.perf_counter()
+    _frames, ours, theirs, ours_s, theirs_s = kappa_vs_sklearn(coders, g.name)
+    t0, t1, t2 = 0.0, ours_s, ours_s + theirs_s
     n = coders[0].n_frames
     return [
         Row(
@@ -128,24 +138,16 @@ def main() -> None:
         print(f"| {k} | {min(v):.3f} | {np.median(v):.3f} |")
     print(f"\ntarget <= 2 s: {'met' if min(times['total']) <= 2.0 else 'NOT met'}")
 
-    from sklearn.metrics import cohen_kappa_score
-
     print("\nCohen's κ, scope all, frames both coded: gazewoz vs scikit-learn")
     print()
     print("| group | coders | frames | gazewoz κ | sklearn κ | abs diff | gazewoz (ms) | sklearn (ms) |")
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     scheme = coders[0].scheme
     for g in scheme.frame_groups:
-        a, b = coders[0].tracks[g.name].code, coders[1].tracks[g.name].code
-        both = (a >= 0) & (b >= 0)
-        t0 = time.perf_counter()
-        ours = cohen_kappa(a, b, len(g.codes))
-        t1 = time.perf_counter()
-        theirs = cohen_kappa_score(a[both], b[both], labels=list(range(len(g.codes))))
-        t2 = time.perf_counter()
+        frames, ours, theirs, ours_s, theirs_s = kappa_vs_sklearn(coders, g.name)
         print(
-            f"| {g.name} | {coders[0].coder} × {coders[1].coder} | {int(both.sum()):,} | {ours:.6f} | "
-            f"{theirs:.6f} | {abs(ours - theirs):.1e} | {(t1 - t0) * 1e3:.1f} | {(t2 - t1) * 1e3:.1f} |"
+            f"| {g.name} | {coders[0].coder} × {coders[1].coder} | {frames:,} | {ours:.6f} | "
+            f"{theirs:.6f} | {abs(ours - theirs):.1e} | {ours_s * 1e3:.1f} | {theirs_s * 1e3:.1f} |"
         )
 
 
