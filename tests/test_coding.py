@@ -265,6 +265,10 @@ def test_codes_as_rerun_tracks_match_the_sidecar(session: Path, tmp_path: Path) 
 
     from viewer.rerun_log import CodingReplay
 
+    bob = Workstation(session, "bob", SCHEME)  # another coder, there before ann starts
+    bob.hotkey("s")
+    bob.step(30)
+    bob.close()
     ws = Workstation(session, "ann", SCHEME)
     rrd = tmp_path / "ann.rrd"
     replay = CodingReplay(ws, "none", rrd)
@@ -280,7 +284,9 @@ def test_codes_as_rerun_tracks_match_the_sidecar(session: Path, tmp_path: Path) 
     looking = track_from_rrd(rrd, "/codes/ann/looking", N_FRAMES)
     assert looking == list(ws.snapshot().looking())
     entities = {ch.entity_path for ch in RrdReader(rrd).stream()}
-    assert {"/camera/color", "/world/camera/depth", "/events"} <= entities
+    assert {"/camera/color", "/world/camera/depth", "/events", "/codes/bob/gaze", "/codes/disagreement"} <= entities
+    consensus = track_from_rrd(rrd, "/codes/consensus/gaze", N_FRAMES)  # of ann's (none yet) and bob's codes
+    assert consensus == [1] * 31 + [-1] * (N_FRAMES - 31)
     ws.close()
 
 

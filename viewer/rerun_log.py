@@ -233,9 +233,9 @@ class CodingReplay:
             names = " · ".join(f"{i}={c.name}" for i, c in enumerate(g.codes))
             rec.log(f"/codes/{ws.coder}/{g.name}", rr.SeriesLines(names=[f"{g.name} ({names})"]), static=True)
         if ws.others and not ws.blind:  # the other coders, and where anyone differs, as they were at the start
-            from pipelines.agreement import disagreement_track
+            from pipelines.agreement import consensus_codes, disagreement_track
 
-            for o in ws.others:
+            for o in [*ws.others, consensus_codes([ws.snapshot(), *ws.others])]:  # and the majority vote
                 for g, t in o.tracks.items():
                     done = np.flatnonzero(t.coded)
                     v = rr.Scalars.columns(scalars=t.code[done].astype(np.float64))
