@@ -44,6 +44,9 @@ def test_ja_left_moves_the_head_as_the_thesis_prescribes_and_is_recorded_with_it
         cid = loop.trigger("ja_left")
         wait_until(lambda: _done(loop, cid), 20, "the cue to complete")
         timing = next(t for t in loop.status().timings if t.cue_id == cid)
+        after = loop.scene_frame().frame  # type: ignore[union-attr]
+        # two frames more, so the session goes on past the cue's end (a loaded machine renders slowly)
+        wait_until(lambda: loop.scene_frame().frame >= after + 2, 20, "frames after the cue")  # type: ignore[union-attr]
         path = loop.session_path
     assert timing.outcome == "completed"
     assert 0 <= timing.sent_ms <= timing.ack_ms <= timing.start_ms < timing.end_ms  # type: ignore[operator]
