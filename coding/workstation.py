@@ -18,7 +18,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -355,16 +355,3 @@ class Workstation:
         rows = [tiles[i : i + columns] for i in range(0, len(tiles), columns)]
         blank = np.zeros_like(tiles[0])
         return np.vstack([np.hstack(r + [blank] * (columns - len(r))) for r in rows])
-
-
-def describe(ws: Workstation) -> dict[str, Any]:
-    """A summary for the terminal: how much of each group is coded."""
-    snap = ws.snapshot()
-    return {
-        "session": ws.path.name,
-        "coder": ws.coder,
-        "frames": ws.timeline.n_frames,
-        "coded": {g: int(t.coded.sum()) for g, t in snap.tracks.items()},
-        "windows": len(snap.windows),
-        "sidecar": str(ws.sidecar),
-    }
