@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from sklearn.model_selection import GroupKFold
 
 from .angles import circular_error_rad
-from .s5_fusion import GPFusion
+from .s5_fusion import NOISE_FLOOR, GPFusion
 
 OFFSETS_M = (0.0, 0.5, 1.0)
 BANDS_DEG = {"θ=0": (-2.5, 2.5), "-10..0": (-10.0, 0.0), "0..10": (0.0, 10.0), "-10..10": (-10.0, 10.0)}
@@ -52,7 +52,9 @@ def cv_rms(
     for name, cols in SUBSETS.items():
         errs = []
         for tr, te in GroupKFold(n_splits=k).split(X, yaw_rad, groups):
-            m = GPFusion(max_samples=max_samples, n_restarts_optimizer=0).fit(X[np.ix_(tr, cols)], yaw_rad[tr])
+            # the fused model's noise floor, so that the table speaks for the shipped GPs
+            m = GPFusion(max_samples=max_samples, n_restarts_optimizer=0, min_noise_level=NOISE_FLOOR)
+            m.fit(X[np.ix_(tr, cols)], yaw_rad[tr])
             errs.append(circular_error_rad(m.predict(X[np.ix_(te, cols)]), yaw_rad[te]))
         e = np.degrees(np.concatenate(errs))
         out[name] = float(np.sqrt(np.mean(e**2)))

@@ -41,6 +41,12 @@ FEATURES_24 = ["fpye_rad", "fpye_prime_rad", "x_m", "y_m", *[f"hss{i}" for i in 
 FEATURES_25 = ["fine_rad", *FEATURES_24]
 METHODS = ("gp", "bayes")
 FINE_OFF_VAR_DEG2 = 1000.0  # thesis §5.2.2: the variance given to θ_fine where it does not operate
+NOISE_FLOOR = 4e-3
+"""Lower bound of the GPs' white noise on the unit-circle targets (σ ≈ 3.6°). Consecutive frames of
+one person are near duplicates, so the marginal likelihood alone settles on ~1e-4 (σ ≈ 0.7°) and
+interpolates each training person's own errors, which do not carry over to new people."""
+DEFAULT_MAX_SAMPLES = 2000
+"""Training samples per GP: fitting is O(N³) once, the mean O(N) per query (alpha_ precomputed)."""
 
 
 def features(
@@ -76,6 +82,11 @@ class GPFusion(RegressorMixin, BaseEstimator):
         A column that is itself an estimate of θ (an explicit mean function): the GP then learns
         the correction θ - X[:, base_column] and adds it back, so that far from its training
         samples it falls back on that estimate instead of on 0.
+    center_targets : bool
+        Subtract the training mean of the (sin, cos) targets before fitting and add it back when
+        predicting: the thesis' zero mean function "by scaling the data such that it has a mean of
+        zero" (§5.2.2). Without it the prior pulls cos toward 0 rather than toward ~1, so between
+        training samples atan2(sin, cos) divides the noise of sin by a shrunken cos.
     """
 
     def __init__(
@@ -88,6 +99,7 @@ class GPFusion(RegressorMixin, BaseEstimator):
         column_weights: tuple[float, ...] | None = None,
         base_column: int | None = None,
         min_noise_level: float = 1e-5,
+        center_targets: bool = True,
     ) -> None:
         self.length_scale = length_scale
         self.noise_level = noise_level
@@ -97,6 +109,7 @@ class GPFusion(RegressorMixin, BaseEstimator):
         self.column_weights = column_weights
         self.base_column = base_column
         self.min_noise_level = min_noise_level
+        self.center_targets = center_targets
 
     def fit(self, X: NDArray[np.float64], y: NDArray[np.float64]) -> GPFusion:
         X, y = validate_data(self, X, y, y_numeric=True)
@@ -121,7 +134,9 @@ class GPFusion(RegressorMixin, BaseEstimator):
             n_restarts_optimizer=self.n_restarts_optimizer,
         )
         r = wrap_rad(y - self._base(X))
-        self.gp_.fit((X - self.mean_) / self.scale_, np.column_stack([np.sin(r), np.cos(r)]))
+        T = np.column_stack([np.sin(r), np.cos(r)])
+        self.y_mean_ = T.mean(axis=0) if self.center_targets else np.zeros(2)
+        self.gp_.fit((X - self.mean_) / self.scale_, T - self.y_mean_)
         self.kernel_ = self.gp_.kernel_
         return self
 
@@ -138,7 +153,7 @@ class GPFusion(RegressorMixin, BaseEstimator):
         # costs O(N) per query, the std O(N^2); sklearn's own adds 4 ms of input checks per call
         gp = self.gp_
         K = gp.kernel_(Z, gp.X_train_)
-        sc = K @ gp.alpha_
+        sc = K @ gp.alpha_ + getattr(self, "y_mean_", 0.0)  # models fitted before centring have none
         if not return_std:
             return wrap_rad(np.arctan2(sc[:, 0], sc[:, 1]) + self._base(X))
         v = solve_triangular(gp.L_, K.T, lower=True, check_finite=False)
@@ -179,18 +194,24 @@ class HyeFusion(BaseEstimator):
         the position weigh 1). With 20 HSS values at weight 1 the signature outweighs the
         angles 20:2 and the GP stops following them; 1/sqrt(20) lets the signature count as
         much as one input in all.
+    base : str or None
+        The 24-D GP's mean function (a feature that is itself an estimate of θ; see GPFusion).
+    min_noise_level : float
+        The GPs' white-noise floor (``NOISE_FLOOR``).
+    fine_base : bool
+        Whether the 25-D GP takes θ_fine as its mean function instead of ``base``.
     """
 
     def __init__(
         self,
         method: str = "gp",
-        max_samples: int = 1000,
+        max_samples: int = DEFAULT_MAX_SAMPLES,
         min_fine_samples: int = 50,
         n_restarts_optimizer: int = 1,
         random_state: int = 0,
         signature_weight: float = 1.0,
         base: str | None = "fpye_prime_rad",
-        min_noise_level: float = 1e-5,
+        min_noise_level: float = NOISE_FLOOR,
         fine_base: bool = True,
     ) -> None:
         self.method = method

@@ -64,7 +64,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "datasets", metavar="DATASET", type=Path, nargs="+", help="datasets from `gazewoz hye collect` (.npz)"
     )
     p.add_argument("--out", required=True, type=Path, help="model file to write (.joblib; a .json card beside it)")
-    p.add_argument("--max-samples", type=int, default=700, help="training samples kept per GP (default 700)")
+    p.add_argument("--max-samples", type=int, default=2000, help="training samples kept per GP (default 2000)")
     p.add_argument(
         "--fine", type=Path, default=None, help="the fine forest the dataset was collected with (default: as recorded)"
     )
