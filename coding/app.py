@@ -6,7 +6,8 @@ and the condition not for a blind coder); the codes of the frame with their sour
 proposal; a frame slider, navigation, play at several speeds, one button and one hotkey per code;
 the per-session codes; and the thesis ch.6 window mode (the frames of the 1.5 s before each JA cue
 together, one Looking / Not Looking decision per cue). With ``scene=True`` (``--scene``), also the
-shared 3D scene of ``viewer.scene`` behind the panel: the frame's depth as points, the robot's
+shared 3D scene of ``viewer.scene`` behind the panel (without it the page leaves the 3D canvas
+out, which keeps stepping quick in a browser without a GPU): the frame's depth as points, the robot's
 head as recorded, and with a prefill each person the pipeline saw with their head-yaw arrow,
 uncertainty wedge and Looking — drawn once the cursor has rested 0.4 s, so stepping stays quick.
 
@@ -39,6 +40,10 @@ log = logging.getLogger("gazewoz.coding")
 IMAGE_WIDTH = 640  # sent at most this wide (a 640x480 frame goes as it is)
 SCENE_SETTLE_S = 0.4  # the 3D view follows once the cursor rests this long: stepping stays quick
 SCENE_STRIDE = 8  # every 8th depth pixel: ~4,800 points
+NO_CANVAS = "<style>canvas { display: none !important; }</style>"
+"""Without --scene the page hides viser's (empty) 3D canvas. The viser client applies incoming
+messages only between two renders of that canvas, so in a software-rendered browser every frame
+step waited for a full-window WebGL render; a hidden canvas renders nothing (bench_coding.py)."""
 
 
 def info_markdown(i: FrameInfo) -> str:
@@ -119,6 +124,8 @@ class CodingApp:
         gui, ws = client.gui, self.ws
         gui.configure_theme(control_width="large", show_share_button=False, show_logo=False)
         c = _Client(client)
+        if not self.scene:
+            gui.add_html(NO_CANVAS)
         if self.scene:
             c.scene = LiveScene(client.scene, self.layout)
             try:
@@ -313,6 +320,7 @@ class CodingApp:
             try:
                 if img is not None and c.last.get("frame") != self.ws.cursor:
                     c.widgets["image"].image = img
+                    c.client.flush()  # the frame goes ahead of the text, in its own update
                     c.last["frame"] = self.ws.cursor
                     self.shown[c.client.client_id] = (self.ws.cursor, time.monotonic())
                 self._refresh(c)

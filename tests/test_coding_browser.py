@@ -49,6 +49,12 @@ def _start(session: Path, *args: str) -> tuple[subprocess.Popen[str], str]:
     return proc, url
 
 
+def _canvas_shown(page: Any) -> bool:
+    """Whether viser's 3D canvas is displayed."""
+    shown = "[...document.querySelectorAll('canvas')].some(c => getComputedStyle(c).display !== 'none')"
+    return bool(page.evaluate(shown))
+
+
 @pytest.fixture
 def session(tmp_path: Path) -> Iterator[Path]:
     yield coding_session(tmp_path / "p03.mcap")
@@ -69,6 +75,7 @@ def test_code_ten_frames_with_hotkeys_sidecar_and_rerun(browser: Any, session: P
     try:
         page, _ = _open(browser, url)
         page.get_by_text("frame 1 / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        assert _canvas_shown(page) is False  # no --scene: the empty 3D canvas is left out (speed)
         page.evaluate("document.activeElement && document.activeElement.blur()")
         page.keyboard.press("s")  # robot
         for _ in range(4):
@@ -114,6 +121,7 @@ def test_token_and_blind(browser: Any, session: Path) -> None:  # noqa: F811
         page, got = _open(browser, url)  # the printed URL carries the token
         page.get_by_text("frame 1 / 90").wait_for(timeout=UI_TIMEOUT_MS)
         assert sum(got) > 100_000 or page.locator("img").count() > 0
+        assert _canvas_shown(page) is True  # --scene draws into it
         page.evaluate("document.activeElement && document.activeElement.blur()")
         for _ in range(JA_FRAME):
             page.keyboard.press("ArrowRight")
