@@ -327,11 +327,10 @@ class Workstation:
         if not isinstance(depth, DepthFrame):
             return None
         pose = self._pose(depth)
-        msg = self.session.stream(self.timeline.ref.frame_topic)[f]
-        pts, cols = view_cloud(depth, msg if isinstance(msg, ColorFrame) else None, pose, stride)
+        pts = view_cloud(depth, pose, stride)
         look = None if self.blind else robot_look(self.session, t)
         pan, tilt = (np.radians(look[0]), np.radians(look[1])) if look else (0.0, 0.0)
-        return SceneFrame(t, f, pts, cols, self.people.get(depth.t_ns, ()), float(pan), float(tilt))
+        return SceneFrame(t, f, pts, self.people.get(depth.t_ns, ()), float(pan), float(tilt))
 
     def _pose(self, depth: DepthFrame) -> np.ndarray | None:
         """T_base_optical at the frame: from /tf where the camera moves (a robot's head), else /tf_static."""

@@ -314,7 +314,7 @@ def test_the_3d_view_of_a_frame(session: Path) -> None:
     ws = Workstation(session, "ann", SCHEME)
     view = ws.scene_frame(JA_FRAME + 2)
     assert view is not None and view.frame == JA_FRAME + 2 and len(view.points_m) > 0
-    assert view.points_m.shape[1] == 3 and view.colors.shape == view.points_m.shape
+    assert view.points_m.shape[1] == 3 and len(view.points_m) > 100
     assert view.head_pan_rad == pytest.approx(0.5)  # the recorded glance, from /joint_states
     ws.close()
     blind = Workstation(session, "cy", SCHEME, blind=True)

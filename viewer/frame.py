@@ -51,7 +51,6 @@ class SceneFrame:
     """Capture time of the sensor frame shown."""
     frame: int
     points_m: NDArray[np.float32]  # (N, 3)
-    colors: NDArray[np.uint8]  # (N, 3)
     people: tuple[PersonView, ...] = ()
     head_pan_rad: float = 0.0
     head_tilt_rad: float = 0.0

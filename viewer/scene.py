@@ -44,6 +44,7 @@ LIGHT_RGB = {
 }
 ZONE_RGB = {"near": (255, 170, 0), "far": (0, 170, 255)}
 GRID_RGB = (205, 205, 210)
+CLOUD_RGB = (110, 125, 150)
 OBJECT_RGB = {"left_object": (210, 40, 40), "right_object": (40, 90, 210)}
 
 
@@ -288,9 +289,14 @@ class LiveScene:
             anchor="bottom-center",
             font_screen_scale=0.6,
         )
+        # One colour for the whole cloud, set once: viser's browser client builds a new point material,
+        # and compiles its shader again, whenever a cloud's colours change, i.e. at every frame of a
+        # camera-coloured cloud (the colour image is beside the view). Lights cast no shadows: with
+        # no shadow casters the shadow passes draw nothing, at the cost of a pass per frame.
+        scene.configure_default_lights(enabled=True, cast_shadow=False)
         empty = np.zeros((1, 3), np.float32)
         self.cloud = scene.add_point_cloud(
-            "/sensor/cloud", empty, np.zeros((1, 3), np.uint8), point_size=point_size_m, point_shape="square"
+            "/sensor/cloud", empty, CLOUD_RGB, point_size=point_size_m, point_shape="square"
         )
         self.slots = [_PersonSlot(scene, k) for k in range(MAX_PEOPLE)]
         self._display: tuple[str, bool] | None = None
@@ -300,7 +306,6 @@ class LiveScene:
     def update(self, f: SceneFrame) -> None:
         """Show one frame (call inside ``client.atomic()`` so the browser applies it at once)."""
         self.cloud.points = f.points_m
-        self.cloud.colors = f.colors
         self.head.wxyz = _head_wxyz(f.head_pan_rad, f.head_tilt_rad)
         if f.lights != self._lights:
             self.head_box.color = LIGHT_RGB.get(f.lights, LIGHT_RGB["off"])

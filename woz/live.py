@@ -39,7 +39,6 @@ import numpy as np
 from pipelines.cues import Cue, CueError, CueLibrary, GateConfig, GateDecision, GateState, gate_start, gate_step
 from pipelines.cues import plan_cue as _plan_cue
 from pipelines.messages import (
-    ColorFrame,
     CueCommand,
     CueEvent,
     CueGate,
@@ -392,15 +391,15 @@ class LiveLoop:
             return None
         cached = self._cloud_cache
         if cached is None or cached[0] != f.index:
-            pts, cols = view_cloud(f.depth, f.color, f.T_base_optical, self.cfg.cloud_stride)
+            pts = view_cloud(f.depth, f.T_base_optical, self.cfg.cloud_stride)
             img = None if f.color is None else np.ascontiguousarray(f.color.rgb[::2, ::2])
-            cached = self._cloud_cache = (f.index, pts, cols, img)
-        _index, pts, cols, img = cached
+            cached = self._cloud_cache = (f.index, pts, img)
+        _index, pts, img = cached
         perceived = self._perceived
         pan, tilt = self._pan_tilt()
         disp = self.robot.display
         people = perceived.people if perceived else ()
-        return SceneFrame(f.t_ns, f.index, pts, cols, people, pan, tilt, disp.mode, disp.lit, self.robot.lights, img)
+        return SceneFrame(f.t_ns, f.index, pts, people, pan, tilt, disp.mode, disp.lit, self.robot.lights, img)
 
     def _pan_tilt(self) -> tuple[float, float]:
         js = self.robot.joint_state()
@@ -934,11 +933,8 @@ def _decision_words(d: GateDecision) -> str:
     return f"gate={d.status} waited_s={d.waited_s:.3f} held_ms={d.held_ms:.0f} p_looking={p} in_zone={d.in_zone}"
 
 
-def view_cloud(
-    depth: DepthFrame, color: ColorFrame | None, T_base_optical: np.ndarray | None, stride: int = 4
-) -> tuple[np.ndarray, np.ndarray]:
-    """A depth frame as base-frame points (every ``stride``-th pixel), coloured by the registered
-    camera image (else shaded by height): what the 3D views show."""
+def view_cloud(depth: DepthFrame, T_base_optical: np.ndarray | None, stride: int = 4) -> np.ndarray:
+    """A depth frame as base-frame points (every ``stride``-th pixel): what the 3D views show."""
     from pipelines.s1_points import to_sensor
 
     cloud = to_sensor(depth, T_base_optical, stride=stride, rng=np.random.default_rng(0))
@@ -947,10 +943,4 @@ def view_cloud(
     else:
         T = np.eye(4)
         T[2, 3] = cloud.camera_height_m or LEVEL_SENSOR[2, 3]
-    pts = (cloud.xyz_m.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
-    if color is not None and color.intrinsics == depth.intrinsics:
-        cols = color.rgb.reshape(-1, 3)[cloud.pixel]
-    else:  # no registered colour: shade by height
-        z = np.clip(pts[:, 2] / 2.0, 0, 1)
-        cols = (np.stack([0.3 + 0.7 * z, 0.5 + 0.3 * z, 1.0 - 0.6 * z], 1) * 255).astype(np.uint8)
-    return pts, np.ascontiguousarray(cols, dtype=np.uint8)
+    return (cloud.xyz_m.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
