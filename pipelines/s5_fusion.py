@@ -23,11 +23,12 @@ atan2 of the two, with the standard deviation propagated to the angle.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import solve_triangular
+from scipy.linalg import cholesky, solve_triangular
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
@@ -142,6 +143,25 @@ class GPFusion(RegressorMixin, BaseEstimator):
 
     def _base(self, X: NDArray[np.float64]) -> NDArray[np.float64] | float:
         return 0.0 if self.base_column is None else X[:, self.base_column]
+
+    def __getstate__(self) -> dict[str, object]:
+        # The Cholesky factor L_ is N^2 floats (32 MB at 2000 samples), most of a model file, and
+        # follows from what is kept (the kernel and X_train_): leave it out, refactor on load.
+        state = dict(super().__getstate__())  # a copy: object.__getstate__ hands out __dict__ itself
+        gp = state.get("gp_")
+        if isinstance(gp, GaussianProcessRegressor) and hasattr(gp, "L_"):
+            slim = copy.copy(gp)
+            del slim.L_
+            state["gp_"] = slim
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        super().__setstate__(state)
+        gp = self.__dict__.get("gp_")
+        if isinstance(gp, GaussianProcessRegressor) and not hasattr(gp, "L_"):
+            K = gp.kernel_(gp.X_train_)  # as GaussianProcessRegressor.fit factors it
+            K[np.diag_indices_from(K)] += gp.alpha
+            gp.L_ = cholesky(K, lower=True, check_finite=False)
 
     def predict(
         self, X: NDArray[np.float64], return_std: bool = False

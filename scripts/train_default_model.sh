@@ -5,6 +5,7 @@
 #  2. with that forest, the 25-D features of standing and walking people -> the fusion.
 # The seated acquisition is left out of step 2: seen from a camera at 1.25 m a seated head shows
 # FPYE' a bias the standing participants of the WoZ studies do not have (README, Read).
+# 2000 samples per GP (fitting O(N³) once, a few minutes; the mean stays O(N) per query).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 G=.venv/bin/gazewoz
@@ -15,4 +16,4 @@ $G hye collect --simulate hye-training-standing --seconds 150 --seeds 4 5 --popu
   --fine out/hye-fine.joblib --out out/hye-train-standing.npz
 $G hye collect --simulate hye-eval-walk --seconds 60 --seeds 5 --population train --fine out/hye-fine.joblib \
   --out out/hye-train-walk.npz
-$G hye train out/hye-train-standing.npz out/hye-train-walk.npz --max-samples 700 --out pipelines/models/hye.joblib
+$G hye train out/hye-train-standing.npz out/hye-train-walk.npz --max-samples 2000 --out pipelines/models/hye.joblib

@@ -142,6 +142,21 @@ def test_gp_fusion_regresses_angles_across_the_wrap() -> None:
     assert (std > 0).all() and m.score(Xt, yt) > -np.radians(5)
 
 
+def test_gp_fusion_file_leaves_out_its_cholesky_factor_and_predicts_the_same(tmp_path) -> None:
+    import joblib
+
+    rng = np.random.default_rng(1)
+    X = rng.uniform(-1, 1, (400, 3))
+    m = GPFusion(max_samples=400, n_restarts_optimizer=0).fit(X, 0.8 * X[:, 0])
+    joblib.dump(m, tmp_path / "m.joblib")
+    back = joblib.load(tmp_path / "m.joblib")
+    Xt = rng.uniform(-1, 1, (50, 3))
+    for a, b in zip(m.predict(Xt, return_std=True), back.predict(Xt, return_std=True), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    assert (tmp_path / "m.joblib").stat().st_size < 400 * 400 * 8 / 2  # no N x N factor in it
+    assert hasattr(m.gp_, "L_")  # saving leaves the fitted model whole
+
+
 def test_looking_probability_and_target() -> None:
     assert p_looking(0.0, np.radians(2)) > 0.99
     assert p_looking(np.radians(30), np.radians(3)) < 0.01
