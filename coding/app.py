@@ -126,7 +126,7 @@ class CodingApp:
         c = _Client(client)
         if not self.scene:
             gui.add_html(NO_CANVAS)
-        if self.scene:
+        else:
             c.scene = LiveScene(client.scene, self.layout)
             try:
                 client.camera.position = (-1.9, -1.4, 3.3)  # behind and above the robot, the room ahead
