@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .messages import DepthFrame, Transform
-from .s1_points import Background, foreground, learn_background, pose_key, to_sensor
+from .s1_points import Background, learn_background, pose_key, static_pixels, to_sensor
 from .s2_people import SegmentConfig, Tracks, find_people, track
 from .s3_head import head
 from .s4_fine import FineConfig, FineForest, FineResult, fine_yaw
@@ -79,10 +79,10 @@ def step(
     models: Models, state: State, depth: DepthFrame, T_base_optical: np.ndarray | None = None
 ) -> tuple[State, list[Estimate]]:
     """Process one depth frame (with the camera pose when known)."""
-    cloud = to_sensor(depth, T_base_optical, stride=models.stride, rng=np.random.default_rng(state.frame))
     key = pose_key(T_base_optical)
-    if models.background:
-        cloud = foreground(state.background, depth, cloud, key, models.stride)
+    static = static_pixels(state.background, depth, key, models.stride) if models.background else None
+    rng = np.random.default_rng(state.frame)
+    cloud = to_sensor(depth, T_base_optical, stride=models.stride, rng=rng, drop=static)
     tracks, people = track(state.tracks, find_people(cloud, models.segment), models.segment)
     background = (
         learn_background(state.background, depth, models.stride, [p.pixel for p in people], key)

@@ -30,11 +30,15 @@ class Cloud:
     floor_fitted: bool
 
 
-def deproject(depth: DepthFrame, stride: int = 1) -> tuple[NDArray[np.float32], NDArray[np.int32]]:
-    """Valid pixels as optical-frame points (N, 3) and their flat pixel indices."""
+def deproject(
+    depth: DepthFrame, stride: int = 1, drop: NDArray[np.bool_] | None = None
+) -> tuple[NDArray[np.float32], NDArray[np.int32]]:
+    """Valid pixels as optical-frame points (N, 3) and their flat pixel indices.
+
+    ``drop`` (the stride-sampled image's shape) leaves pixels out before they cost anything."""
     k = depth.intrinsics
     d = depth.depth_mm[::stride, ::stride]
-    v, u = np.nonzero(d)
+    v, u = np.nonzero(d if drop is None else (d != 0) & ~drop)
     z = d[v, u].astype(np.float32) * np.float32(1e-3)
     u = u * stride
     v = v * stride
@@ -112,13 +116,21 @@ def to_sensor(
     T_base_optical: NDArray[np.float64] | None = None,
     stride: int = 1,
     rng: np.random.Generator | None = None,
+    drop: NDArray[np.bool_] | None = None,
 ) -> Cloud:
-    """Deproject a depth frame into the sensor frame (see module docstring for the three cases)."""
-    pts, pix = deproject(depth, stride)
+    """Deproject a depth frame into the sensor frame (see module docstring for the three cases).
+
+    ``drop``: pixels to leave out (``static_pixels``, the learned static scene); without a camera
+    pose the floor is still fitted on all of them, since the floor is mostly static scene."""
     if T_base_optical is not None:
+        pts, pix = deproject(depth, stride, drop)
         R = sensor_rotation(T_base_optical)
         return Cloud((pts @ R.T.astype(np.float32)), pix, float(T_base_optical[2, 3]), False)
+    pts, pix = deproject(depth, stride)
     floor = fit_floor(pts, rng or np.random.default_rng(0))
+    if drop is not None:
+        keep = ~drop.ravel()[_cell(pix, depth.intrinsics.width, stride)]
+        pts, pix = pts[keep], pix[keep]
     if floor is not None:
         n, h = floor
         R = level_rotation_from_floor(n)
@@ -166,16 +178,15 @@ def _cell(pixel: NDArray[np.int32], width: int, stride: int) -> NDArray[np.int64
     return (pixel // width // stride) * w_s + (pixel % width) // stride
 
 
-def foreground(bg: Background | None, depth: DepthFrame, cloud: Cloud, key: bytes, stride: int) -> Cloud:
-    """The cloud without the points of the learned static scene (all of it when none is known)."""
+def static_pixels(bg: Background | None, depth: DepthFrame, key: bytes, stride: int) -> NDArray[np.bool_] | None:
+    """The stride-sampled pixels that show the learned static scene (None when none is known for
+    this camera pose), to be left out before deprojection (``to_sensor(drop=...)``)."""
     k = depth.intrinsics
     if bg is None or bg.pose_key != key or bg.shape != (k.height, k.width, stride):
-        return cloud
-    cell = _cell(cloud.pixel, k.width, stride)
-    z = depth.depth_mm.ravel()[cloud.pixel].astype(np.int32)
-    static = (bg.seen[cell] >= STABLE_FRAMES) & (np.abs(z - bg.depth_mm[cell]) <= _tolerance_mm(z))
-    keep = ~static
-    return Cloud(cloud.xyz_m[keep], cloud.pixel[keep], cloud.camera_height_m, cloud.floor_fitted)
+        return None
+    z = _strided(depth, stride)
+    static = (bg.seen >= STABLE_FRAMES) & (np.abs(z - bg.depth_mm) <= _tolerance_mm(z))
+    return static.reshape(depth.depth_mm[::stride, ::stride].shape)
 
 
 def learn_background(

@@ -292,7 +292,16 @@ class HyeFusion(BaseEstimator):
     def predict(
         self, X: NDArray[np.float64], return_std: bool = False
     ) -> NDArray[np.float64] | tuple[NDArray[np.float64], NDArray[np.float64]]:
-        mu, sd = self.predict_methods(X)[self.method]
+        if self.method == "bayes" or self.gp25_ is None:
+            mu, sd = self.predict_methods(X)[self.method]
+        else:  # each row from the one GP whose inputs it has: the 24-D prior is not needed
+            check_is_fitted(self)
+            X = np.asarray(X, np.float64)
+            fine = np.isfinite(X[:, 0])
+            mu, sd = np.empty(len(X)), np.empty(len(X))
+            for gp, rows, cols in ((self.gp25_, fine, slice(None)), (self.gp24_, ~fine, slice(1, None))):
+                if rows.any():
+                    mu[rows], sd[rows] = gp.predict(X[rows][:, cols], return_std=True)
         return (mu, sd) if return_std else mu
 
 

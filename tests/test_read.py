@@ -297,7 +297,7 @@ def test_bayesian_fusion_is_the_map_of_prior_and_measurement() -> None:
 
 
 def test_background_learns_the_static_scene_but_never_the_people() -> None:
-    from pipelines.s1_points import STABLE_FRAMES, foreground, learn_background
+    from pipelines.s1_points import STABLE_FRAMES, learn_background, static_pixels
 
     k = CameraIntrinsics.kinect_v1()
     wall = np.full((k.height, k.width), 3000, np.uint16)
@@ -311,7 +311,7 @@ def test_background_learns_the_static_scene_but_never_the_people() -> None:
         noisy = (scene + rng.integers(-15, 16, scene.shape)).astype(np.uint16)  # within the sensor's noise
         d = DepthFrame(i, noisy, k)
         cloud = to_sensor(d, stride=2)
-        fg = foreground(bg, d, cloud, b"", 2)
+        fg = to_sensor(d, stride=2, drop=static_pixels(bg, d, b"", 2))
         if i < STABLE_FRAMES:
             assert len(fg.xyz_m) == len(cloud.xyz_m)  # nothing is background before it has held
         on_person = cloud.pixel[person_px[cloud.pixel]]
@@ -319,12 +319,12 @@ def test_background_learns_the_static_scene_but_never_the_people() -> None:
     assert set(fg.pixel.tolist()) == set(on_person.tolist())  # the wall is gone, the person is all there
     # the person steps away: the wall behind them is new, farther depth, learned like the rest
     d = DepthFrame(99, wall, k)
-    assert len(foreground(bg, d, to_sensor(d, stride=2), b"", 2).xyz_m) == len(on_person)
+    assert len(to_sensor(d, stride=2, drop=static_pixels(bg, d, b"", 2)).xyz_m) == len(on_person)
     for _ in range(STABLE_FRAMES):
         bg = learn_background(bg, d, 2, [], b"")
-    assert len(foreground(bg, d, to_sensor(d, stride=2), b"", 2).xyz_m) == 0
+    assert len(to_sensor(d, stride=2, drop=static_pixels(bg, d, b"", 2)).xyz_m) == 0
     # another camera pose is another scene
-    assert len(foreground(bg, d, to_sensor(d, stride=2), b"moved", 2).xyz_m) == len(to_sensor(d, stride=2).xyz_m)
+    assert static_pixels(bg, d, b"moved", 2) is None
 
 
 def test_background_keeps_people_found_against_a_wall(walk_frames: list) -> None:
