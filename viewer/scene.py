@@ -120,9 +120,11 @@ def _flat_lines(segments: list[tuple[tuple[float, float], tuple[float, float]]],
     return np.array(verts, np.float32), np.array(faces, np.uint32)
 
 
-class _NoShadows:
-    """The scene API with shadows off: a live view does not need them, and they cost a browser
-    that renders in software dearly."""
+class _CheapShading:
+    """The scene API with shadows off and toon materials: a live view needs neither shadows nor
+    physically based shading, and both cost a browser that renders in software dearly (three.js'
+    standard material lights each pixel from the environment map; a toon material from the
+    default lights only, and without the map the standard one would render black)."""
 
     def __init__(self, scene: Any) -> None:
         self._scene = scene
@@ -130,7 +132,7 @@ class _NoShadows:
     def __getattr__(self, name: str) -> Any:
         fn = getattr(self._scene, name)
         if name in ("add_box", "add_cylinder", "add_icosphere", "add_mesh_simple"):
-            return functools.partial(fn, cast_shadow=False, receive_shadow=False)
+            return functools.partial(fn, cast_shadow=False, receive_shadow=False, material="toon3")
         return fn
 
 
@@ -210,7 +212,7 @@ class LiveScene:
     """The live 3D view in one browser's scene (``client.scene``), updated with ``update``."""
 
     def __init__(self, scene: Any, layout: SceneLayout, point_size_m: float = 0.012) -> None:
-        scene = _NoShadows(scene)
+        scene = _CheapShading(scene)
         self.scene = scene
         self.layout = layout
         scene.set_up_direction("+z")
@@ -292,8 +294,10 @@ class LiveScene:
         # One colour for the whole cloud, set once: viser's browser client builds a new point material,
         # and compiles its shader again, whenever a cloud's colours change, i.e. at every frame of a
         # camera-coloured cloud (the colour image is beside the view). Lights cast no shadows: with
-        # no shadow casters the shadow passes draw nothing, at the cost of a pass per frame.
+        # no shadow casters the shadow passes draw nothing, at the cost of a pass per frame. No
+        # environment map: the toon materials do not use it (measured in docs/console.md).
         scene.configure_default_lights(enabled=True, cast_shadow=False)
+        scene.configure_environment_map(hdri=None)
         empty = np.zeros((1, 3), np.float32)
         self.cloud = scene.add_point_cloud(
             "/sensor/cloud", empty, CLOUD_RGB, point_size=point_size_m, point_shape="square"
