@@ -279,6 +279,14 @@ def test_bayesian_fusion_is_the_map_of_prior_and_measurement() -> None:
     X[:, 0] = np.where(rng.random(n) < 0.5, yaw + rng.normal(0, np.radians(2), n), np.nan)
     m = HyeFusion(max_samples=400, n_restarts_optimizer=0).fit(X, yaw)
     assert m.gp25_ is not None and np.degrees(np.sqrt(m.fine_var_rad2_)) == pytest.approx(2.0, abs=0.6)
+    # predict asks each row's own GP only; it must answer as predict_methods does, rows with and without θ_fine
+    mixed = X[:60]
+    assert np.isfinite(mixed[:, 0]).any() and np.isnan(mixed[:, 0]).any()
+    for method in ("gp", "bayes"):
+        alone = m.set_params(method=method).predict(mixed, return_std=True)
+        for a, b in zip(alone, m.predict_methods(mixed)[method], strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)  # fewer rows per product: last-bit rounding
+    m.set_params(method="gp")
     q = X[:50].copy()
     q[:, 0] = np.nan
     both = m.predict_methods(q)
