@@ -208,10 +208,13 @@ def learn_background(
     close = free & known & (np.abs(diff) <= tol)
     farther = free & (~known | (diff > tol))
     nearer = free & known & (diff < -tol)
-    b2 = np.where(close, b + diff // 8, b)  # a slow running mean against noise
+    # masked copies rather than boolean indexing: this runs on every pixel of every frame
+    b2 = np.where(close, b + (diff >> 3), b)  # a slow running mean against noise (>> 3: floor of / 8)
     s2 = np.where(close, np.minimum(s + 1, 1 << 20), s)
-    b2[farther], s2[farther] = z[farther], 1
-    s2[nearer] = np.maximum(s[nearer] - 1, 0)
+    np.copyto(b2, z, where=farther)
+    np.copyto(s2, 1, where=farther)
+    np.copyto(s2, np.maximum(s - 1, 0), where=nearer)
     moved_in = nearer & (s2 == 0)
-    b2[moved_in], s2[moved_in] = z[moved_in], 1
+    np.copyto(b2, z, where=moved_in)
+    np.copyto(s2, 1, where=moved_in)
     return Background(b2, s2, key, shape)
