@@ -32,6 +32,7 @@ import numpy as np
 
 from pipelines.session.timeline import CueMark
 from viewer.access import Access, Role, TokenGate
+from viewer.callbacks import InOrder
 from viewer.scene import LiveScene
 
 from .workstation import SPEEDS, FrameInfo, Workstation
@@ -91,6 +92,7 @@ class CodingApp:
         self.server, self.ws, self.access, self.replay_note = server, ws, access, replay_note
         self.scene = scene
         self._lock = ws.lock
+        self._in_order = InOrder(self._lock, "coding-actions")  # key presses applied as they came
         self._clients: dict[int, _Client] = {}
         self.playing = False
         self.speed = 1.0
@@ -117,6 +119,7 @@ class CodingApp:
         for t in (self._player, self._scene_thread):
             if t.is_alive():
                 t.join(timeout=2.0)
+        self._in_order.stop()
 
     # -- building one browser's page -------------------------------------------------------------
 
@@ -217,15 +220,14 @@ class CodingApp:
         self._clients.pop(client.client_id, None)
 
     def _cb(self, f: Any, skip: Any = None) -> Any:
-        def run(e: Any) -> None:
+        def run(e: Any) -> None:  # in arrival order, under the lock (viewer.callbacks)
             if e.client is None or e.client.client_id not in self._clients:
                 return  # a browser not let in acts on nothing
-            with self._lock:
-                if skip is not None and skip(e):
-                    return
-                f(e)
+            if skip is not None and skip(e):
+                return
+            f(e)
 
-        return run
+        return self._in_order.wrap(run)
 
     def _slider_echo(self, e: Any) -> bool:
         return int(e.target.value) - 1 == self.ws.cursor

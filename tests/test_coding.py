@@ -321,3 +321,32 @@ def test_the_3d_view_of_a_frame(session: Path) -> None:
     view = blind.scene_frame(JA_FRAME + 2)
     assert view is not None and view.head_pan_rad == 0.0  # not even the robot's head gives the cue away
     blind.close()
+
+
+def test_ui_callbacks_run_in_the_order_they_arrived_and_survive_a_failure() -> None:
+    import asyncio
+    import random
+    import threading
+    import time
+
+    from viewer.callbacks import InOrder
+
+    done: list[int] = []
+    order = InOrder(threading.Lock(), "test-callbacks")
+
+    def act(k: int) -> None:
+        time.sleep(random.uniform(0, 0.003))  # slow, uneven work: a thread pool would reorder it
+        if k == 7:
+            raise ValueError("a failing action")
+        done.append(k)
+
+    callbacks = [order.wrap(act) for _ in range(40)]
+
+    async def arrive() -> None:  # as viser awaits coroutine callbacks, message by message
+        for k, cb in enumerate(callbacks):
+            await cb(k)
+
+    asyncio.run(arrive())
+    order.drain()
+    order.stop()
+    assert done == [k for k in range(40) if k != 7]

@@ -32,6 +32,7 @@ import numpy as np
 
 from pipelines.cues import GateConfig
 from viewer.access import Access, Role, TokenGate
+from viewer.callbacks import InOrder
 from viewer.frame import SceneFrame
 from viewer.scene import LiveScene
 
@@ -163,6 +164,7 @@ class Console:
         self.access = access
         self.view_hz = view_hz
         self._lock = threading.RLock()
+        self._in_order = InOrder(self._lock, "console-actions")  # clicks and keys applied as they came
         self._admitted: dict[int, _Admitted] = {}
         self.controller: int | None = None
         self._stop = threading.Event()
@@ -177,6 +179,7 @@ class Console:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=5.0)
+        self._in_order.stop()
 
     @property
     def clients(self) -> dict[int, Role]:
@@ -360,37 +363,30 @@ class Console:
 
     # -- callbacks ------------------------------------------------------------------------------
 
-    def _cb(self, fn: Callable[[Any], None]) -> Callable[[Any], None]:
-        """Any callback: one at a time (viser runs sync callbacks on a thread pool)."""
+    def _cb(self, fn: Callable[[Any], None]) -> Callable[[Any], Any]:
+        """Any callback: one at a time, in the order they came (``viewer.callbacks``)."""
+        return self._in_order.wrap(fn)
 
-        def run(event: Any) -> None:
-            with self._lock:
-                fn(event)
-
-        return run
-
-    def _act(self, fn: Callable[[Any, int], None], any_wizard: bool = False) -> Callable[[Any], None]:
+    def _act(self, fn: Callable[[Any, int], None], any_wizard: bool = False) -> Callable[[Any], Any]:
         """A control action: stamped on arrival (the key press), done only for the wizard in control
         (``any_wizard``: for every wizard, as STOP is)."""
 
-        def run(event: Any) -> None:
-            t = self.loop.clock()
-            with self._lock:
-                cid = event.client_id if event.client is not None else self.controller
-                a = self._admitted.get(cid) if cid is not None else None
-                if a is None or a.role != "wizard":
-                    return  # a browser that was never let in, or an observer: nothing happens
-                if self.controller != cid and not any_wizard:
-                    event.client.add_notification(
-                        "Not in control", "Take control first.", color="yellow", auto_close_seconds=2.5
-                    )
-                    return
-                try:
-                    fn(event, t)
-                except RuntimeError as e:  # the console is stopping
-                    event.client.add_notification("Not done", str(e), color="red", auto_close_seconds=3.0)
+        def run(event: Any, t: int) -> None:  # under self._lock
+            cid = event.client_id if event.client is not None else self.controller
+            a = self._admitted.get(cid) if cid is not None else None
+            if a is None or a.role != "wizard":
+                return  # a browser that was never let in, or an observer: nothing happens
+            if self.controller != cid and not any_wizard:
+                event.client.add_notification(
+                    "Not in control", "Take control first.", color="yellow", auto_close_seconds=2.5
+                )
+                return
+            try:
+                fn(event, t)
+            except RuntimeError as e:  # the console is stopping
+                event.client.add_notification("Not done", str(e), color="red", auto_close_seconds=3.0)
 
-        return run
+        return self._in_order.wrap(run, stamp=self.loop.clock)
 
     def _on_take(self, event: Any) -> None:
         self.take_control(event.client_id)
