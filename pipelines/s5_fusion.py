@@ -13,6 +13,13 @@ atan2 of the two, with the standard deviation propagated to the angle.
   was observed rather than by imputing it: the model holds one GP fitted on the samples where
   θ_fine exists (25-D) and one fitted on every sample without the θ_fine input (24-D), and a
   query is answered by the GP whose inputs it has.
+- **Near-frontal experts.** Each GP has a twin fitted only on the training heads within
+  ``near_yaw_deg`` (30°) of facing the sensor, as the thesis' own training data spanned
+  β = -35..35° "because of the primary goal of detecting mutual attention" (§5.2.2). A query
+  goes to the twin when the full-range GP's mean puts it within ``gate_deg`` (20°), else to the
+  full-range GP. FPYE' saturates at ~±15°, so around FPYE' ≈ 0 the full-range GP averages
+  frontal heads with heads turned 30-40°; the twin does not see the latter. Both values were
+  chosen on validation identities (README, Read).
 - **Bayesian fusion** (``method="bayes"``, eqs. 5.7-5.9). The 24-D GP gives the prior
   N(μ⁻, P⁻); θ_fine is a measurement with variance R = σ²_fine, measured on the training
   samples (the thesis measured 0.66), or R = 1000 deg² where it does not operate. The MAP
@@ -220,6 +227,10 @@ class HyeFusion(BaseEstimator):
         The GPs' white-noise floor (``NOISE_FLOOR``).
     fine_base : bool
         Whether the 25-D GP takes θ_fine as its mean function instead of ``base``.
+    near_yaw_deg : float or None
+        Training range (|θ| <= this) of the near-frontal twin of each GP; None: no twins.
+    gate_deg : float
+        A query is answered by the twins where the full-range GP's mean is within ±gate_deg.
     """
 
     def __init__(
@@ -233,6 +244,8 @@ class HyeFusion(BaseEstimator):
         base: str | None = "fpye_prime_rad",
         min_noise_level: float = NOISE_FLOOR,
         fine_base: bool = True,
+        near_yaw_deg: float | None = 30.0,
+        gate_deg: float = 20.0,
     ) -> None:
         self.method = method
         self.max_samples = max_samples
@@ -243,6 +256,8 @@ class HyeFusion(BaseEstimator):
         self.base = base
         self.min_noise_level = min_noise_level
         self.fine_base = fine_base
+        self.near_yaw_deg = near_yaw_deg
+        self.gate_deg = gate_deg
 
     def _gp(self, n_columns: int) -> GPFusion:
         weights = (1.0,) * (n_columns - N_HSS) + (self.signature_weight,) * N_HSS
@@ -267,6 +282,11 @@ class HyeFusion(BaseEstimator):
         self.n_features_in_ = X.shape[1]
         self.gp24_ = self._gp(24).fit(X[:, 1:], y)
         self.gp25_ = self._gp(25).fit(X[fine], y[fine]) if fine.sum() >= self.min_fine_samples else None
+        near = np.abs(wrap_rad(y)) <= np.radians(self.near_yaw_deg if self.near_yaw_deg is not None else -1.0)
+        enough = near.sum() >= self.min_fine_samples
+        self.gp24_near_ = self._gp(24).fit(X[near, 1:], y[near]) if enough else None
+        enough = self.gp25_ is not None and (near & fine).sum() >= self.min_fine_samples
+        self.gp25_near_ = self._gp(25).fit(X[near & fine], y[near & fine]) if enough else None
         # σ²_fine as the thesis characterised it: the fine estimator's error variance on training data
         resid = wrap_rad(X[fine, 0] - y[fine])
         self.fine_var_rad2_ = float(np.mean(resid**2)) if fine.sum() >= 2 else FINE_OFF_VAR_DEG2 * np.radians(1) ** 2
@@ -278,10 +298,10 @@ class HyeFusion(BaseEstimator):
         check_is_fitted(self)
         X = np.asarray(X, np.float64)
         fine = np.isfinite(X[:, 0])
-        prior_mu, prior_sd = self.gp24_.predict(X[:, 1:], return_std=True)
+        prior_mu, prior_sd = self._gated(self.gp24_, self._twin("gp24_near_"), X[:, 1:])
         gp_mu, gp_sd = prior_mu.copy(), prior_sd.copy()
         if self.gp25_ is not None and fine.any():
-            gp_mu[fine], gp_sd[fine] = self.gp25_.predict(X[fine], return_std=True)
+            gp_mu[fine], gp_sd[fine] = self._gated(self.gp25_, self._twin("gp25_near_"), X[fine])
         P = np.maximum(prior_sd, 1e-6) ** 2
         R = np.where(fine, self.fine_var_rad2_, FINE_OFF_VAR_DEG2 * np.radians(1) ** 2)
         z = prior_mu + wrap_rad(np.where(fine, X[:, 0], prior_mu) - prior_mu)
@@ -299,10 +319,29 @@ class HyeFusion(BaseEstimator):
             X = np.asarray(X, np.float64)
             fine = np.isfinite(X[:, 0])
             mu, sd = np.empty(len(X)), np.empty(len(X))
-            for gp, rows, cols in ((self.gp25_, fine, slice(None)), (self.gp24_, ~fine, slice(1, None))):
+            for gp, twin, rows, cols in (
+                (self.gp25_, self._twin("gp25_near_"), fine, slice(None)),
+                (self.gp24_, self._twin("gp24_near_"), ~fine, slice(1, None)),
+            ):
                 if rows.any():
-                    mu[rows], sd[rows] = gp.predict(X[rows][:, cols], return_std=True)
+                    mu[rows], sd[rows] = self._gated(gp, twin, X[rows][:, cols])
         return (mu, sd) if return_std else mu
+
+    def _twin(self, name: str) -> GPFusion | None:
+        return getattr(self, name, None)  # models fitted before the twins have none
+
+    def _gated(
+        self, full: GPFusion, near: GPFusion | None, X: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """θ and σ from the near-frontal twin where the full-range GP's mean is inside the gate."""
+        if near is None:
+            return full.predict(X, return_std=True)  # type: ignore[return-value]
+        inside = np.abs(full.predict(X)) <= np.radians(self.gate_deg)  # the mean alone: O(N) a query
+        mu, sd = np.empty(len(X)), np.empty(len(X))
+        for gp, rows in ((near, inside), (full, ~inside)):
+            if rows.any():
+                mu[rows], sd[rows] = gp.predict(X[rows], return_std=True)
+        return mu, sd
 
 
 @dataclass(frozen=True)

@@ -358,3 +358,29 @@ def test_gp_with_a_base_estimate_falls_back_on_it_far_from_the_data() -> None:
     far = np.array([[2.5, 40.0]])  # way outside the training inputs: no correction to trust
     assert m.predict(far)[0] == pytest.approx(2.5, abs=0.02)
     assert m.predict(far, return_std=True)[1][0] > 3 * m.predict(X[:1], return_std=True)[1][0]
+
+
+def test_near_frontal_twins_answer_inside_the_gate_only() -> None:
+    from pipelines.s5_fusion import FEATURES_25, HyeFusion
+
+    rng = np.random.default_rng(2)
+    n = 500
+    yaw = rng.uniform(-np.radians(80), np.radians(80), n)
+    X = np.zeros((n, len(FEATURES_25)))
+    X[:, 1] = np.clip(yaw, -0.3, 0.3) + rng.normal(0, 0.02, n)  # a saturating stand-in for FPYE
+    X[:, 2] = -X[:, 1]
+    X[:, 0] = np.nan
+    m = HyeFusion(max_samples=500, n_restarts_optimizer=0).fit(X, yaw)
+    assert m.gp24_near_ is not None and m.gp25_near_ is None  # no θ_fine anywhere: no 25-D twin either
+    assert len(m.gp24_near_.gp_.X_train_) == np.count_nonzero(np.abs(yaw) <= np.radians(30))
+    mu, sd = m.predict(X, return_std=True)
+    inside = np.abs(m.gp24_.predict(X[:, 1:])) <= np.radians(m.gate_deg)
+    assert inside.any() and (~inside).any()
+    for gp, rows in ((m.gp24_near_, inside), (m.gp24_, ~inside)):
+        ref_mu, ref_sd = gp.predict(X[rows, 1:], return_std=True)
+        np.testing.assert_allclose(mu[rows], ref_mu, atol=1e-12)
+        np.testing.assert_allclose(sd[rows], ref_sd, atol=1e-12)
+    # without twins every row is the full-range GP's
+    plain = HyeFusion(max_samples=500, n_restarts_optimizer=0, near_yaw_deg=None).fit(X, yaw)
+    assert plain.gp24_near_ is None
+    np.testing.assert_allclose(plain.predict(X), plain.gp24_.predict(X[:, 1:]), atol=1e-12)
