@@ -51,6 +51,7 @@ def test_model_card_describes_the_model(model: Path) -> None:
     assert card["training_identities"] and all(0 <= i < 40 for i in card["training_identities"])  # train split
     assert {"numpy", "scikit-learn", "scipy", "python"} <= set(card["versions"])
     assert "RBF" in card["kernel_24d"] and "WhiteKernel" in card["kernel_24d"]
+    assert "RBF" in card["kernel_24d_near"] and card["hyperparameters"]["near_yaw_deg"] == 30.0  # the twins
     assert 0 < card["fine_fraction"] < 1 and card["fine_var_deg2"] > 0
     fine_card = json.loads((model.parent / "fine.json").read_text())
     assert fine_card["kind"] == "FineForest" and 0 < fine_card["head_patch_fraction"] < 1

@@ -69,6 +69,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--fine", type=Path, default=None, help="the fine forest the dataset was collected with (default: as recorded)"
     )
     p.add_argument("--method", choices=("gp", "bayes"), default="gp", help="fusion the model answers with (default gp)")
+    p.add_argument(
+        "--near-yaw-deg",
+        type=float,
+        default=30.0,
+        help="training range |θ| of the near-frontal twin GPs (default 30; 0: none)",
+    )
+    p.add_argument(
+        "--gate-deg", type=float, default=20.0, help="the twins answer where the full-range GP says |θ| <= this (20)"
+    )
 
     p = add_command(s, "evaluate", evaluate)
     p.add_argument(
@@ -263,13 +272,18 @@ def train(args: argparse.Namespace) -> int:
         _f, fine, card = _load(path)
         if _fine_sha256(path, card) != sha:
             raise UserError(f"{path}: not the fine forest the datasets were collected with (sha256 differs)")
-    model = fit_fusion(data, max_samples=args.max_samples, method=args.method)
+    near = args.near_yaw_deg if args.near_yaw_deg > 0 else None
+    model = fit_fusion(
+        data, max_samples=args.max_samples, method=args.method, near_yaw_deg=near, gate_deg=args.gate_deg
+    )
     card = {
         "kind": "HyeFusion (GP and Bayesian fusion of the 25-D vector)",
         "features": list(FEATURES_25),
         "hyperparameters": model.get_params(),
         "kernel_24d": str(model.gp24_.kernel_),
         "kernel_25d": str(model.gp25_.kernel_) if model.gp25_ is not None else None,
+        "kernel_24d_near": str(model.gp24_near_.kernel_) if model.gp24_near_ is not None else None,
+        "kernel_25d_near": str(model.gp25_near_.kernel_) if model.gp25_near_ is not None else None,
         "fine_var_deg2": float(np.degrees(np.sqrt(model.fine_var_rad2_)) ** 2),
         "fine_fraction": model.fine_fraction_,
         "fine_sha256": sha,
