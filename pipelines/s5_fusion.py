@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -282,7 +283,9 @@ class HyeFusion(BaseEstimator):
         self.n_features_in_ = X.shape[1]
         self.gp24_ = self._gp(24).fit(X[:, 1:], y)
         self.gp25_ = self._gp(25).fit(X[fine], y[fine]) if fine.sum() >= self.min_fine_samples else None
-        near = np.abs(wrap_rad(y)) <= np.radians(self.near_yaw_deg if self.near_yaw_deg is not None else -1.0)
+        near = np.zeros(len(y), bool)  # no twins
+        if self.near_yaw_deg is not None:
+            near = np.abs(wrap_rad(y)) <= np.radians(self.near_yaw_deg)
         enough = near.sum() >= self.min_fine_samples
         self.gp24_near_ = self._gp(24).fit(X[near, 1:], y[near]) if enough else None
         enough = self.gp25_ is not None and (near & fine).sum() >= self.min_fine_samples
@@ -318,13 +321,11 @@ class HyeFusion(BaseEstimator):
             check_is_fitted(self)
             X = np.asarray(X, np.float64)
             fine = np.isfinite(X[:, 0])
-            mu, sd = np.empty(len(X)), np.empty(len(X))
-            for gp, twin, rows, cols in (
-                (self.gp25_, self._twin("gp25_near_"), fine, slice(None)),
-                (self.gp24_, self._twin("gp24_near_"), ~fine, slice(1, None)),
-            ):
-                if rows.any():
-                    mu[rows], sd[rows] = self._gated(gp, twin, X[rows][:, cols])
+            mu, sd = _by_rows(
+                len(X),
+                (fine, lambda r: self._gated(self.gp25_, self._twin("gp25_near_"), X[r])),
+                (~fine, lambda r: self._gated(self.gp24_, self._twin("gp24_near_"), X[r, 1:])),
+            )
         return (mu, sd) if return_std else mu
 
     def _twin(self, name: str) -> GPFusion | None:
@@ -337,11 +338,20 @@ class HyeFusion(BaseEstimator):
         if near is None:
             return full.predict(X, return_std=True)  # type: ignore[return-value]
         inside = np.abs(full.predict(X)) <= np.radians(self.gate_deg)  # the mean alone: O(N) a query
-        mu, sd = np.empty(len(X)), np.empty(len(X))
-        for gp, rows in ((near, inside), (full, ~inside)):
-            if rows.any():
-                mu[rows], sd[rows] = gp.predict(X[rows], return_std=True)
-        return mu, sd
+        return _by_rows(
+            len(X),
+            (inside, lambda r: near.predict(X[r], return_std=True)),
+            (~inside, lambda r: full.predict(X[r], return_std=True)),
+        )
+
+
+def _by_rows(n: int, *parts: tuple[NDArray[np.bool_], Any]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(θ, σ) of n rows, each part answering its own rows: ``(rows, answer(rows) -> (θ, σ))``."""
+    mu, sd = np.empty(n), np.empty(n)
+    for rows, answer in parts:
+        if rows.any():
+            mu[rows], sd[rows] = answer(rows)
+    return mu, sd
 
 
 @dataclass(frozen=True)
