@@ -20,6 +20,12 @@ atan2 of the two, with the standard deviation propagated to the angle.
   full-range GP. FPYE' saturates at ~±15°, so around FPYE' ≈ 0 the full-range GP averages
   frontal heads with heads turned 30-40°; the twin does not see the latter. Both values were
   chosen on validation identities (README, Read).
+- **Mirror images.** The twins also learn from each training sample seen in a mirror (y, θ and
+  the three angle features change sign, the HSS widths and depths do not). Each person's own
+  bias of θ_fine and FPYE' near θ = 0 (several degrees, and different in every person) then
+  cancels against its mirror image instead of being learnt as a correction that new people do
+  not share. The full-range GPs keep their samples as they are: their 2,000 kept samples would
+  cover each side half as densely, which cost more than the symmetry gave (validation).
 - **Bayesian fusion** (``method="bayes"``, eqs. 5.7-5.9). The 24-D GP gives the prior
   N(μ⁻, P⁻); θ_fine is a measurement with variance R = σ²_fine, measured on the training
   samples (the thesis measured 0.66), or R = 1000 deg² where it does not operate. The MAP
@@ -31,6 +37,7 @@ atan2 of the two, with the standard deviation propagated to the angle.
 from __future__ import annotations
 
 import copy
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import cholesky, solve_triangular
 from sklearn.base import BaseEstimator, RegressorMixin
+from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 from sklearn.utils.validation import check_is_fitted, validate_data
@@ -48,6 +56,8 @@ from .s3_head import HSS_SLICES
 N_HSS = 2 * HSS_SLICES
 FEATURES_24 = ["fpye_rad", "fpye_prime_rad", "x_m", "y_m", *[f"hss{i}" for i in range(N_HSS)]]
 FEATURES_25 = ["fine_rad", *FEATURES_24]
+MIRROR_COLUMNS = [FEATURES_25.index(n) for n in ("fine_rad", "fpye_rad", "fpye_prime_rad", "y_m")]
+"""The columns of the 25-D vector that change sign in a mirror (y -> -y)."""
 METHODS = ("gp", "bayes")
 FINE_OFF_VAR_DEG2 = 1000.0  # thesis §5.2.2: the variance given to θ_fine where it does not operate
 NOISE_FLOOR = 4e-3
@@ -145,7 +155,11 @@ class GPFusion(RegressorMixin, BaseEstimator):
         r = wrap_rad(y - self._base(X))
         T = np.column_stack([np.sin(r), np.cos(r)])
         self.y_mean_ = T.mean(axis=0) if self.center_targets else np.zeros(2)
-        self.gp_.fit((X - self.mean_) / self.scale_, T - self.y_mean_)
+        with warnings.catch_warnings():
+            # hyperparameters at their bounds are expected, not a failure: the noise floor is deliberate,
+            # and a length scale at 1e5 says "no structure" (the model card records every kernel)
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            self.gp_.fit((X - self.mean_) / self.scale_, T - self.y_mean_)
         self.kernel_ = self.gp_.kernel_
         return self
 
@@ -221,7 +235,7 @@ class HyeFusion(BaseEstimator):
         Weight of each standardised HSS value in the GPs' one isotropic distance (the angles and
         the position weigh 1). With 20 HSS values at weight 1 the signature outweighs the
         angles 20:2 and the GP stops following them; 1/sqrt(20) lets the signature count as
-        much as one input in all.
+        much as one input in all (the default, chosen on validation identities).
     base : str or None
         The 24-D GP's mean function (a feature that is itself an estimate of θ; see GPFusion).
     min_noise_level : float
@@ -232,6 +246,8 @@ class HyeFusion(BaseEstimator):
         Training range (|θ| <= this) of the near-frontal twin of each GP; None: no twins.
     gate_deg : float
         A query is answered by the twins where the full-range GP's mean is within ±gate_deg.
+    mirror : bool
+        Whether the twins also learn from the mirror image of each of their training samples.
     """
 
     def __init__(
@@ -241,12 +257,13 @@ class HyeFusion(BaseEstimator):
         min_fine_samples: int = 50,
         n_restarts_optimizer: int = 1,
         random_state: int = 0,
-        signature_weight: float = 1.0,
+        signature_weight: float = N_HSS**-0.5,
         base: str | None = "fpye_prime_rad",
         min_noise_level: float = NOISE_FLOOR,
         fine_base: bool = True,
         near_yaw_deg: float | None = 30.0,
         gate_deg: float = 20.0,
+        mirror: bool = True,
     ) -> None:
         self.method = method
         self.max_samples = max_samples
@@ -259,6 +276,7 @@ class HyeFusion(BaseEstimator):
         self.fine_base = fine_base
         self.near_yaw_deg = near_yaw_deg
         self.gate_deg = gate_deg
+        self.mirror = mirror
 
     def _gp(self, n_columns: int) -> GPFusion:
         weights = (1.0,) * (n_columns - N_HSS) + (self.signature_weight,) * N_HSS
@@ -287,9 +305,11 @@ class HyeFusion(BaseEstimator):
         if self.near_yaw_deg is not None:
             near = np.abs(wrap_rad(y)) <= np.radians(self.near_yaw_deg)
         enough = near.sum() >= self.min_fine_samples
-        self.gp24_near_ = self._gp(24).fit(X[near, 1:], y[near]) if enough else None
+        Xn, yn = mirrored(X[near], y[near]) if self.mirror else (X[near], y[near])
+        self.gp24_near_ = self._gp(24).fit(Xn[:, 1:], yn) if enough else None
         enough = self.gp25_ is not None and (near & fine).sum() >= self.min_fine_samples
-        self.gp25_near_ = self._gp(25).fit(X[near & fine], y[near & fine]) if enough else None
+        fn = np.isfinite(Xn[:, 0])
+        self.gp25_near_ = self._gp(25).fit(Xn[fn], yn[fn]) if enough else None
         # σ²_fine as the thesis characterised it: the fine estimator's error variance on training data
         resid = wrap_rad(X[fine, 0] - y[fine])
         self.fine_var_rad2_ = float(np.mean(resid**2)) if fine.sum() >= 2 else FINE_OFF_VAR_DEG2 * np.radians(1) ** 2
@@ -343,6 +363,13 @@ class HyeFusion(BaseEstimator):
             (inside, lambda r: near.predict(X[r], return_std=True)),
             (~inside, lambda r: full.predict(X[r], return_std=True)),
         )
+
+
+def mirrored(X: NDArray[np.float64], y: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The samples and their mirror images (y -> -y): the angles and y change sign, HSS does not."""
+    M = X.copy()
+    M[:, MIRROR_COLUMNS] *= -1.0
+    return np.concatenate([X, M]), np.concatenate([y, -y])
 
 
 def _by_rows(n: int, *parts: tuple[NDArray[np.bool_], Any]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

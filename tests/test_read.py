@@ -85,6 +85,27 @@ def test_people_found_where_the_simulator_put_them(walk_frames: list) -> None:
     assert n > 20 and found / n > 0.85 and np.median(errors) < 0.15, (n, found, np.median(errors))
 
 
+def test_a_flat_cut_out_of_a_person_is_not_a_person() -> None:
+    """Same silhouette, no relief: a wall or a door seen edge-on passes the width tests, a head has depth."""
+    from pipelines.s1_points import Cloud
+
+    rng = np.random.default_rng(4)
+    u, v = rng.uniform(-1, 1, (2, 3000))
+    head = np.column_stack([2.0 - 0.09 * np.sqrt(np.clip(1 - u**2 - v**2, 0, 1)), 0.075 * u, 0.45 + 0.11 * v])
+    head = head[u**2 + v**2 <= 1]  # the visible half of an ellipsoid
+    a, b = rng.uniform(-1, 1, (2, 4000))
+    body = np.column_stack([2.05 + 0.05 * a**2, 0.22 * a, -0.4 + 0.7 * (b + 1) / 2])  # shoulders and chest
+    pts = np.concatenate([head, body]).astype(np.float32)
+
+    def people(xyz: np.ndarray) -> list:
+        return find_people(Cloud(xyz, np.arange(len(xyz), dtype=np.int32), 1.25, False))
+
+    assert len(people(pts)) == 1
+    flat = pts.copy()
+    flat[:, 0] = 2.0 + rng.normal(0, 0.001, len(flat))  # a poster of the person: 1 mm of sensor noise
+    assert people(flat) == []
+
+
 def test_fpye_sign_follows_the_theta_convention() -> None:
     rng = np.random.default_rng(0)
     for yaw_deg in (-20.0, 0.0, 25.0):
@@ -372,7 +393,7 @@ def test_near_frontal_twins_answer_inside_the_gate_only() -> None:
     X[:, 0] = np.nan
     m = HyeFusion(max_samples=500, n_restarts_optimizer=0).fit(X, yaw)
     assert m.gp24_near_ is not None and m.gp25_near_ is None  # no θ_fine anywhere: no 25-D twin either
-    assert len(m.gp24_near_.gp_.X_train_) == np.count_nonzero(np.abs(yaw) <= np.radians(30))
+    assert len(m.gp24_near_.gp_.X_train_) == 2 * np.count_nonzero(np.abs(yaw) <= np.radians(30))  # and mirrored
     mu, sd = m.predict(X, return_std=True)
     inside = np.abs(m.gp24_.predict(X[:, 1:])) <= np.radians(m.gate_deg)
     assert inside.any() and (~inside).any()
@@ -380,7 +401,36 @@ def test_near_frontal_twins_answer_inside_the_gate_only() -> None:
         ref_mu, ref_sd = gp.predict(X[rows, 1:], return_std=True)
         np.testing.assert_allclose(mu[rows], ref_mu, atol=1e-12)
         np.testing.assert_allclose(sd[rows], ref_sd, atol=1e-12)
-    # without twins every row is the full-range GP's
+    # without twins every row is the full-range GP's (near_yaw_deg=None)
     plain = HyeFusion(max_samples=500, n_restarts_optimizer=0, near_yaw_deg=None).fit(X, yaw)
     assert plain.gp24_near_ is None
     np.testing.assert_allclose(plain.predict(X), plain.gp24_.predict(X[:, 1:]), atol=1e-12)
+
+
+def test_mirrored_twins_answer_a_mirrored_head_with_the_opposite_yaw() -> None:
+    """The world is mirror-symmetric (y -> -y): the twins, trained on their samples and their mirror
+    images, give a mirrored query minus the yaw; a person's own bias cannot survive as a correction."""
+    from pipelines.s5_fusion import FEATURES_25, MIRROR_COLUMNS, HyeFusion, mirrored
+
+    rng = np.random.default_rng(3)
+    n = 300
+    yaw = rng.uniform(-np.radians(30), np.radians(30), n)
+    X = np.zeros((n, len(FEATURES_25)))
+    X[:, 1] = yaw + 0.08 + rng.normal(0, 0.03, n)  # FPYE with one person's bias of 4.6°
+    X[:, 2] = -X[:, 1]
+    X[:, 0] = yaw - 0.05 + rng.normal(0, 0.03, n)  # θ_fine with a bias of its own
+    X[:, 3] = rng.uniform(1, 3, n)
+    X[:, 4] = rng.uniform(0, 1, n)  # only one side of the sensor, as in the walk
+    X[:, 5:] = rng.normal(1, 0.1, (n, len(FEATURES_25) - 5))
+    M, yy = mirrored(X, yaw)
+    assert np.array_equal(yy, np.concatenate([yaw, -yaw])) and np.array_equal(M[n:, 5:], X[:, 5:])
+    assert np.array_equal(M[n:, MIRROR_COLUMNS], -X[:, MIRROR_COLUMNS])
+    q = X[:40]
+    qm = mirrored(q, yaw[:40])[0][40:]
+    fits = {m: HyeFusion(max_samples=1000, n_restarts_optimizer=0, mirror=m).fit(X, yaw) for m in (True, False)}
+    for name in ("gp24_near_", "gp25_near_"):
+        gp = getattr(fits[True], name)
+        cols = slice(0, None) if name == "gp25_near_" else slice(1, None)
+        np.testing.assert_allclose(gp.predict(qm[:, cols]), -gp.predict(q[:, cols]), atol=1e-6)
+        plain = getattr(fits[False], name)  # trained on one side only: no such symmetry
+        assert np.abs(plain.predict(qm[:, cols]) + plain.predict(q[:, cols])).max() > np.radians(1)

@@ -78,6 +78,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--gate-deg", type=float, default=20.0, help="the twins answer where the full-range GP says |θ| <= this (20)"
     )
+    p.add_argument(
+        "--signature-weight",
+        type=float,
+        default=20**-0.5,
+        help="weight of each HSS value in the GPs' isotropic distance (default 1/sqrt(20): HSS counts as one input)",
+    )
+    p.add_argument(
+        "--no-mirror", action="store_true", help="train the near-frontal twins without their samples' mirror images"
+    )
 
     p = add_command(s, "evaluate", evaluate)
     p.add_argument(
@@ -274,7 +283,13 @@ def train(args: argparse.Namespace) -> int:
             raise UserError(f"{path}: not the fine forest the datasets were collected with (sha256 differs)")
     near = args.near_yaw_deg if args.near_yaw_deg > 0 else None
     model = fit_fusion(
-        data, max_samples=args.max_samples, method=args.method, near_yaw_deg=near, gate_deg=args.gate_deg
+        data,
+        max_samples=args.max_samples,
+        method=args.method,
+        near_yaw_deg=near,
+        gate_deg=args.gate_deg,
+        signature_weight=args.signature_weight,
+        mirror=not args.no_mirror,
     )
     card = {
         "kind": "HyeFusion (GP and Bayesian fusion of the 25-D vector)",
