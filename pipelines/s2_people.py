@@ -2,7 +2,7 @@
 
 Points are binned on a 2-D grid over the floor plane (x, y); connected cells form clusters.
 A cluster is a person when it is person-sized and its top is a head: the top 0.2 m is
-head-wide (10-35 cm across the line of sight) and the body widens below it. Without a floor
+head-wide (10-35 cm across the line of sight), not flat, and the body widens below it. Without a floor
 (no camera height) only the head-and-shoulders test applies, which is what a seated Biwi
 subject, cut off at the chest, gives.
 """
@@ -32,6 +32,9 @@ class SegmentConfig:
     head_width_m: tuple[float, float] = (0.10, 0.36)
     top_height_m: tuple[float, float] = (0.9, 2.15)
     """Allowed height of the top of a person above the floor, when the floor is known."""
+    min_head_relief_m: float = 0.006
+    """Least spread of the top 0.2 m off its best-fit plane: a head's is 1.5-3 cm from any side
+    (more with sensor noise), a wall's or a door's edge seen at a grazing angle ~1 mm."""
     max_range_m: float = 6.0
     track_gate_m: float = 0.6
 
@@ -126,10 +129,18 @@ def _person(
     w_head, w_below = _width_across(head), _width_across(below)
     if not cfg.head_width_m[0] <= w_head <= cfg.head_width_m[1] or w_below < 1.15 * w_head:
         return None  # a person's shoulders are wider than their head
+    if _relief(head) < cfg.min_head_relief_m:
+        return None  # flat: a wall seen edge-on passes the width tests, and hides from the background model
     # confidence: how head-like the top is and how much of the person was seen
     conf = float(np.clip(len(head) / 400, 0.2, 1.0) * np.clip((w_below / w_head - 1.0) / 0.8, 0.3, 1.0))
     centre = np.median(pts[:, :2], axis=0)
     return Person(float(centre[0]), float(centre[1]), top, pts, pix, conf)
+
+
+def _relief(pts: NDArray[np.float32]) -> float:
+    """Standard deviation of the points off their best-fit plane (the smallest principal axis)."""
+    cov = np.cov(pts.astype(np.float64), rowvar=False)
+    return float(np.sqrt(max(np.linalg.eigvalsh(cov)[0], 0.0)))
 
 
 @dataclass(frozen=True)
