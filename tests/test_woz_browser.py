@@ -189,9 +189,18 @@ def test_without_the_token_a_browser_gets_nothing_of_the_session(browser: Any, t
             stranger.close()
             wizard2.close()
 
-            observer, _ = _open(browser, console_url("127.0.0.1", port, "observer-Token-2"))
+            # the URL printed for browsers without a GPU: the token still admits, the 3D view draws half size
+            observer, _ = _open(browser, console_url("127.0.0.1", port, "observer-Token-2", fixed_dpr=0.5))
             observer.get_by_text("Observer (read only)").wait_for(timeout=UI_TIMEOUT_MS)
             assert observer.get_by_role("button", name=re.compile("STOP")).count() == 0
+            # the 3D view: the widest canvas with a drawing buffer (an empty 2D overlay lies over it)
+            view = (
+                "[...document.querySelectorAll('canvas')].filter(c => c.width > 0)"
+                ".sort((a, b) => b.clientWidth - a.clientWidth)[0]"
+            )
+            observer.wait_for_function(f"!!{view}", timeout=UI_TIMEOUT_MS)
+            drawn, css = observer.evaluate(f"(() => {{ const c = {view}; return [c.width, c.clientWidth]; }})()")
+            assert css > 300 and abs(drawn - 0.5 * css) <= 1, (drawn, css)
             wait_until(lambda: list(console.clients.values()) == ["observer"], 30, "the wizards to leave")
             observer.close()
         finally:

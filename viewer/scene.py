@@ -76,14 +76,21 @@ def client_url_token(server: Server, client: Client) -> str | None:
     return values[0] if values else None
 
 
-def console_url(host: str, port: int, token: str | None = None) -> str:
-    """The URL to open; with a token, one that hands it over (see ``client_url_token``)."""
+def console_url(host: str, port: int, token: str | None = None, fixed_dpr: float | None = None) -> str:
+    """The URL to open; with a token, one that hands it over (see ``client_url_token``).
+
+    ``fixed_dpr``: the viser client's ``fixedDpr`` option, pixels drawn per CSS pixel of the 3D
+    view (it otherwise adapts between 0.75 and 1): 0.5 draws a quarter of the pixels, which a
+    browser without a GPU (software WebGL) renders faster (docs/console.md, Performance)."""
     shown = "127.0.0.1" if host in ("", "0.0.0.0", "::") else host
     base = f"http://{_netloc(shown, port)}/"
-    if not token:
-        return base
-    ws = f"ws://{_netloc(shown, port)}/?token={urllib.parse.quote(token)}"
-    return f"{base}?websocket={urllib.parse.quote(ws, safe='')}"
+    query = []
+    if token:
+        ws = f"ws://{_netloc(shown, port)}/?token={urllib.parse.quote(token)}"
+        query.append(f"websocket={urllib.parse.quote(ws, safe='')}")
+    if fixed_dpr is not None:
+        query.append(f"fixedDpr={fixed_dpr:g}")
+    return base + ("?" + "&".join(query) if query else "")
 
 
 def _netloc(host: str, port: int) -> str:

@@ -300,6 +300,8 @@ def _serve(args: argparse.Namespace, loop: Any, access: Any) -> int:
             print(f"gazewoz: port {args.port} is taken; serving on {port}", file=sys.stderr)
         cfg = loop.cfg
         print(f"gazewoz console: {console_url(args.host, port, access.token)}")
+        low = console_url(args.host, port, access.token, fixed_dpr=0.5)
+        print(f"  browser without a GPU: {low} (the 3D view at half resolution, faster)")
         if args.host in ("0.0.0.0", "::", ""):  # every interface: others use this machine's name
             print(f"  from other machines: {console_url(socket.gethostname(), port, access.token)}")
         if access.required:
