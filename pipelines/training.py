@@ -10,7 +10,7 @@ gives a few labelled depth patches for training the fine forest itself (``s4_fin
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -129,7 +129,10 @@ def fit_fusion(data: Dataset, **params: object) -> HyeFusion:
     return HyeFusion(**params).fit(data.X, data.yaw_rad)  # type: ignore[arg-type]
 
 
-def fit_fine(data: Dataset, **params: object) -> FineForest:
-    if len(data.patch_X) == 0:
-        raise ValueError("the dataset holds no depth patches")
-    return FineForest(**params).fit(data.patch_X, data.patch_Y)  # type: ignore[arg-type]
+def fit_fine(parts: Sequence[Dataset], **params: object) -> FineForest:
+    """The fine forest on the depth patches of all ``parts``. Unlike the fusion's features, the
+    patches do not depend on the forest a dataset was collected with, so any datasets mix."""
+    X = np.concatenate([p.patch_X for p in parts]) if parts else np.zeros((0, N_FEATURES), np.float32)
+    if len(X) == 0:
+        raise ValueError("the datasets hold no depth patches")
+    return FineForest(**params).fit(X, np.concatenate([p.patch_Y for p in parts]))  # type: ignore[arg-type]

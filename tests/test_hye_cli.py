@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import joblib
+import numpy as np
 import pytest
 
 from .conftest import ROOT
@@ -58,9 +59,13 @@ def test_model_card_describes_the_model(model: Path) -> None:
 
 
 def test_train_refuses_a_forest_other_than_the_datasets(model: Path, tmp_path: Path) -> None:
+    # a forest on the patches of two datasets collected with different forests (patches don't depend on it)
     other = tmp_path / "other.joblib"
-    r = gazewoz("hye", "train-fine", str(model.parent / "ds.npz"), "--out", str(other), "--trees", "2")
+    parts = [model.parent / "patches.npz", model.parent / "ds.npz"]
+    r = gazewoz("hye", "train-fine", *map(str, parts), "--out", str(other), "--trees", "2")
     assert r.returncode == 0, r.stderr
+    n_patches = sum(len(np.load(p)["patch_Y"]) for p in parts)
+    assert json.loads(other.with_suffix(".json").read_text())["training_patches"] == n_patches
     r = gazewoz("hye", "train", str(model.parent / "ds.npz"), "--fine", str(other), "--out", str(tmp_path / "m.joblib"))
     assert r.returncode == 2 and "not the fine forest" in r.stderr and len(r.stderr.splitlines()) == 1
 

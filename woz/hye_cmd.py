@@ -55,7 +55,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, type=Path, help="dataset file to write (.npz)")
 
     p = add_command(s, "train-fine", train_fine)
-    p.add_argument("dataset", metavar="DATASET", type=Path, help="dataset from `gazewoz hye collect` (.npz)")
+    p.add_argument(
+        "datasets", metavar="DATASET", type=Path, nargs="+", help="datasets from `gazewoz hye collect` (.npz)"
+    )
     p.add_argument("--out", required=True, type=Path, help="forest file to write (.joblib; a .json card beside it)")
     p.add_argument("--trees", type=int, default=12, help="trees per forest (default 12)")
 
@@ -223,7 +225,7 @@ def collect(args: argparse.Namespace) -> int:
 
 
 def train_fine(args: argparse.Namespace) -> int:
-    """Fit the fine forest (head-patch classifier, head-centre and θ regressor) on a dataset's patches.
+    """Fit the fine forest (head-patch classifier, head-centre and θ regressor) on datasets' patches.
 
     The forest file is what `hye collect --fine` reads to compute θ_fine for the fusion's training set.
     """
@@ -233,23 +235,26 @@ def train_fine(args: argparse.Namespace) -> int:
     from pipelines.session.model_io import load_dataset, save_model
     from pipelines.training import Dataset, fit_fine
 
-    data = load_dataset(Dataset, args.dataset)
+    names = " ".join(map(str, args.datasets))
     try:
-        forest = fit_fine(data, n_estimators=args.trees)
+        parts = [load_dataset(Dataset, p) for p in args.datasets]
+        forest = fit_fine(parts, n_estimators=args.trees)
     except ValueError as e:
-        raise UserError(f"{args.dataset}: {e}") from None
+        raise UserError(f"{names}: {e}") from None
+    patch_Y = np.concatenate([p.patch_Y for p in parts])
+    identities = np.concatenate([p.patch_identity for p in parts])
     card = {
         "kind": "FineForest",
         "features": FEATURE_BANK,
         "hyperparameters": forest.get_params(),
         "config": FineConfig().__dict__,
-        "training_patches": len(data.patch_X),
-        "head_patch_fraction": float(np.mean(data.patch_Y[:, 0])),
-        "dataset": str(args.dataset),
-        "training_identities": sorted({int(i) for i in np.unique(data.patch_identity)}),
+        "training_patches": len(patch_Y),
+        "head_patch_fraction": float(np.mean(patch_Y[:, 0])),
+        "datasets": [str(p) for p in args.datasets],
+        "training_identities": sorted({int(i) for i in np.unique(identities)}),
     }
     save_model(forest, args.out, card)
-    print(f"fine forest on {len(data.patch_X)} patches of {len(card['training_identities'])} identities -> {args.out}")
+    print(f"fine forest on {len(patch_Y)} patches of {len(card['training_identities'])} identities -> {args.out}")
     return 0
 
 
