@@ -58,6 +58,18 @@ def test_model_card_describes_the_model(model: Path) -> None:
     assert fine_card["kind"] == "FineForest" and 0 < fine_card["head_patch_fraction"] < 1
 
 
+def test_train_defaults_are_the_estimators() -> None:
+    # the CLI spells HyeFusion's defaults out (it must not import scikit-learn just to print --help)
+    from pipelines.s5_fusion import HyeFusion
+    from woz.cli import build_parser
+
+    args = build_parser().parse_args(["hye", "train", "ds.npz", "--out", "m.joblib"])
+    ours = HyeFusion().get_params()
+    assert args.method == ours["method"] and args.max_samples == ours["max_samples"]
+    assert args.near_yaw_deg == ours["near_yaw_deg"] and args.gate_deg == ours["gate_deg"]
+    assert args.signature_weight == ours["signature_weight"] and args.no_mirror is not ours["mirror"]
+
+
 def test_train_refuses_a_forest_other_than_the_datasets(model: Path, tmp_path: Path) -> None:
     # a forest on the patches of two datasets collected with different forests (patches don't depend on it)
     other = tmp_path / "other.joblib"
