@@ -19,6 +19,13 @@ from .messages import DepthFrame
 R_SENSOR_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
+def column_means(pts: NDArray[np.floating]) -> NDArray[np.float64]:
+    """Mean of each column of (N, k) points, in float64. One 1-D reduction per column: numpy's
+    reduction along axis 0 of so narrow an array is ~10x slower (numpy 2.4; 200 against 17 µs
+    per column for 10,000 points on the benchmark machine), and it ran many times a frame."""
+    return np.array([pts[:, k].mean(dtype=np.float64) for k in range(pts.shape[1])])
+
+
 @dataclass(frozen=True, eq=False)
 class Cloud:
     """Points of one depth frame in the sensor frame, with the pixel each came from."""
@@ -158,10 +165,11 @@ class Background:
     shape: tuple[int, int, int]  # (height, width, stride) of the frames it was learned from
 
 
-def _tolerance_mm(z_mm: NDArray[np.int32]) -> NDArray[np.float32]:
-    # twice the Kinect-v1 disparity step (Δz ≈ 2.85e-3 Z², see shared data README) plus 15 mm
+def _tolerance_mm(z_mm: NDArray[np.int32]) -> NDArray[np.int32]:
+    # twice the Kinect-v1 disparity step (Δz ≈ 2.85e-3 Z², see shared data README) plus 15 mm;
+    # floored to whole mm, which changes no comparison with a whole-mm difference, and keeps those in int32
     z = z_mm.astype(np.float32)
-    return np.float32(15.0) + np.float32(5.7e-6) * z * z
+    return (np.float32(15.0) + np.float32(5.7e-6) * z * z).astype(np.int32)
 
 
 def pose_key(T_base_optical: NDArray[np.float64] | None) -> bytes:
@@ -208,13 +216,14 @@ def learn_background(
     close = free & known & (np.abs(diff) <= tol)
     farther = free & (~known | (diff > tol))
     nearer = free & known & (diff < -tol)
-    # masked copies rather than boolean indexing: this runs on every pixel of every frame
-    b2 = np.where(close, b + (diff >> 3), b)  # a slow running mean against noise (>> 3: floor of / 8)
-    s2 = np.where(close, np.minimum(s + 1, 1 << 20), s)
-    np.copyto(b2, z, where=farther)
-    np.copyto(s2, 1, where=farther)
-    np.copyto(s2, np.maximum(s - 1, 0), where=nearer)
+    # the masked updates as blends, x + (y - x) * mask (the three masks are disjoint): this runs on
+    # every pixel of every frame, and np.where / copyto cost 3-8x as much on masks as ragged as these
+    b2 = b + (diff >> 3) * close  # a slow running mean against noise (>> 3: floor of / 8)
+    s2 = s + close * (s < 1 << 20)
+    b2 += (z - b2) * farther
+    s2 += (1 - s2) * farther
+    s2 -= nearer & (s2 > 0)
     moved_in = nearer & (s2 == 0)
-    np.copyto(b2, z, where=moved_in)
-    np.copyto(s2, 1, where=moved_in)
+    b2 += (z - b2) * moved_in
+    s2 += moved_in
     return Background(b2, s2, key, shape)

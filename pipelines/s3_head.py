@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .angles import wrap_rad
+from .s1_points import column_means
 from .s2_people import HEAD_SPAN_M, Person, extent
 
 HSS_SLICES = 10
@@ -40,13 +41,13 @@ class Head:
 
 
 def head_points(person: Person) -> NDArray[np.float32]:
-    return person.cloud[person.cloud[:, 2] > person.top_z_m - HEAD_SPAN_M]
+    return np.compress(person.cloud[:, 2] > person.top_z_m - HEAD_SPAN_M, person.cloud, axis=0)
 
 
 def face_plane(head: NDArray[np.float32]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The PCA plane of the head cloud: its centre, and its axes as rows (first two in the plane,
     the third its normal, turned towards the sensor)."""
-    c = head.mean(axis=0, dtype=np.float64)
+    c = column_means(head)
     _, _, vt = np.linalg.svd(head.astype(np.float64) - c, full_matrices=False)
     if vt[2] @ -c < 0:  # the sensor is at the origin
         vt[2] = -vt[2]
@@ -96,5 +97,5 @@ def head(person: Person) -> Head | None:
     pts = head_points(person)
     if len(pts) < 40:
         return None
-    centre = pts.mean(axis=0, dtype=np.float64)
+    centre = column_means(pts)
     return Head(pts, centre, fpye_rad(pts), hss(person, centre))

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 from sklearn.base import BaseEstimator
@@ -81,6 +82,15 @@ def candidates(
     return np.flatnonzero(cloud[:, 2] > top_z_m - cfg.region_m)
 
 
+def _corner(at: NDArray[np.float64], rect: NDArray[np.float64], side: NDArray[np.float64], hi: int) -> NDArray[np.intp]:
+    """Pixel coordinate of a rectangle edge, ``at + rect * side`` rounded into [0, hi] (in place)."""
+    t = rect[None] * side
+    t += at
+    np.rint(t, out=t)
+    np.clip(t, 0, hi, out=t)
+    return t.astype(np.intp)
+
+
 def patch_features(depth: DepthFrame, pixel: NDArray[np.int32], cfg: FineConfig = FineConfig()) -> NDArray[np.float32]:
     """Difference-of-rectangle features (N, N_FEATURES) of the patches centred on ``pixel``."""
     k = depth.intrinsics
@@ -95,23 +105,18 @@ def patch_features(depth: DepthFrame, pixel: NDArray[np.int32], cfg: FineConfig 
     v0 = int(max(0, np.floor((v - side / 2).min())))
     u1 = int(min(k.width, np.ceil((u + side / 2).max()) + 1))
     v1 = int(min(k.height, np.ceil((v + side / 2).max()) + 1))
-    crop = depth.depth_mm[v0:v1, u0:u1]
+    crop = np.ascontiguousarray(depth.depth_mm[v0:v1, u0:u1])
     h, w = crop.shape
-    S = np.zeros((h + 1, w + 1))
-    C = np.zeros((h + 1, w + 1))
-    S[1:, 1:] = np.cumsum(np.cumsum(crop * 1e-3, axis=0), axis=1)
-    C[1:, 1:] = np.cumsum(np.cumsum(crop > 0, axis=0), axis=1)
-    # rectangle corners of every patch: (N, K, 2) for x0, y0, x1, y1
+    # rectangle corners of every patch: (N, K, 2) flat indices into the (h + 1, w + 1) integral images
     uu, vv, ss = (u - u0)[:, None, None], (v - v0)[:, None, None], side[:, None, None]
-    x0 = np.clip(np.rint(uu + RECTS[None, :, :, 0] * ss), 0, w).astype(np.intp)
-    x1 = np.clip(np.rint(uu + RECTS[None, :, :, 2] * ss), 0, w).astype(np.intp)
-    y0 = np.clip(np.rint(vv + RECTS[None, :, :, 1] * ss), 0, h).astype(np.intp)
-    y1 = np.clip(np.rint(vv + RECTS[None, :, :, 3] * ss), 0, h).astype(np.intp)
-    W = w + 1
-    a, b, c, d = y1 * W + x1, y0 * W + x1, y1 * W + x0, y0 * W + x0
-    Sf, Cf = S.ravel(), C.ravel()
-    total = Sf[a] - Sf[b] - Sf[c] + Sf[d]
-    count = Cf[a] - Cf[b] - Cf[c] + Cf[d]
+    x0, x1 = _corner(uu, RECTS[:, :, 0], ss, w), _corner(uu, RECTS[:, :, 2], ss, w)
+    y0, y1 = _corner(vv, RECTS[:, :, 1], ss, h) * (w + 1), _corner(vv, RECTS[:, :, 3], ss, h) * (w + 1)
+    a, b, c, d = y1 + x1, y0 + x1, y1 + x0, y0 + x0
+    # exact integer sums of depth (mm) and of valid pixels; OpenCV's integral is 15x numpy's cumsums
+    S = cv2.integral(crop, sdepth=cv2.CV_64F).ravel()
+    C = cv2.integral((crop > 0).view(np.uint8), sdepth=cv2.CV_32S).ravel()
+    total = (S[a] - S[b] - S[c] + S[d]) * 1e-3
+    count = C[a] - C[b] - C[c] + C[d]
     mean = np.where(count > 0, total / np.maximum(count, 1), z[:, None, None] + EMPTY_BEHIND_M)
     return (mean[:, :, 0] - mean[:, :, 1]).astype(np.float32)
 

@@ -161,6 +161,7 @@ class GPFusion(RegressorMixin, BaseEstimator):
             warnings.simplefilter("ignore", ConvergenceWarning)
             self.gp_.fit((X - self.mean_) / self.scale_, T - self.y_mean_)
         self.kernel_ = self.gp_.kernel_
+        self.L32_ = self.gp_.L_.astype(np.float32)
         return self
 
     def _base(self, X: NDArray[np.float64]) -> NDArray[np.float64] | float:
@@ -170,6 +171,7 @@ class GPFusion(RegressorMixin, BaseEstimator):
         # The Cholesky factor L_ is N^2 floats (32 MB at 2000 samples), most of a model file, and
         # follows from what is kept (the kernel and X_train_): leave it out, refactor on load.
         state = dict(super().__getstate__())  # a copy: object.__getstate__ hands out __dict__ itself
+        state.pop("L32_", None)
         gp = state.get("gp_")
         if isinstance(gp, GaussianProcessRegressor) and hasattr(gp, "L_"):
             slim = copy.copy(gp)
@@ -184,12 +186,15 @@ class GPFusion(RegressorMixin, BaseEstimator):
             K = gp.kernel_(gp.X_train_)  # as GaussianProcessRegressor.fit factors it
             K[np.diag_indices_from(K)] += gp.alpha
             gp.L_ = cholesky(K, lower=True, check_finite=False)
+        if isinstance(gp, GaussianProcessRegressor):
+            self.L32_ = gp.L_.astype(np.float32)
 
     def predict(
         self, X: NDArray[np.float64], return_std: bool = False
     ) -> NDArray[np.float64] | tuple[NDArray[np.float64], NDArray[np.float64]]:
         check_is_fitted(self)
-        X = validate_data(self, X, reset=False)
+        if not _plain_rows(X, self.n_features_in_) or hasattr(self, "feature_names_in_"):
+            X = validate_data(self, X, reset=False)  # 0.35 ms a call: only for what is not already plain
         Z = (X - self.mean_) / self.scale_
         # GaussianProcessRegressor.predict, written out on its precomputed alpha_ and L_: the mean
         # costs O(N) per query, the std O(N^2); sklearn's own adds 4 ms of input checks per call
@@ -198,7 +203,9 @@ class GPFusion(RegressorMixin, BaseEstimator):
         sc = K @ gp.alpha_ + getattr(self, "y_mean_", 0.0)  # models fitted before centring have none
         if not return_std:
             return wrap_rad(np.arctan2(sc[:, 0], sc[:, 1]) + self._base(X))
-        v = solve_triangular(gp.L_, K.T, lower=True, check_finite=False)
+        # the O(N^2) solve in float32 (L32_, a copy of L_): it is memory-bound, so twice as fast, and
+        # the variance is floored by the white noise, so σ moves by < 1e-5 of itself (measured)
+        v = solve_triangular(self.L32_, K.T.astype(np.float32), lower=True, check_finite=False).astype(np.float64)
         std = np.sqrt(np.maximum(gp.kernel_.diag(Z) - np.einsum("ij,ij->j", v, v), 0.0))
         corr = np.arctan2(sc[:, 0], sc[:, 1])
         r = np.maximum(np.hypot(sc[:, 0], sc[:, 1]), 1e-3)
@@ -214,6 +221,18 @@ class GPFusion(RegressorMixin, BaseEstimator):
     def score(self, X: NDArray[np.float64], y: NDArray[np.float64], sample_weight: None = None) -> float:
         """Negative mean circular error (radians): higher is better, as scikit-learn expects."""
         return -float(circular_error_rad(self.predict(X), y).mean())
+
+
+def _plain_rows(X: object, n_features: int) -> bool:
+    """Whether X is already what ``validate_data`` would make of it: finite float64 rows of n_features."""
+    return (
+        type(X) is np.ndarray
+        and X.dtype == np.float64
+        and X.ndim == 2
+        and X.shape[1] == n_features
+        and len(X) > 0
+        and bool(np.isfinite(X).all())
+    )
 
 
 class HyeFusion(BaseEstimator):
