@@ -6,10 +6,11 @@
 and standard deviation itself from the fitted ``GaussianProcessRegressor``'s ``alpha_`` and
 ``L_``, instead of calling that regressor's ``predict(return_std=True)``. Here both run on the
 same model (the 24-D and the 25-D GP of the shipped model) and the same inputs, and both end
-in the same θ and σ (sklearn's mean and std go through the same atan2 and delta method); the
-largest differences are printed next to the timings, so a speed-up that changed the answer
-would show. Timed: one query at a time (what the pipeline does for each person in each frame,
-median) and one batch of all the queries. Pinned to one core.
+in the same θ, and in σ within 1e-5 of itself (ours solves for σ in float32; sklearn's mean and
+std go through the same atan2 and delta method); the largest differences are printed next to
+the timings, and a larger one fails the run, so a speed-up that changed the answer would show.
+Timed: one query at a time (what the pipeline does for each person in each frame, median) and
+one batch of all the queries. Pinned to one core.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ def sklearn_predict(model: Any, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """GPFusion.predict(X, return_std=True) by way of scikit-learn's own predict(return_std=True)."""
     Z = (X - model.mean_) / model.scale_
     sc, std = model.gp_.predict(Z, return_std=True)
+    sc = sc + getattr(model, "y_mean_", 0.0)  # the GP is fitted to centred (sin, cos) targets
     std = std[:, 0] if std.ndim == 2 else std  # one std per output; both outputs share the kernel
     r = np.maximum(np.hypot(sc[:, 0], sc[:, 1]), 1e-3)
     base = 0.0 if model.base_column is None else X[:, model.base_column]
@@ -81,6 +83,7 @@ def measure(model: Any, n: int) -> dict[str, float]:
         "batch_sklearn_ms": _best_ms(theirs, X),
         "max_dtheta_rad": float(np.max(circular_error_rad(mu_a, mu_b))),
         "max_dsigma_rad": float(np.max(np.abs(sd_a - sd_b))),
+        "max_dsigma_rel": float(np.max(np.abs(sd_a - sd_b) / sd_b)),
     }
 
 
@@ -97,7 +100,7 @@ def rows(queries_n: int = 300, model: Path = DEFAULT_MODEL) -> list[Row]:
     with one_core():
         for name, gp in gps(model).items():
             m = measure(gp, queries_n)
-            agree = f"max |Δθ| {m['max_dtheta_rad']:.1e} rad, |Δσ| {m['max_dsigma_rad']:.1e} rad"
+            agree = _agreement(name, m)
             out.append(
                 Row(
                     "fusion",
@@ -120,9 +123,15 @@ def rows(queries_n: int = 300, model: Path = DEFAULT_MODEL) -> list[Row]:
                     "best of 3, one core",
                 )
             )
-            if m["max_dtheta_rad"] > 1e-6 or m["max_dsigma_rad"] > 1e-6:
-                raise AssertionError(f"{name}: GPFusion and sklearn disagree ({agree})")
     return out
+
+
+def _agreement(name: str, m: dict[str, float]) -> str:
+    """The largest differences from scikit-learn's answer, checked (a failed check ends the run)."""
+    agree = f"max Δθ {m['max_dtheta_rad']:.1e} rad, Δσ {m['max_dsigma_rad']:.1e} rad = {m['max_dsigma_rel']:.0e} σ"
+    if m["max_dtheta_rad"] > 1e-6 or m["max_dsigma_rel"] > 1e-5:
+        raise AssertionError(f"{name}: GPFusion and sklearn disagree ({agree})")
+    return agree
 
 
 def main() -> None:
@@ -139,7 +148,7 @@ def main() -> None:
                 f"| {name} | {m['one_ours_ms']:.3f} | {m['one_sklearn_ms']:.3f} "
                 f"| {m['one_ours_ms'] / m['one_sklearn_ms']:.2f} | {m['batch_ours_ms']:.2f} "
                 f"| {m['batch_sklearn_ms']:.2f} | {m['batch_ours_ms'] / m['batch_sklearn_ms']:.2f} "
-                f"| max Δθ {m['max_dtheta_rad']:.1e} rad, max Δσ {m['max_dsigma_rad']:.1e} rad |"
+                f"| {_agreement(name, m)} |"
             )
 
 

@@ -45,7 +45,7 @@ def deproject(
     ``drop`` (the stride-sampled image's shape) leaves pixels out before they cost anything."""
     k = depth.intrinsics
     d = depth.depth_mm[::stride, ::stride]
-    v, u = np.nonzero(d if drop is None else (d != 0) & ~drop)
+    v, u = np.divmod(np.flatnonzero(d if drop is None else (d != 0) & ~drop), d.shape[1])  # 2-D nonzero: 2-4x this
     z = d[v, u].astype(np.float32) * np.float32(1e-3)
     u = u * stride
     v = v * stride

@@ -178,17 +178,23 @@ class FineForest(BaseEstimator):
         self.regressor_ = RandomForestRegressor(**self._forest_params()).fit(X[is_head], targets)  # type: ignore[arg-type]
         return self
 
-    def predict(self, X: NDArray[np.float32]) -> NDArray[np.float64]:
+    def predict(self, X: NDArray[np.float32], min_p_head: float = 0.0) -> NDArray[np.float64]:
+        """(N, 6) as in the class docstring; the regression columns only of rows with P(head) >=
+        ``min_p_head`` (NaN on the others, which are not regressed at all)."""
         check_is_fitted(self)
         X = np.ascontiguousarray(X, np.float32)
+        out = np.full((len(X), 6), np.nan)
         if len(X) == 0:
-            return np.zeros((0, 6))
+            return out
         # the trees' own predict, averaged as the forests do: the forests' predict adds input
         # checks and a joblib dispatch that cost 7x the trees themselves on one frame's patches
         votes = np.mean([t.tree_.predict(X) for t in self.classifier_.estimators_], axis=0)
-        p = votes[:, list(self.classifier_.classes_).index(True)] / votes.sum(axis=1)
-        reg = np.mean([t.tree_.predict(X) for t in self.regressor_.estimators_], axis=0)
-        return np.column_stack([p, reg.reshape(len(X), -1)])
+        out[:, 0] = votes[:, list(self.classifier_.classes_).index(True)] / votes.sum(axis=1)
+        rows = np.flatnonzero(out[:, 0] >= min_p_head)
+        if len(rows):
+            reg = np.mean([t.tree_.predict(X[rows]) for t in self.regressor_.estimators_], axis=0)
+            out[rows, 1:] = reg.reshape(len(rows), -1)
+        return out
 
 
 def fine_yaw(
@@ -210,7 +216,7 @@ def fine_yaw(
     idx = candidates(cloud, pixel, top_z_m, cfg)
     if len(idx) > cfg.max_patches:  # an even spread over the region, the same every time
         idx = idx[np.linspace(0, len(idx) - 1, cfg.max_patches).astype(np.intp)]
-    out = forest.predict(patch_features(depth, pixel[idx], cfg))
+    out = forest.predict(patch_features(depth, pixel[idx], cfg), min_p_head=cfg.p_head)
     head = out[:, 0] >= cfg.p_head
     if np.count_nonzero(head) < cfg.min_votes:
         return FineResult(None, None, int(np.count_nonzero(head)), "too few head patches")

@@ -288,6 +288,20 @@ def test_fine_estimator_operates_near_and_says_not_operating_far(shipped: tuple)
     assert len(errs) > 20 and np.mean(errs) < 10.0, (len(errs), np.mean(errs))
 
 
+def test_fine_forest_regresses_only_the_head_patches_asked_for(shipped: tuple) -> None:
+    from pipelines.s4_fine import FineConfig, candidates, patch_features
+
+    _fusion, forest, _card = shipped
+    depth, pose, _truths = _sim_frames("hye-eval-walk", 1.0, seed=4, population="test")[-1]
+    p = max(find_people(to_sensor(depth, pose, stride=2)), key=lambda p: len(p.cloud))
+    X = patch_features(depth, p.pixel[candidates(p.cloud, p.pixel, p.top_z_m, FineConfig())])
+    full, some = forest.predict(X), forest.predict(X, min_p_head=0.6)
+    head = full[:, 0] >= 0.6
+    assert 0 < head.sum() < len(X)  # a head and what is not one, as the forest sees them
+    assert np.array_equal(full[:, 0], some[:, 0]) and np.array_equal(full[head], some[head])
+    assert np.isnan(some[~head, 1:]).all() and np.isfinite(full).all()
+
+
 def test_bayesian_fusion_is_the_map_of_prior_and_measurement() -> None:
     from pipelines.s5_fusion import FEATURES_25, HyeFusion
 
