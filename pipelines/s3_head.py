@@ -56,8 +56,11 @@ def face_plane(head: NDArray[np.float32]) -> tuple[NDArray[np.float64], NDArray[
 
 def fpye_rad(head: NDArray[np.float32]) -> float:
     """Face Plane Yaw Estimation: yaw of the PCA plane's normal against the line head -> sensor."""
-    c, vt = face_plane(head)
-    n = vt[2]
+    return _plane_yaw(*face_plane(head))
+
+
+def _plane_yaw(c: NDArray[np.float64], axes: NDArray[np.float64]) -> float:
+    n = axes[2]
     return float(wrap_rad(np.arctan2(n[1], n[0]) - np.arctan2(-c[1], -c[0])))
 
 
@@ -97,5 +100,5 @@ def head(person: Person) -> Head | None:
     pts = head_points(person)
     if len(pts) < 40:
         return None
-    centre = column_means(pts)
-    return Head(pts, centre, fpye_rad(pts), hss(person, centre))
+    centre, axes = face_plane(pts)  # its centre is the head's: computed once
+    return Head(pts, centre, _plane_yaw(centre, axes), hss(person, centre))
