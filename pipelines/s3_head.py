@@ -1,7 +1,9 @@
 """Stage 3: the head and its coarse features: FPYE, FPYE' and the Head-to-Shoulder Signature.
 
 - **Head**: the points within C_y = 0.2 m of the top of the person cloud (thesis §5.2.2),
-  which makes the crop independent of the person's height.
+  which makes the crop independent of the person's height, and within ``HEAD_RADIUS_M`` of
+  the crop's median vertical axis: a person walking beside a wall seen edge-on merges with a
+  strip of it in one cluster, and the strip's points at head height would tilt the face plane.
 - **FPYE**: PCA of the head cloud; the normal of the plane of the first two components,
   turned towards the sensor, against the direction head -> sensor gives θ_FPYE (same sign
   convention as θ: counter-clockwise seen from above). **FPYE'** = -θ_FPYE.
@@ -24,6 +26,9 @@ from .s1_points import column_means
 from .s2_people import HEAD_SPAN_M, Person, extent
 
 HSS_SLICES = 10
+HEAD_RADIUS_M = 0.18
+"""Horizontal reach of the head crop from its median axis. The farthest point of a clean head was
+0.14 m from it (the evaluation walk, 2.3-3 m, where the sensor's noise is largest)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,7 +46,12 @@ class Head:
 
 
 def head_points(person: Person) -> NDArray[np.float32]:
-    return np.compress(person.cloud[:, 2] > person.top_z_m - HEAD_SPAN_M, person.cloud, axis=0)
+    pts = np.compress(person.cloud[:, 2] > person.top_z_m - HEAD_SPAN_M, person.cloud, axis=0)
+    if len(pts) == 0:
+        return pts
+    # the median axis: a strip of wall in the cluster is a minority of the points at head height
+    dx, dy = (pts[:, k] - np.median(pts[:, k]) for k in (0, 1))
+    return np.compress(dx * dx + dy * dy <= HEAD_RADIUS_M**2, pts, axis=0)
 
 
 def face_plane(head: NDArray[np.float32]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

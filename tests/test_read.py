@@ -85,25 +85,47 @@ def test_people_found_where_the_simulator_put_them(walk_frames: list) -> None:
     assert n > 20 and found / n > 0.85 and np.median(errors) < 0.15, (n, found, np.median(errors))
 
 
-def test_a_flat_cut_out_of_a_person_is_not_a_person() -> None:
-    """Same silhouette, no relief: a wall or a door seen edge-on passes the width tests, a head has depth."""
-    from pipelines.s1_points import Cloud
-
-    rng = np.random.default_rng(4)
+def _frontal_person(rng: np.random.Generator) -> np.ndarray:
+    """A person 2 m ahead facing the sensor: the visible half of an ellipsoid head on shoulders."""
     u, v = rng.uniform(-1, 1, (2, 3000))
     head = np.column_stack([2.0 - 0.09 * np.sqrt(np.clip(1 - u**2 - v**2, 0, 1)), 0.075 * u, 0.45 + 0.11 * v])
-    head = head[u**2 + v**2 <= 1]  # the visible half of an ellipsoid
+    head = head[u**2 + v**2 <= 1]
     a, b = rng.uniform(-1, 1, (2, 4000))
     body = np.column_stack([2.05 + 0.05 * a**2, 0.22 * a, -0.4 + 0.7 * (b + 1) / 2])  # shoulders and chest
-    pts = np.concatenate([head, body]).astype(np.float32)
+    return np.concatenate([head, body]).astype(np.float32)
 
-    def people(xyz: np.ndarray) -> list:
-        return find_people(Cloud(xyz, np.arange(len(xyz), dtype=np.int32), 1.25, False))
 
+def _people(xyz: np.ndarray) -> list:
+    from pipelines.s1_points import Cloud
+
+    return find_people(Cloud(xyz, np.arange(len(xyz), dtype=np.int32), 1.25, False))
+
+
+def test_a_flat_cut_out_of_a_person_is_not_a_person() -> None:
+    """Same silhouette, no relief: a wall or a door seen edge-on passes the width tests, a head has depth."""
+    rng = np.random.default_rng(4)
+    pts = _frontal_person(rng)
+    people = _people
     assert len(people(pts)) == 1
     flat = pts.copy()
     flat[:, 0] = 2.0 + rng.normal(0, 0.001, len(flat))  # a poster of the person: 1 mm of sensor noise
     assert people(flat) == []
+
+
+def test_a_wall_beside_the_head_stays_out_of_the_head() -> None:
+    """Walking beside a wall seen edge-on, the person's cluster takes in a strip of it (the
+    evaluation walk's Sensor 1); its points at head height must not tilt the face plane."""
+    rng = np.random.default_rng(5)
+    pts = _frontal_person(rng)
+    alone = head(_people(pts)[0])
+    a, b, c = rng.uniform(0, 1, (3, 2000))  # as dense at head height as a fifth of the head's points
+    strip = np.column_stack([1.9 + 0.3 * a, 0.26 + 0.01 * b, -0.4 + 0.95 * c]).astype(np.float32)
+    merged = _people(np.concatenate([pts, strip]))
+    assert len(merged) == 1 and alone is not None
+    h = head(merged[0])
+    assert h is not None and h.cloud[:, 1].max() < 0.2, "wall points in the head crop"
+    assert abs(np.degrees(h.fpye_rad - alone.fpye_rad)) < 1.0
+    assert np.linalg.norm(h.centre_m - alone.centre_m) < 0.01
 
 
 def test_fpye_sign_follows_the_theta_convention() -> None:
