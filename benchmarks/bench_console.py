@@ -64,7 +64,7 @@ class _Timed(Console):
             self.sent.setdefault(frame.frame, time.time_ns())
 
 
-def run(seconds: float, stride: int, view_hz: float, chromium: str) -> dict[str, float]:
+def run(seconds: float, stride: int, view_hz: float, chromium: str, query: str = "") -> dict[str, float]:
     from playwright.sync_api import sync_playwright
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-console-"))
@@ -87,17 +87,19 @@ def run(seconds: float, stride: int, view_hz: float, chromium: str) -> dict[str,
             page = b.new_page(viewport={"width": 1280, "height": 800})
             page.add_init_script(OBSERVE)
             page.on("websocket", lambda ws: ws.on("framereceived", lambda d: received.append(len(d))))
-            page.goto(f"http://127.0.0.1:{server.get_port()}/")
+            page.goto(f"http://127.0.0.1:{server.get_port()}/{query}")
             page.get_by_text("frame #").wait_for(timeout=120_000)
             time.sleep(3.0)  # past the first, largest updates
             page.evaluate("window.__frames = []")
-            n0, t0 = len(received), time.monotonic()
+            n0, t0, t0_ns = len(received), time.monotonic(), time.time_ns()
             sensor = [loop.status().sensor_hz]
             while time.monotonic() - t0 < seconds:
                 time.sleep(1.0)
                 sensor.append(loop.status().sensor_hz)
             frames = page.evaluate("window.__frames")
-            kb = sum(received[n0:]) / 1e3 / (time.monotonic() - t0)
+            span = time.monotonic() - t0
+            kb = sum(received[n0:]) / 1e3 / span
+            sent_hz = sum(t >= t0_ns for t in list(console.sent.values())) / span
             b.close()
     finally:
         console.stop()
@@ -114,6 +116,7 @@ def run(seconds: float, stride: int, view_hz: float, chromium: str) -> dict[str,
         "points": float(len(range(0, 480, stride)) * len(range(0, 640, stride))),
         "browser_hz": (len(shown) - 1) / max(span_s, 1e-9),
         "sensor_hz": float(np.median(sensor)),
+        "sent_hz": sent_hz,
         "lat_p50_ms": float(np.percentile(lat, 50)) if len(lat) else float("nan"),
         "lat_p95_ms": float(np.percentile(lat, 95)) if len(lat) else float("nan"),
         "sent_p50_ms": float(np.percentile(sent, 50)) if len(sent) else float("nan"),
@@ -135,7 +138,7 @@ def rows(seconds: float = 6.0, stride: int = 8, view_hz: float = 15.0) -> list[R
             "Hz",
             f"sensor {r['sensor_hz']:.1f} Hz",
             r["browser_hz"] / r["sensor_hz"] if r["sensor_hz"] else None,
-            f"console at {view_hz:g} Hz, {seconds:g} s, {r['kB_s']:.0f} kB/s",
+            f"console at {view_hz:g} Hz sent {r['sent_hz']:.1f} Hz, {seconds:g} s, {r['kB_s']:.0f} kB/s",
         ),
         Row(
             "console",
@@ -155,17 +158,22 @@ def main() -> None:
     ap.add_argument("--strides", type=int, nargs="+", default=[4, 8])
     ap.add_argument("--view-hz", type=float, default=15.0)
     ap.add_argument("--chromium", default=shutil.which("chromium") or "/usr/bin/chromium")
+    ap.add_argument("--query", default="", help="URL query of the page: ?fixedDpr=0.5 is the console's no-GPU URL")
     args = ap.parse_args()
-    print(f"live view in headless chromium, {args.seconds:g} s each, console at {args.view_hz:g} Hz, sensor 15 Hz")
+    print(
+        f"live view in headless chromium, {args.seconds:g} s each, console at {args.view_hz:g} Hz, sensor 15 Hz, "
+        f"URL /{args.query}"
+    )
     print()
     print(
-        "| cloud stride | points | browser Hz | sensor Hz | capture→browser p50 / p95 ms | capture→sent p50 ms | kB/s |"
+        "| cloud stride | points | browser Hz | sent Hz | sensor Hz | capture→browser p50 / p95 ms "
+        "| capture→sent p50 ms | kB/s |"
     )
-    print("|---|--:|--:|--:|--:|--:|--:|")
+    print("|---|--:|--:|--:|--:|--:|--:|--:|")
     for stride in args.strides:
-        r = run(args.seconds, stride, args.view_hz, args.chromium)
+        r = run(args.seconds, stride, args.view_hz, args.chromium, args.query)
         print(
-            f"| {stride} | {r['points']:.0f} | {r['browser_hz']:.1f} | {r['sensor_hz']:.1f} | "
+            f"| {stride} | {r['points']:.0f} | {r['browser_hz']:.1f} | {r['sent_hz']:.1f} | {r['sensor_hz']:.1f} | "
             f"{r['lat_p50_ms']:.0f} / {r['lat_p95_ms']:.0f} | {r['sent_p50_ms']:.0f} | {r['kB_s']:.0f} |",
             flush=True,
         )

@@ -354,3 +354,18 @@ def test_the_protocols_ja_cue_waits_for_looking_when_gated_and_then_ends_its_sta
     assert [g.status for g in gates] == ["armed", "fire"] and gates[1].waited_s >= 1.0
     stages = [m.value for m in read(session, ["/gazewoz/protocol"]) if m.kind == "stage"]
     assert stages == ["ready", "ja", "after"]
+
+
+def test_the_view_pacer_passes_a_jittery_camera_at_its_rate_and_caps_a_faster_one() -> None:
+    """The live view sends each new frame as it arrives, at most view_hz on average: a 15 Hz camera
+    with ±20 ms of jitter loses no frame (a 15 Hz timer polling it would), a 60 Hz one gives 15 Hz."""
+    from woz.console import Pacer
+
+    rng = np.random.default_rng(0)
+    arrivals = np.sort(np.arange(300) / 15.0 + rng.uniform(-0.02, 0.02, 300))
+    pacer = Pacer(15.0)
+    assert all(pacer.wait_s(float(t)) == 0.0 for t in arrivals)
+    pacer = Pacer(15.0)
+    waits = [pacer.wait_s(float(t)) for t in np.arange(600) / 60.0]  # 10 s
+    assert 149 <= sum(w == 0.0 for w in waits) <= 153
+    assert all(0.0 < w <= 1 / 15.0 for w in waits if w)

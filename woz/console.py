@@ -155,6 +155,26 @@ class _Admitted:
     in_control: bool | None = None
 
 
+class Pacer:
+    """A token bucket: at most ``rate_hz`` events a second on average, ``burst`` of them in a row."""
+
+    def __init__(self, rate_hz: float, burst: float = 2.0) -> None:
+        self.period_s = 1.0 / rate_hz
+        self.burst = burst
+        self._tokens = burst
+        self._t: float | None = None
+
+    def wait_s(self, now: float) -> float:
+        """0 when an event may happen at ``now`` (it takes a token), else how long until one may."""
+        if self._t is not None:
+            self._tokens = min(self.burst, self._tokens + (now - self._t) / self.period_s)
+        self._t = now
+        if self._tokens < 1.0:
+            return (1.0 - self._tokens) * self.period_s
+        self._tokens -= 1.0
+        return 0.0
+
+
 class Console:
     """The console's GUI for every browser that connects to ``server`` (see the module docstring)."""
 
@@ -394,11 +414,22 @@ class Console:
     # -- the update loop --------------------------------------------------------------------------
 
     def _update_loop(self) -> None:
+        # Driven by the sensor: each new frame goes out when it arrives, so a 15 Hz camera gives a 15 Hz
+        # view (a 15 Hz timer polling a 15 Hz camera beats with it and drops frames: 14.6-14.9 Hz sent).
+        # A token bucket keeps the average at most view_hz and absorbs one frame of jitter; without new
+        # frames (a paused replay) the robot and the texts still update once a period.
         period = 1.0 / self.view_hz
-        next_t = time.monotonic()
+        pacer = Pacer(self.view_hz)
+        shown: int | None = None
         next_text = 0.0
         while not self._stop.is_set():
+            self.loop.wait_frame(shown, period)
+            wait = pacer.wait_s(time.monotonic())
+            if wait > 0:
+                self._stop.wait(wait)
+                continue
             frame = self.loop.scene_frame()
+            shown = None if frame is None else frame.frame
             status = self.loop.status()
             now = time.monotonic()
             self._view_rate = [t for t in self._view_rate if now - t < 2.0] + [now]
@@ -417,10 +448,6 @@ class Console:
                 except Exception as e:  # a browser gone mid-update is dropped on disconnect; others are bugs
                     if a.client.client_id in self._admitted:
                         log.warning("console: updating browser #%s failed: %r", a.client.client_id, e)
-            next_t += period
-            if next_t < time.monotonic():
-                next_t = time.monotonic()
-            self._stop.wait(max(0.0, next_t - time.monotonic()))
 
     def _set(self, a: _Admitted, key: str, text: str) -> None:
         if a.last_text.get(key) != text:

@@ -383,6 +383,14 @@ class LiveLoop:
     def status(self) -> LiveStatus:
         return self._status
 
+    def wait_frame(self, newer_than: int | None, timeout_s: float) -> None:
+        """Block until a sensor frame other than index ``newer_than`` is the newest, or the loop
+        stops, or ``timeout_s`` passes."""
+        with self._frame_cv:
+            self._frame_cv.wait_for(
+                lambda: self._stop.is_set() or (self._frame is not None and self._frame.index != newer_than), timeout_s
+            )
+
     def scene_frame(self) -> SceneFrame | None:
         """The live view now: the newest frame's points (downsampled once per frame), the people
         as last perceived, and the robot as it is."""
