@@ -105,11 +105,10 @@ def test_a_flat_cut_out_of_a_person_is_not_a_person() -> None:
     """Same silhouette, no relief: a wall or a door seen edge-on passes the width tests, a head has depth."""
     rng = np.random.default_rng(4)
     pts = _frontal_person(rng)
-    people = _people
-    assert len(people(pts)) == 1
+    assert len(_people(pts)) == 1
     flat = pts.copy()
     flat[:, 0] = 2.0 + rng.normal(0, 0.001, len(flat))  # a poster of the person: 1 mm of sensor noise
-    assert people(flat) == []
+    assert _people(flat) == []
 
 
 def test_a_wall_beside_the_head_stays_out_of_the_head() -> None:

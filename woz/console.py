@@ -415,7 +415,7 @@ class Console:
 
     def _update_loop(self) -> None:
         # Driven by the sensor: each new frame goes out when it arrives, so a 15 Hz camera gives a 15 Hz
-        # view (a 15 Hz timer polling a 15 Hz camera beats with it and drops frames: 14.6-14.9 Hz sent).
+        # view (a 15 Hz timer polling a 15 Hz camera beats with it and drops frames: 12.5-13.1 Hz sent).
         # A token bucket keeps the average at most view_hz and absorbs one frame of jitter; without new
         # frames (a paused replay) the robot and the texts still update once a period.
         period = 1.0 / self.view_hz
