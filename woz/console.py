@@ -418,12 +418,11 @@ class Console:
         # view (a 15 Hz timer polling a 15 Hz camera beats with it and drops frames: 12.5-13.1 Hz sent).
         # A token bucket keeps the average at most view_hz and absorbs one frame of jitter; without new
         # frames (a paused replay) the robot and the texts still update once a period.
-        period = 1.0 / self.view_hz
         pacer = Pacer(self.view_hz)
         shown: int | None = None
         next_text = 0.0
         while not self._stop.is_set():
-            self.loop.wait_frame(shown, period)
+            self.loop.wait_frame(shown, pacer.period_s)
             wait = pacer.wait_s(time.monotonic())
             if wait > 0:
                 self._stop.wait(wait)

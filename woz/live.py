@@ -505,12 +505,12 @@ class LiveLoop:
         min_dt = 1.0 / self.cfg.pipeline_hz
         next_t = 0.0
         while not self._stop.is_set():
-            with self._frame_cv:
-                while not self._stop.is_set() and (self._frame is None or self._frame.index == done):
-                    self._frame_cv.wait(0.5)
-                f = self._frame
-            if self._stop.is_set() or f is None:
+            self.wait_frame(done, 0.5)
+            f = self._frame
+            if self._stop.is_set():
                 break
+            if f is None or f.index == done:
+                continue
             wait = next_t - time.monotonic()
             if wait > 0:
                 self._stop.wait(wait)
