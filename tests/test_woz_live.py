@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -24,6 +25,7 @@ from pipelines.messages import (
     RobotState,
 )
 from pipelines.session import Session
+from viewer.frame import SceneFrame
 from woz.perception import Perceived, Presence, TruthPerception, aim, perceive
 from woz.sources import SensorFrame
 
@@ -369,3 +371,70 @@ def test_the_view_pacer_passes_a_jittery_camera_at_its_rate_and_caps_a_faster_on
     waits = [pacer.wait_s(float(t)) for t in np.arange(600) / 60.0]  # 10 s
     assert 149 <= sum(w == 0.0 for w in waits) <= 153
     assert all(0.0 < w <= 1 / 15.0 for w in waits if w)
+
+
+class _Camera:
+    """The live loop's frames, from a camera at ``rate_hz`` whose frames come up to ``late_s`` late."""
+
+    def __init__(self, n: int, rate_hz: float, late_s: float, seed: int = 0) -> None:
+        self.n, self.rate_hz, self.frame, self.cv = n, rate_hz, -1, threading.Condition()
+        self.late_s = np.random.default_rng(seed).uniform(0.0, late_s, n)
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        t0 = time.monotonic()
+        for k in range(self.n):
+            time.sleep(max(0.0, t0 + k / self.rate_hz + self.late_s[k] - time.monotonic()))
+            with self.cv:
+                self.frame = k
+                self.cv.notify_all()
+
+    def wait_frame(self, newer_than: int | None, timeout_s: float) -> None:
+        with self.cv:
+            self.cv.wait_for(lambda: self.frame not in (-1, newer_than), timeout_s)
+
+    def scene_frame(self) -> SceneFrame | None:
+        return None if self.frame < 0 else SceneFrame(0, self.frame, np.zeros((1, 3), np.float32))
+
+    def status(self) -> None:
+        return None
+
+
+def _sent_by_console(camera: _Camera, view_hz: float) -> list[int]:
+    """The frames the console's update loop sends, one after another, from ``camera``."""
+    from woz.console import Console
+
+    class Server:
+        def on_client_connect(self, fn: Callable) -> None: ...
+        def on_client_disconnect(self, fn: Callable) -> None: ...
+
+    sent: list[int] = []
+
+    class Counting(Console):
+        def _push(self, frame, status, hz, text_due) -> None:
+            if frame is not None and (not sent or sent[-1] != frame.frame):
+                sent.append(frame.frame)
+
+    console = Counting(Server(), camera, access=None, view_hz=view_hz)  # type: ignore[arg-type]
+    console.start()
+    camera.thread.start()
+    camera.thread.join()
+    time.sleep(0.3)
+    console.stop()
+    return sent
+
+
+def test_the_view_sends_every_frame_of_a_camera_whose_frames_come_late() -> None:
+    """Frames up to 60 ms late (within a 15 Hz period) are all sent: the refresh the console makes
+    when no frame came within a period must not take the token the late frame needs, and a bucket
+    filling at exactly the camera's rate would run dry on late frames."""
+    assert _sent_by_console(_Camera(60, 15.0, late_s=0.06), view_hz=15.0) == list(range(60))
+
+
+def test_the_view_holds_a_faster_camera_to_about_view_hz() -> None:
+    from woz.console import VIEW_SLACK
+
+    sent = _sent_by_console(_Camera(180, 60.0, late_s=0.0), view_hz=15.0)  # 3 s, and 0.3 s after
+    rate_hz = 15.0 * (1 + VIEW_SLACK)
+    assert 0.8 * 3.0 * rate_hz <= len(sent) <= 3.3 * rate_hz + 2  # the bucket's rate, and its burst
+    assert sent == sorted(sent)

@@ -312,12 +312,26 @@ class LiveScene:
         self.slots = [_PersonSlot(scene, k) for k in range(MAX_PEOPLE)]
         self._display: tuple[str, bool] | None = None
         self._lights = ""
+        self._head: tuple[float, float] | None = None
         self.frames = 0
 
     def update(self, f: SceneFrame) -> None:
         """Show one frame (call inside ``client.atomic()`` so the browser applies it at once)."""
         self.cloud.points = f.points_m
-        self.head.wxyz = _head_wxyz(f.head_pan_rad, f.head_tilt_rad)
+        self.update_robot(f)
+        people = sorted(f.people, key=lambda p: (not p.participant, p.person_id))[:MAX_PEOPLE]
+        for slot, person in zip(self.slots, people, strict=False):
+            slot.show(person)
+        for slot in self.slots[len(people) :]:
+            slot.hide()
+        self.frames += 1
+
+    def update_robot(self, f: SceneFrame) -> None:
+        """Show the robot as it is in ``f`` (its head pose, lights and arrows) and nothing else."""
+        head = (f.head_pan_rad, f.head_tilt_rad)
+        if head != self._head:  # unchanged, it would only make the browser draw again
+            self.head.wxyz = _head_wxyz(*head)
+            self._head = head
         if f.lights != self._lights:
             self.head_box.color = LIGHT_RGB.get(f.lights, LIGHT_RGB["off"])
             self._lights = f.lights
@@ -325,9 +339,3 @@ class LiveScene:
             self.arrows.color = (40, 220, 70) if f.display_lit else (60, 60, 60)
             self.arrows_label.text = f"arrows: {f.display_mode}"
             self._display = (f.display_mode, f.display_lit)
-        people = sorted(f.people, key=lambda p: (not p.participant, p.person_id))[:MAX_PEOPLE]
-        for slot, person in zip(self.slots, people, strict=False):
-            slot.show(person)
-        for slot in self.slots[len(people) :]:
-            slot.hide()
-        self.frames += 1

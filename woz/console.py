@@ -42,6 +42,8 @@ from .robot import LIGHTS
 log = logging.getLogger("gazewoz.console")
 NEXT_STAGE_KEY = "pagedown"  # a presentation clicker's "next"
 STOP_KEY = "escape"
+VIEW_SLACK = 0.1
+"""The live view may send this much faster than ``view_hz``, so that a camera at that rate passes whole."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -416,37 +418,46 @@ class Console:
     def _update_loop(self) -> None:
         # Driven by the sensor: each new frame goes out when it arrives, so a 15 Hz camera gives a 15 Hz
         # view (a 15 Hz timer polling a 15 Hz camera beats with it and drops frames: 12.5-13.1 Hz sent).
-        # A token bucket keeps the average at most view_hz and absorbs one frame of jitter; without new
-        # frames (a paused replay) the robot and the texts still update once a period.
-        pacer = Pacer(self.view_hz)
+        # A token bucket holds the frames to about view_hz and lets two through in a row (the camera's
+        # jitter). Only frames take tokens, and the bucket refills VIEW_SLACK faster than view_hz:
+        # - a refresh of the texts and the robot, made when no frame came within a period (a late frame,
+        #   a paused replay), must not leave the late frame a token short, or the next one overtakes it;
+        # - at exactly the camera's rate, every late frame would leave the bucket a little emptier for
+        #   good, until each frame waited for its token (measured: ~25 ms more latency per frame).
+        pacer = Pacer(self.view_hz * (1.0 + VIEW_SLACK))
         shown: int | None = None
         next_text = 0.0
         while not self._stop.is_set():
             self.loop.wait_frame(shown, pacer.period_s)
-            wait = pacer.wait_s(time.monotonic())
-            if wait > 0:
-                self._stop.wait(wait)
-                continue
             frame = self.loop.scene_frame()
-            shown = None if frame is None else frame.frame
-            status = self.loop.status()
+            if frame is not None and frame.frame != shown:
+                wait = pacer.wait_s(time.monotonic())
+                if wait > 0:
+                    self._stop.wait(wait)
+                    continue  # then the newest frame goes
+                shown = frame.frame
+                self._view_rate.append(time.monotonic())
             now = time.monotonic()
-            self._view_rate = [t for t in self._view_rate if now - t < 2.0] + [now]
-            hz = (len(self._view_rate) - 1) / max(1e-9, self._view_rate[-1] - self._view_rate[0])
+            rate = self._view_rate = [t for t in self._view_rate if now - t < 2.0]  # frames sent, last 2 s
+            hz = (len(rate) - 1) / max(1e-9, rate[-1] - rate[0]) if rate else 0.0
             text_due = now >= next_text
             if text_due:
                 next_text = now + 0.2
-            with self._lock:
-                clients = list(self._admitted.values())
-                controller = self.controller
-            for a in clients:
-                if a.client.client_id not in self._admitted:  # left since the snapshot
-                    continue
-                try:
-                    self._update_client(a, frame, status, hz, text_due, controller)
-                except Exception as e:  # a browser gone mid-update is dropped on disconnect; others are bugs
-                    if a.client.client_id in self._admitted:
-                        log.warning("console: updating browser #%s failed: %r", a.client.client_id, e)
+            self._push(frame, self.loop.status(), hz, text_due)
+
+    def _push(self, frame: SceneFrame | None, status: LiveStatus, hz: float, text_due: bool) -> None:
+        """One update of every browser's view."""
+        with self._lock:
+            clients = list(self._admitted.values())
+            controller = self.controller
+        for a in clients:
+            if a.client.client_id not in self._admitted:  # left since the snapshot
+                continue
+            try:
+                self._update_client(a, frame, status, hz, text_due, controller)
+            except Exception as e:  # a browser gone mid-update is dropped on disconnect; others are bugs
+                if a.client.client_id in self._admitted:
+                    log.warning("console: updating browser #%s failed: %r", a.client.client_id, e)
 
     def _set(self, a: _Admitted, key: str, text: str) -> None:
         if a.last_text.get(key) != text:
@@ -465,6 +476,8 @@ class Console:
                     a.widgets["image"].image = frame.image
                 a.last_frame = frame.frame
                 self._set(a, "diag", diagnostics_markdown(s, hz, frame))
+            elif frame is not None:  # no new frame (a paused replay): the robot still moves
+                a.scene.update_robot(frame)
         if not text_due:
             return
         self._set(a, "recording", recording_markdown(s))

@@ -75,7 +75,12 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gate-ja", action="store_true", help="hold the protocol's JA cues until the participant looks")
     p.add_argument("--sensor-hz", type=float, default=15.0, help="simulated sensor rate (default 15)")
     p.add_argument("--pipeline-hz", type=float, default=8.0, help="most Read pipeline runs per second (default 8)")
-    p.add_argument("--view-hz", type=float, default=15.0, help="live view updates per second (default 15)")
+    p.add_argument(
+        "--view-hz",
+        type=float,
+        default=15.0,
+        help="live view frames per second, at most (10%% more, so a camera at this rate loses none; default 15)",
+    )
     p.add_argument(
         "--cloud-stride", type=int, default=4, help="live view: every n-th depth pixel (default 4: ~19k points)"
     )
