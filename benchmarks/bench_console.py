@@ -35,11 +35,13 @@ sys.path.insert(0, str(ROOT))
 from benchmarks._common import Row  # noqa: E402
 from pipelines.protocol import load_protocol, protocol_cues  # noqa: E402
 from viewer.access import Access  # noqa: E402
-from viewer.scene import start_server, stop_server  # noqa: E402
+from viewer.scene import NO_GPU_DPR, start_server, stop_server  # noqa: E402
 from woz.console import Console  # noqa: E402
 from woz.live import LiveConfig, LiveLoop  # noqa: E402
 from woz.perception import TruthPerception  # noqa: E402
 from woz.sources import SimSource  # noqa: E402
+
+NO_GPU_QUERY = f"?fixedDpr={NO_GPU_DPR:g}"  # what the console prints for a browser without a GPU
 
 OBSERVE = """
 window.__frames = [];
@@ -124,16 +126,17 @@ def run(seconds: float, stride: int, view_hz: float, chromium: str, query: str =
     }
 
 
-def rows(seconds: float = 6.0, stride: int = 8, view_hz: float = 15.0) -> list[Row]:
-    """The live view in headless chromium at one cloud stride (nothing without chromium)."""
+def rows(seconds: float = 10.0, stride: int = 8, view_hz: float = 15.0, query: str = NO_GPU_QUERY) -> list[Row]:
+    """The live view in headless chromium at one cloud stride, at the console's URL for a browser
+    without a GPU, as this one is (nothing without chromium)."""
     chromium = shutil.which("chromium") or "/usr/bin/chromium"
     if not Path(chromium).exists():
         return []
-    r = run(seconds, stride, view_hz, chromium)
+    r = run(seconds, stride, view_hz, chromium, query)
     return [
         Row(
             "console",
-            f"live view: frames shown per second, cloud stride {stride} ({r['points']:.0f} points)",
+            f"live view: frames shown per second, cloud stride {stride} ({r['points']:.0f} points), URL /{query}",
             r["browser_hz"],
             "Hz",
             f"sensor {r['sensor_hz']:.1f} Hz",
@@ -158,7 +161,7 @@ def main() -> None:
     ap.add_argument("--strides", type=int, nargs="+", default=[4, 8])
     ap.add_argument("--view-hz", type=float, default=15.0)
     ap.add_argument("--chromium", default=shutil.which("chromium") or "/usr/bin/chromium")
-    ap.add_argument("--query", default="", help="URL query of the page: ?fixedDpr=0.5 is the console's no-GPU URL")
+    ap.add_argument("--query", default="", help=f"URL query of the page: {NO_GPU_QUERY} is the console's no-GPU URL")
     args = ap.parse_args()
     print(
         f"live view in headless chromium, {args.seconds:g} s each, console at {args.view_hz:g} Hz, sensor 15 Hz, "

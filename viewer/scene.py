@@ -76,6 +76,10 @@ def client_url_token(server: Server, client: Client) -> str | None:
     return values[0] if values else None
 
 
+NO_GPU_DPR = 0.5
+"""The 3D view's ``fixed_dpr`` in the URL the console prints for a browser without a GPU."""
+
+
 def console_url(host: str, port: int, token: str | None = None, fixed_dpr: float | None = None) -> str:
     """The URL to open; with a token, one that hands it over (see ``client_url_token``).
 

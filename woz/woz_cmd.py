@@ -280,7 +280,7 @@ def _rosbridge(make: Any, option: str) -> Any:
 
 def _serve(args: argparse.Namespace, loop: Any, access: Any) -> int:
     from pipelines.session import SessionError
-    from viewer.scene import console_url, start_server, stop_server
+    from viewer.scene import NO_GPU_DPR, console_url, start_server, stop_server
 
     from .console import Console
 
@@ -305,7 +305,7 @@ def _serve(args: argparse.Namespace, loop: Any, access: Any) -> int:
             print(f"gazewoz: port {args.port} is taken; serving on {port}", file=sys.stderr)
         cfg = loop.cfg
         print(f"gazewoz console: {console_url(args.host, port, access.token)}")
-        low = console_url(args.host, port, access.token, fixed_dpr=0.5)
+        low = console_url(args.host, port, access.token, fixed_dpr=NO_GPU_DPR)
         print(f"  browser without a GPU: {low} (the 3D view at half resolution, faster)")
         if args.host in ("0.0.0.0", "::", ""):  # every interface: others use this machine's name
             print(f"  from other machines: {console_url(socket.gethostname(), port, access.token)}")
