@@ -421,7 +421,8 @@ class Console:
         # A token bucket holds the frames to about view_hz and lets two through in a row (the camera's
         # jitter). Only frames take tokens, and the bucket refills VIEW_SLACK faster than view_hz:
         # - a refresh of the texts and the robot, made when no frame came within a period (a late frame,
-        #   a paused replay), must not leave the late frame a token short, or the next one overtakes it;
+        #   a replay at its end, a camera that stopped), must not leave a late frame a token short, or
+        #   the next one overtakes it;
         # - at exactly the camera's rate, every late frame would leave the bucket a little emptier for
         #   good, until each frame waited for its token (measured: ~25 ms more latency per frame).
         pacer = Pacer(self.view_hz * (1.0 + VIEW_SLACK))
@@ -476,8 +477,8 @@ class Console:
                     a.widgets["image"].image = frame.image
                 a.last_frame = frame.frame
                 self._set(a, "diag", diagnostics_markdown(s, hz, frame))
-            elif frame is not None:  # no new frame (a paused replay): the robot still moves
-                a.scene.update_robot(frame)
+            elif frame is not None:  # no new frame (a replay at its end, a camera that stopped)
+                a.scene.update_robot(frame)  # the robot still moves
         if not text_due:
             return
         self._set(a, "recording", recording_markdown(s))
