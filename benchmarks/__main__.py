@@ -65,7 +65,7 @@ def _agreement(quick: bool) -> list[Row]:
 def _console(quick: bool) -> list[Row]:
     from benchmarks import bench_console
 
-    return bench_console.rows(seconds=6.0, stride=8)
+    return bench_console.rows(stride=8)
 
 
 def _sim(quick: bool) -> list[Row]:
