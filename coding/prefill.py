@@ -26,8 +26,8 @@ def compute_prefill(
 ) -> tuple[Prefill, dict[int, tuple[PersonView, ...]]]:
     """The proposals, and the people the pipeline saw in each depth frame (by its ``t_ns``, in
     the robot's base frame, for the page's 3D view)."""
+    from viewer.frame import session_layout
     from woz.perception import landmarks, load_models, perceive
-    from woz.sources import session_layout
 
     fusion, fine, status = load_models(model)
     if fusion is None:

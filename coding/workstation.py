@@ -319,7 +319,7 @@ class Workstation:
     def scene_frame(self, frame: int | None = None, stride: int = 4) -> SceneFrame | None:
         """The 3D view of a frame: its depth as points in the robot's base frame, the people the
         pipeline saw (with a prefill), and the robot's head as recorded (level for a blind coder)."""
-        from woz.live import view_cloud
+        from viewer.frame import view_cloud
 
         f = self.cursor if frame is None else frame
         t = int(self.timeline.t_ns[f])

@@ -45,6 +45,13 @@ def test_pipelines_is_a_pure_core() -> None:
     assert out.stdout.strip() == "[]"
 
 
+def test_viewer_is_shared_by_the_console_and_the_workstation() -> None:
+    """viewer/ is beneath both woz/ and coding/: it imports neither (the tree reads as the data flow)."""
+    for path in _sources():
+        if path.startswith("viewer/"):
+            assert not _imports(path) & {"woz", "coding"}, path
+
+
 def test_ruff_clean() -> None:
     r = subprocess.run([sys.executable, "-m", "ruff", "check", "."], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr

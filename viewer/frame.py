@@ -1,4 +1,5 @@
-"""What the live 3D view shows, as plain data (no viser here: producers need not import it).
+"""What the 3D views show, as plain data, and how it is made from a depth frame or a recording
+(no viser here: producers need not import it).
 
 Everything is in the robot's base frame (REP-103: x ahead, y left, z up, floor at z = 0).
 """
@@ -6,9 +7,17 @@ Everything is in the robot's base frame (REP-103: x ahead, y left, z up, floor a
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from pipelines.messages import DepthFrame
+from pipelines.sim.run import sensor_frame
+
+LEVEL_SENSOR = np.eye(4)
+LEVEL_SENSOR[2, 3] = 1.25
+"""T_base_sensor without a camera pose: a level camera at the simulated head's height."""
 
 
 @dataclass(frozen=True)
@@ -59,3 +68,44 @@ class SceneFrame:
     lights: str = "off"
     image: NDArray[np.uint8] | None = None
     """The colour camera image (H, W, 3), downscaled for the browser."""
+
+
+def view_cloud(depth: DepthFrame, T_base_optical: np.ndarray | None, stride: int = 4) -> np.ndarray:
+    """A depth frame as base-frame points (every ``stride``-th pixel): what the 3D views show."""
+    from pipelines.s1_points import to_sensor
+
+    cloud = to_sensor(depth, T_base_optical, stride=stride, rng=np.random.default_rng(0))
+    if T_base_optical is not None:
+        T = sensor_frame(T_base_optical)
+    else:
+        T = np.eye(4)
+        T[2, 3] = cloud.camera_height_m or LEVEL_SENSOR[2, 3]
+    return (cloud.xyz_m.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+
+
+def layout_of(scn: Any) -> SceneLayout:
+    """The objects and robot of a scenario of the synthetic world (``pipelines.sim.scenarios``)."""
+    from pipelines.sim.scenarios import ROBOT_HEAD_M
+
+    objects = {
+        k: tuple(map(float, scn.targets[k].position_m)) for k in ("left_object", "right_object") if k in scn.targets
+    }
+    device = None if scn.robot_mounted else tuple(map(float, scn.targets["robot"].position_m))
+    return SceneLayout(objects, ROBOT_HEAD_M, scn.robot_mounted, device)  # type: ignore[arg-type]
+
+
+def session_layout(session: Any) -> tuple[SceneLayout, str | None]:
+    """The scene (objects, robot) and condition of a recorded simulation, from its config; an
+    empty layout for other recordings (their objects are not known)."""
+    cfg = (session.config or {}).get("sim")
+    if not isinstance(cfg, dict) or "scenario" not in cfg:
+        return SceneLayout(), None
+    from pipelines.sim.people import population
+    from pipelines.sim.scenarios import SCENARIOS
+
+    try:
+        cls = SCENARIOS[cfg["scenario"]]
+        scn = cls(population(cfg.get("population", "test")), int(cfg.get("seed", 0)), 1.0, cfg.get("people"))
+    except (KeyError, ValueError, TypeError):
+        return SceneLayout(), None
+    return layout_of(scn), cfg.get("condition")

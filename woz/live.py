@@ -42,7 +42,6 @@ from pipelines.messages import (
     CueCommand,
     CueEvent,
     CueGate,
-    DepthFrame,
     Message,
     ProtocolEvent,
 )
@@ -59,10 +58,9 @@ from pipelines.protocol import (
     tick,
 )
 from pipelines.session import SessionError, SessionMetadata, SessionWriter
-from pipelines.sim.run import sensor_frame
-from viewer.frame import PersonView, SceneFrame
+from viewer.frame import PersonView, SceneFrame, view_cloud
 
-from .perception import LEVEL_SENSOR, Perceived, Perception, Presence, ReadPipeline, aim
+from .perception import Perceived, Perception, Presence, ReadPipeline, aim
 from .robot import Robot, RobotEvent, RobotHealth, RobotUnavailableError
 from .sources import SensorFrame, Source
 
@@ -939,16 +937,3 @@ def _gate_words(cfg: GateConfig) -> str:
 def _decision_words(d: GateDecision) -> str:
     p = "none" if d.p_looking is None else f"{d.p_looking:.3f}"
     return f"gate={d.status} waited_s={d.waited_s:.3f} held_ms={d.held_ms:.0f} p_looking={p} in_zone={d.in_zone}"
-
-
-def view_cloud(depth: DepthFrame, T_base_optical: np.ndarray | None, stride: int = 4) -> np.ndarray:
-    """A depth frame as base-frame points (every ``stride``-th pixel): what the 3D views show."""
-    from pipelines.s1_points import to_sensor
-
-    cloud = to_sensor(depth, T_base_optical, stride=stride, rng=np.random.default_rng(0))
-    if T_base_optical is not None:
-        T = sensor_frame(T_base_optical)
-    else:
-        T = np.eye(4)
-        T[2, 3] = cloud.camera_height_m or LEVEL_SENSOR[2, 3]
-    return (cloud.xyz_m.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)

@@ -21,7 +21,7 @@ import numpy as np
 from pipelines.messages import HeadYawEstimate, Message, PersonTruth
 from pipelines.sim.run import sensor_frame
 from pipelines.zones import interaction_zone
-from viewer.frame import PersonView, SceneLayout
+from viewer.frame import LEVEL_SENSOR, PersonView, SceneLayout
 
 from .sources import SensorFrame
 
@@ -62,11 +62,6 @@ def perceive(estimates: list[Any], T_base_optical: np.ndarray | None, t_ns: int,
         nearest = min(people, key=lambda p: (math.hypot(p.x_m, p.y_m), p.person_id))
         people = [dataclasses.replace(p, participant=p is nearest) for p in people]
     return Perceived(t_ns, frame, tuple(people))
-
-
-LEVEL_SENSOR = np.eye(4)
-LEVEL_SENSOR[2, 3] = 1.25
-"""T_base_sensor without a camera pose: a level camera at the simulated head's height."""
 
 
 @dataclass

@@ -21,7 +21,7 @@ import numpy as np
 from pipelines.messages import ColorFrame, DepthFrame, Message, PersonTruth, ProtocolEvent, RobotState, Transform
 from pipelines.session import Session, SessionError
 from pipelines.sim.run import SimConfig, Simulation
-from viewer.frame import SceneLayout
+from viewer.frame import SceneLayout, layout_of, session_layout
 
 from .robot import SimulatedRobot
 
@@ -71,33 +71,6 @@ class Source(ABC):
         pass
 
 
-def _layout_of(scn: Any) -> SceneLayout:
-    from pipelines.sim.scenarios import ROBOT_HEAD_M
-
-    objects = {
-        k: tuple(map(float, scn.targets[k].position_m)) for k in ("left_object", "right_object") if k in scn.targets
-    }
-    device = None if scn.robot_mounted else tuple(map(float, scn.targets["robot"].position_m))
-    return SceneLayout(objects, ROBOT_HEAD_M, scn.robot_mounted, device)  # type: ignore[arg-type]
-
-
-def session_layout(session: Any) -> tuple[SceneLayout, str | None]:
-    """The scene (objects, robot) and condition of a recorded simulation, from its config; an
-    empty layout for other recordings (their objects are not known)."""
-    cfg = (session.config or {}).get("sim")
-    if not isinstance(cfg, dict) or "scenario" not in cfg:
-        return SceneLayout(), None
-    from pipelines.sim.people import population
-    from pipelines.sim.scenarios import SCENARIOS
-
-    try:
-        cls = SCENARIOS[cfg["scenario"]]
-        scn = cls(population(cfg.get("population", "test")), int(cfg.get("seed", 0)), 1.0, cfg.get("people"))
-    except (KeyError, ValueError, TypeError):
-        return SceneLayout(), None
-    return _layout_of(scn), cfg.get("condition")
-
-
 class SimSource(Source):
     """The synthetic world (a scenario) rendered in real time, its robot driven by the console.
 
@@ -126,7 +99,7 @@ class SimSource(Source):
         self.robot = SimulatedRobot(self.sim, mute=mute)
         self.rate_hz = rate_hz
         self.label = f"sim:{scenario}"
-        self.layout = _layout_of(self.sim.scenario)
+        self.layout = layout_of(self.sim.scenario)
         self.condition = self.sim.scenario.condition
 
     def config(self) -> dict[str, Any]:
