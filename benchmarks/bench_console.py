@@ -1,10 +1,10 @@
 """Console benchmark: frame-to-browser latency and update rate of the live view, in headless chromium.
 
-    .venv/bin/python benchmarks/bench_console.py [--seconds 20] [--strides 4 8] [--view-hz 15]
+    .venv/bin/python benchmarks/bench_console.py [--seconds 20] [--strides 4 8] [--view-hz 15] [--query Q] [--gpu]
 
 Runs the live loop on the simulated box-choice scenario (15 Hz sensor, the simulator's ground
 truth as the perception, so the Read pipeline's cost does not blur the view's) with the console,
-opens it in Debian's chromium (headless, software WebGL), and watches the page: a
+opens it in Debian's chromium (headless; software WebGL unless --gpu), and watches the page: a
 MutationObserver notes the wall-clock time at which each frame's stamp ("frame #N @ T ms", sent
 in the same atomic update as its point cloud, people and robot pose) appears in the page.
 
@@ -66,7 +66,9 @@ class _Timed(Console):
             self.sent.setdefault(frame.frame, time.time_ns())
 
 
-def run(seconds: float, stride: int, view_hz: float, chromium: str, query: str = "") -> dict[str, float]:
+def run(
+    seconds: float, stride: int, view_hz: float, chromium: str, query: str = "", gpu: bool = False
+) -> dict[str, float]:
     from playwright.sync_api import sync_playwright
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-console-"))
@@ -84,7 +86,8 @@ def run(seconds: float, stride: int, view_hz: float, chromium: str, query: str =
         with sync_playwright() as pw:
             b = pw.chromium.launch(
                 executable_path=chromium,
-                args=["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"],
+                args=["--headless", "--no-sandbox", "--disable-background-networking"]
+                + ([] if gpu else ["--disable-gpu"]),
             )
             page = b.new_page(viewport={"width": 1280, "height": 800})
             page.add_init_script(OBSERVE)
@@ -162,10 +165,11 @@ def main() -> None:
     ap.add_argument("--view-hz", type=float, default=15.0)
     ap.add_argument("--chromium", default=shutil.which("chromium") or "/usr/bin/chromium")
     ap.add_argument("--query", default="", help=f"URL query of the page: {NO_GPU_QUERY} is the console's no-GPU URL")
+    ap.add_argument("--gpu", action="store_true", help="let chromium use the machine's GPU (default: software WebGL)")
     args = ap.parse_args()
     print(
-        f"live view in headless chromium, {args.seconds:g} s each, console at {args.view_hz:g} Hz, sensor 15 Hz, "
-        f"URL /{args.query}"
+        f"live view in headless chromium ({'GPU' if args.gpu else 'software WebGL'}), {args.seconds:g} s each, "
+        f"console at {args.view_hz:g} Hz, sensor 15 Hz, URL /{args.query}"
     )
     print()
     print(
@@ -174,7 +178,7 @@ def main() -> None:
     )
     print("|---|--:|--:|--:|--:|--:|--:|--:|")
     for stride in args.strides:
-        r = run(args.seconds, stride, args.view_hz, args.chromium, args.query)
+        r = run(args.seconds, stride, args.view_hz, args.chromium, args.query, args.gpu)
         print(
             f"| {stride} | {r['points']:.0f} | {r['browser_hz']:.1f} | {r['sent_hz']:.1f} | {r['sensor_hz']:.1f} | "
             f"{r['lat_p50_ms']:.0f} / {r['lat_p95_ms']:.0f} | {r['sent_p50_ms']:.0f} | {r['kB_s']:.0f} |",
