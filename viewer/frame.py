@@ -7,13 +7,13 @@ Everything is in the robot's base frame (REP-103: x ahead, y left, z up, floor a
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from pipelines.messages import DepthFrame
-from pipelines.sim.run import sensor_frame
+if TYPE_CHECKING:
+    from pipelines.messages import DepthFrame
 
 LEVEL_SENSOR = np.eye(4)
 LEVEL_SENSOR[2, 3] = 1.25
@@ -72,7 +72,8 @@ class SceneFrame:
 
 def view_cloud(depth: DepthFrame, T_base_optical: np.ndarray | None, stride: int = 4) -> np.ndarray:
     """A depth frame as base-frame points (every ``stride``-th pixel): what the 3D views show."""
-    from pipelines.s1_points import to_sensor
+    from pipelines.s1_points import to_sensor  # here: importing this module stays as light as its data
+    from pipelines.sim.run import sensor_frame
 
     cloud = to_sensor(depth, T_base_optical, stride=stride, rng=np.random.default_rng(0))
     if T_base_optical is not None:

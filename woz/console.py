@@ -191,7 +191,6 @@ class Console:
         self.controller: int | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._update_loop, name="console-view", daemon=True)
-        self._view_rate: list[float] = []
         self._gate = TokenGate(server, access, self._admit, self._lock, "gazewoz console", self._on_leave)
 
     def start(self) -> None:
@@ -428,6 +427,7 @@ class Console:
         pacer = Pacer(self.view_hz * (1.0 + VIEW_SLACK))
         shown: int | None = None
         next_text = 0.0
+        sent: list[float] = []  # when frames went out, the last 2 s
         while not self._stop.is_set():
             self.loop.wait_frame(shown, pacer.period_s)
             frame = self.loop.scene_frame()
@@ -437,10 +437,10 @@ class Console:
                     self._stop.wait(wait)
                     continue  # then the newest frame goes
                 shown = frame.frame
-                self._view_rate.append(time.monotonic())
+                sent.append(time.monotonic())
             now = time.monotonic()
-            rate = self._view_rate = [t for t in self._view_rate if now - t < 2.0]  # frames sent, last 2 s
-            hz = (len(rate) - 1) / max(1e-9, rate[-1] - rate[0]) if rate else 0.0
+            sent = [t for t in sent if now - t < 2.0]
+            hz = (len(sent) - 1) / max(1e-9, sent[-1] - sent[0]) if sent else 0.0
             text_due = now >= next_text
             if text_due:
                 next_text = now + 0.2
