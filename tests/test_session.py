@@ -208,3 +208,52 @@ def test_atomic_writer_leaves_nothing_on_failure_and_live_keeps_everything(tmp_p
         else:
             with Session.open(p) as s:  # a live recording is finished, nothing recorded is lost
                 assert [m.value for m in s.messages()] == ["before the failure"]
+
+
+def test_one_session_read_from_many_threads_at_once(tmp_path: Path) -> None:
+    """The coding page, its Rerun replay and its 3D view read one Session at once: no thread may
+    see another's file position, so a good file is never reported damaged (and every read is right)."""
+    import threading
+
+    p = make_session(tmp_path / "s.mcap", n_frames=60, chunk_duration_s=0.05, chunk_size_bytes=64 << 10)
+    times = frame_times(60)
+    with Session.open(p) as truth:
+        assert len(truth._mcap._chunks) > 10  # many chunks, more than the cache holds
+    errors: list[str] = []
+    wrong: list[str] = []
+    with Session.open(p) as s:
+        depth, color = s.depth(), s.color()
+
+        def hammer(k: int) -> None:
+            rng = np.random.default_rng(k)
+            try:
+                for n in range(60):
+                    i = int(rng.integers(0, 60))
+                    what = (n + k) % 5
+                    if what == 0:
+                        f = depth.sample(times[i])
+                        if not np.array_equal(f.depth_mm, depth_image(i, SMALL)):
+                            wrong.append(f"depth {i}")
+                    elif what == 1:
+                        c = color[i]
+                        if not np.array_equal(c.rgb, color_image(i, SMALL)):
+                            wrong.append(f"color {i}")
+                    elif what == 2:
+                        got = [m.t_ns for m in s.messages(["/joint_states"], times[i], times[min(59, i + 5)])]
+                        if got != times[i : min(59, i + 5)]:
+                            wrong.append(f"messages {i}")
+                    elif what == 3:
+                        if s.config != {"rate_hz": 30, "camera": {"fx": SMALL.fx}}:
+                            wrong.append("config")
+                    elif s.metadata.participant_id != "P07":
+                        wrong.append("metadata")
+            except Exception as e:  # a SessionError from a good file is the bug this guards
+                errors.append(f"{type(e).__name__}: {e}")
+
+        threads = [threading.Thread(target=hammer, args=(k,)) for k in range(8)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    assert errors == []
+    assert wrong == []

@@ -11,6 +11,7 @@ import heapq
 import io
 import os
 import struct
+import threading
 from collections import OrderedDict
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -192,7 +193,12 @@ def _message_at(records: bytes, offset: int) -> tuple[int, int, bytes]:
 
 
 class McapIn:
-    """A finished, indexed MCAP file opened for reading (summary, indexes, chunk cache)."""
+    """A finished, indexed MCAP file opened for reading (summary, indexes, chunk cache).
+
+    Safe to read from any number of threads (the coding page, its Rerun replay and its 3D view
+    read one session at once): after the summary, every read is a positional ``os.pread`` of a
+    record whose extent the summary gives, so no thread moves a file position under another, and
+    the chunk cache is behind a lock."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
@@ -239,6 +245,8 @@ class McapIn:
         except Exception as e:
             self._f.close()
             raise SessionError(f"{path}: damaged MCAP summary ({_describe(e)})") from None
+        self._fd = self._f.fileno()
+        self._lock = threading.Lock()  # the chunk cache's order; reads and decompression run unlocked
         self._cache: OrderedDict[int, bytes] = OrderedDict()
         self._indexes: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
@@ -260,12 +268,32 @@ class McapIn:
     def close(self) -> None:
         self._f.close()
 
+    def _record(self, offset: int, length: int | None = None) -> tuple[int, ReadDataStream]:
+        """(opcode, body stream) of the record at ``offset``; ``length`` is the whole record's
+        (opcode and length prefix included) where an index gives it."""
+        if length is None:
+            head = os.pread(self._fd, _RECORD_HEADER.size, offset)
+            if len(head) < _RECORD_HEADER.size:
+                raise McapError("record header past the end of the file")
+            length = _RECORD_HEADER.size + _RECORD_HEADER.unpack(head)[1]
+        if length > _MAX_CHUNK_BYTES + (1 << 20):
+            raise McapError(f"record claims {length} bytes")
+        data = os.pread(self._fd, length, offset)
+        if len(data) < length:
+            raise McapError("record runs past the end of the file")
+        opcode, body_length = _RECORD_HEADER.unpack_from(data)
+        if _RECORD_HEADER.size + body_length != length:
+            raise McapError("record length disagrees with its index")
+        return opcode, ReadDataStream(io.BytesIO(memoryview(data)[_RECORD_HEADER.size :]))
+
     def attachment(self, name: str) -> bytes | None:
         for a in self._attachments:
             if a.name == name:
                 try:
-                    self._f.seek(a.offset + _RECORD_HEADER.size)
-                    return Attachment.read(ReadDataStream(self._f)).data
+                    opcode, body = self._record(a.offset, a.length)
+                    if opcode != Opcode.ATTACHMENT:
+                        raise McapError("attachment index points at another record")
+                    return Attachment.read(body).data
                 except Exception as e:
                     raise SessionError(f"{self.path}: damaged attachment {name!r} ({_describe(e)})") from None
         return None
@@ -275,13 +303,16 @@ class McapIn:
 
     def _chunk_records(self, i: int) -> bytes:
         """Decompressed, CRC-checked records of chunk ``i`` (small LRU cache)."""
-        if i in self._cache:
-            self._cache.move_to_end(i)
-            return self._cache[i]
+        with self._lock:
+            if i in self._cache:
+                self._cache.move_to_end(i)
+                return self._cache[i]
         ci = self._chunks[i]
         try:
-            self._f.seek(ci.chunk_start_offset + _RECORD_HEADER.size)
-            chunk = Chunk.read(ReadDataStream(self._f))
+            opcode, body = self._record(ci.chunk_start_offset, ci.chunk_length)
+            if opcode != Opcode.CHUNK:
+                raise McapError("chunk index points at another record")
+            chunk = Chunk.read(body)
             data = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
             if len(data) != chunk.uncompressed_size or (
                 chunk.uncompressed_crc and crc32(data) != chunk.uncompressed_crc
@@ -292,9 +323,10 @@ class McapIn:
                 f"{self.path}: damaged chunk at byte {ci.chunk_start_offset} ({_describe(e)}); "
                 f"`gazewoz session recover` can salvage the rest"
             ) from None
-        self._cache[i] = data
-        if len(self._cache) > 4:
-            self._cache.popitem(last=False)
+        with self._lock:
+            self._cache[i] = data
+            if len(self._cache) > 4:
+                self._cache.popitem(last=False)
         return data
 
     def iter_messages(
@@ -348,11 +380,10 @@ class McapIn:
                 off = ci.message_index_offsets.get(channel_id)
                 if off is None:
                     continue
-                self._f.seek(off)
-                opcode, _length = _RECORD_HEADER.unpack(self._f.read(_RECORD_HEADER.size))
+                opcode, body = self._record(off)
                 if opcode != Opcode.MESSAGE_INDEX:
                     raise McapError("message index offset points at another record")
-                mi = MessageIndex.read(ReadDataStream(self._f))
+                mi = MessageIndex.read(body)
                 for t, o in mi.records:
                     if o >= ci.uncompressed_size:
                         raise McapError("message index offset outside its chunk")
