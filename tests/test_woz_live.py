@@ -438,3 +438,20 @@ def test_the_view_holds_a_faster_camera_to_about_view_hz() -> None:
     rate_hz = 15.0 * (1 + VIEW_SLACK)
     assert 0.8 * 3.0 * rate_hz <= len(sent) <= 3.3 * rate_hz + 2  # the bucket's rate, and its burst
     assert sent == sorted(sent)
+
+
+def test_the_timing_table_always_shows_the_newest_cue_past_its_length(tmp_path: Path) -> None:
+    from woz.live import TIMINGS_SHOWN
+
+    with live_loop(tmp_path, free_protocol(tmp_path), rate_hz=5.0) as loop:
+        for k in range(TIMINGS_SHOWN + 3):
+            cid = loop.stop_robot()
+            wait_until(
+                lambda cid=cid: loop.status().timings[:1] and loop.status().timings[0].cue_id == cid,
+                10,
+                f"cue {k + 1} at the top of the table",
+            )
+        wait_until(lambda: all(t.outcome != "running" for t in loop.status().timings), 10, "the stops to end")
+        timings = loop.status().timings
+    assert len(timings) == TIMINGS_SHOWN
+    assert {t.cue_id for t in timings} == {f"cue-{k}" for k in range(4, TIMINGS_SHOWN + 4)}  # the newest 12

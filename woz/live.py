@@ -68,6 +68,8 @@ Clock = Callable[[], int]
 SIM_EVENTS_TOPIC = "/gazewoz/sim/events"
 """A simulated participant's own scripted events (their stages and choices), kept apart from the
 wizard's protocol on ``/gazewoz/protocol``."""
+TIMINGS_SHOWN = 12
+"""How many cues the status keeps for the timing table (the newest always among them)."""
 SAFE_KINDS = ("stop", "neutral")
 """Cues the operator may issue in any stage: Stop, and the neutral pose (looking away, §6.2.5)."""
 
@@ -231,7 +233,7 @@ class LiveLoop:
         self._recording_sensors = not cfg.protocol.record_from
         self._log: deque[tuple[int, str, str]] = deque(maxlen=40)
         self._sim_events: deque[str] = deque(maxlen=12)
-        self._timings: deque[CueTiming] = deque(maxlen=12)
+        self._timings: list[CueTiming] = []
         self._open: dict[str, _OpenCue] = {}
         self._armed: _Armed | None = None
         self._presence = Presence()
@@ -734,7 +736,8 @@ class LiveLoop:
         else:
             tm = dataclasses.replace(tm, outcome=f"{phase}: {detail}" if detail else phase)
         oc.timing = tm
-        self._timings = deque([tm, *(x for x in self._timings if x.cue_id != cue_id)], maxlen=12)
+        # newest first; a deque(maxlen) built from a full list would drop the newest, not the oldest
+        self._timings = [tm, *(x for x in self._timings if x.cue_id != cue_id)][:TIMINGS_SHOWN]
         if phase in ("completed", "suppressed", "failed"):
             self._open.pop(cue_id, None)
             if phase != "completed":
