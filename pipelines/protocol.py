@@ -460,8 +460,9 @@ def _leave(run: ProtocolRun, t_ns: int, how: str) -> tuple[ProtocolRun, list[Pro
     return new, [ProtocolEvent(t_ns, "stage", nxt, detail)]
 
 
-def advance(run: ProtocolRun, t_ns: int) -> tuple[ProtocolRun, list[ProtocolEvent]]:
-    """The operator moves on (allowed in any stage: the operator is in charge).
+def advance(run: ProtocolRun, t_ns: int, how: str = "operator") -> tuple[ProtocolRun, list[ProtocolEvent]]:
+    """The operator moves on (allowed in any stage: the operator is in charge); ``how`` goes into
+    the stage event's detail (``from <stage> by <how>``).
 
     Timers due by ``t_ns`` run out first; if they end the protocol, there is nothing left to leave."""
     if run.finished:
@@ -469,7 +470,7 @@ def advance(run: ProtocolRun, t_ns: int) -> tuple[ProtocolRun, list[ProtocolEven
     run, events = tick(run, t_ns)
     if run.finished:
         return run, events
-    run, ev = _leave(run, int(t_ns), "operator")
+    run, ev = _leave(run, int(t_ns), how)
     return run, events + ev
 
 
@@ -529,6 +530,16 @@ def entry_cues(run: ProtocolRun) -> tuple[str, ...]:
     """The cues the console issues on entering the current stage (its ``on_enter`` for this condition)."""
     s = run.stage
     return () if s is None else s.on_enter_for(run.condition)
+
+
+def ending_cues(run: ProtocolRun) -> tuple[str, ...]:
+    """The cues whose completion may end the current stage (when it waits for ``cue_done`` or
+    ``said``): the stage's entry cues, else its own cues; never the protocol's ``always_cues``, so
+    a Stop or another stage's cue cannot stand in for the one the stage is about."""
+    s = run.stage
+    if s is None:
+        return ()
+    return s.on_enter_for(run.condition) or s.cues_for(run.condition)
 
 
 def remaining_s(run: ProtocolRun, t_ns: int) -> float | None:

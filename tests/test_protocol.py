@@ -23,6 +23,7 @@ from pipelines.protocol import (
     assign_conditions,
     balanced_latin_square,
     builtin_protocols,
+    ending_cues,
     entry_cues,
     load_protocol,
     on_event,
@@ -530,3 +531,21 @@ def test_the_examples_in_the_docs_are_valid() -> None:
     protocol = parse_protocol(full[0], "docs/protocols.md")
     assert [s.id for s in protocol.stages] == [s.id for s in load_protocol("ch4-gaze").stages]
     assert parse_cues(full[1], "docs/protocols.md").get("ja_left").gate.fallback == "look"
+
+
+def test_only_a_stages_own_cue_may_end_it() -> None:
+    """A stage waiting for ``cue_done`` ends on its entry cue, never on an always-allowed one."""
+    p = load_protocol("ch6-box-choice")
+    run, _ = start(p, "JA", T0)
+    for sid in ("settle", "face", "stage1_left", "stage1_left_wait", "stage1_right", "stage1_right_wait"):
+        run, _ = advance(run, T0 + S)
+        assert run.stage_id == sid
+    run, _ = advance(run, T0 + S)
+    run, _ = advance(run, T0 + S)
+    run, ev = advance(run, T0 + S, "skip (test)")
+    assert run.stage_id == "ja" and ev[-1].detail == "from choice1_wait by skip (test)"
+    assert ending_cues(run) == ("ja_left",) and "stop" in allowed_cues(run)
+    ch4 = load_protocol("ch4-gaze")
+    gl = start(ch4, "JAR", T0)[0]
+    gl = advance(advance(gl, T0)[0], T0)[0]
+    assert gl.stage_id == "GL" and ending_cues(gl) == ("ja_right",)

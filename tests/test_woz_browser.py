@@ -206,3 +206,53 @@ def test_without_the_token_a_browser_gets_nothing_of_the_session(browser: Any, t
         finally:
             console.stop()
             stop_server(server)
+
+
+def _console(loop: Any, access: Any) -> tuple[Any, Any, int]:
+    """A console for ``loop`` on a free port: (console, server, port); stop both when done."""
+    from viewer.scene import start_server
+    from woz.console import Console
+
+    server = start_server("127.0.0.1", 0)
+    console = Console(server, loop, access, view_hz=3.0)
+    console.start()
+    return console, server, server.get_port()
+
+
+def test_a_timed_out_gated_cue_offers_retry_fire_now_and_skip_and_fire_now_makes_it(
+    browser: Any, tmp_path: Path
+) -> None:
+    from viewer.access import Access
+    from viewer.scene import stop_server
+
+    from .test_woz_live import ScriptedLooking, _short_gate_protocol
+
+    looking = ScriptedLooking(lambda s: (0.1, None))  # never looking: the gate times out
+    looking.start()
+    protocol = _short_gate_protocol(tmp_path)
+    with live_loop(tmp_path, protocol, perception=looking, gate_entry_cues=True, rate_hz=5.0, cloud_stride=8) as loop:
+        console, server, port = _console(loop, Access("127.0.0.1"))
+        try:
+            page, _ = _open(browser, f"http://127.0.0.1:{port}/")
+            page.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+            choices = [page.get_by_role("button", name=n) for n in ("Retry (arm again)", "Fire now", "Skip this cue")]
+            assert all(not c.is_visible() for c in choices)  # nothing to decide yet
+            page.get_by_role("button", name=re.compile(r"^Next stage")).click(timeout=UI_TIMEOUT_MS)
+            page.get_by_text("Timed out:", exact=True).wait_for(timeout=UI_TIMEOUT_MS)
+            for c in choices:
+                c.wait_for(state="visible", timeout=UI_TIMEOUT_MS)
+            assert loop.status().stage_id == "ja"
+            choices[1].click(timeout=UI_TIMEOUT_MS)  # fire now
+            wait_until(lambda: loop.status().stage_id == "after", 60, "the fired JA cue to end its stage")
+            choices[1].wait_for(state="hidden", timeout=UI_TIMEOUT_MS)
+            page.close()
+        finally:
+            console.stop()
+            stop_server(server)
+        session = loop.session_path
+    msgs = read(session)
+    ja = [m for m in msgs if isinstance(m, CueCommand) and m.cue == "ja_left"]
+    assert [(m.source, m.gate) for m in ja] == [("script", "when_looking"), ("operator", "none")]
+    assert [e.phase for e in msgs if isinstance(e, CueEvent) and e.cue_id == ja[1].cue_id][-1] == "completed"
+    notes = [m.value for m in read(session, ["/gazewoz/protocol"]) if m.kind == "note"]
+    assert "gate timeout: fire" in notes

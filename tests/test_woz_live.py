@@ -455,3 +455,80 @@ def test_the_timing_table_always_shows_the_newest_cue_past_its_length(tmp_path: 
         timings = loop.status().timings
     assert len(timings) == TIMINGS_SHOWN
     assert {t.cue_id for t in timings} == {f"cue-{k}" for k in range(4, TIMINGS_SHOWN + 4)}  # the newest 12
+
+
+def _short_gate_protocol(tmp_path: Path, timeout_s: float = 1.5) -> Path:
+    """GATED_PROTOCOL with the default cues, but a gate that gives up after ``timeout_s``."""
+    from pipelines.cues import builtin_cue_libraries
+
+    cues = builtin_cue_libraries()["default"].read_text().replace("timeout_s = 10", f"timeout_s = {timeout_s}")
+    (tmp_path / "cues.toml").write_text(cues)
+    path = tmp_path / "gated.toml"
+    path.write_text(GATED_PROTOCOL.replace('conditions = ["JA"]', 'conditions = ["JA"]\ncue_library = "cues.toml"'))
+    return path
+
+
+def test_a_gated_stage_cue_that_times_out_waits_for_the_wizard_and_only_its_own_cue_ends_the_stage(
+    tmp_path: Path,
+) -> None:
+    """ch.6's JA stage waits for its JA cue: when the gate times out the wizard is asked (retry,
+    fire now, skip); a Neutral made meanwhile must not end the stage as if the JA had been made."""
+    looking = ScriptedLooking(lambda s: (0.1, None))  # never looking: every gate times out
+    with live_loop(tmp_path, _short_gate_protocol(tmp_path), perception=looking, gate_entry_cues=True) as loop:
+        wait_until(lambda: _tracked(loop), 10, "the participant to be tracked")
+        looking.start()
+        loop.advance_stage()
+        wait_until(lambda: loop.status().gate_timeout, 15, "the JA gate to time out")
+        assert "JA left" in loop.status().gate_timeout and "the stage waits for it" in loop.status().gate_timeout
+        neutral = loop.trigger("neutral")
+        wait_until(lambda: _done(loop, neutral), 15, "the neutral pose")
+        time.sleep(0.3)
+        assert loop.status().stage_id == "ja"  # a Neutral is not the stage's JA cue
+        assert loop.status().gate_timeout  # still asking
+        loop.resolve_timeout("retry")
+        wait_until(lambda: loop.status().armed_cue == "ja_left", 5, "the JA cue armed again")
+        wait_until(lambda: loop.status().gate_timeout, 15, "the retried gate to time out")
+        loop.resolve_timeout("fire")
+        wait_until(lambda: loop.status().stage_id == "after", 20, "the fired JA cue to end its stage")
+        assert loop.status().gate_timeout == ""
+        session = loop.session_path
+    msgs = read(session)
+    ja = [m for m in msgs if isinstance(m, CueCommand) and m.cue == "ja_left"]
+    assert [(m.source, m.gate) for m in ja] == [
+        ("script", "when_looking"),
+        ("operator", "when_looking"),
+        ("operator", "none"),
+    ]
+    for m in ja[:2]:
+        gates = [g.status for g in msgs if isinstance(g, CueGate) and g.cue_id == m.cue_id]
+        assert gates == ["armed", "timeout"]
+        assert [e.phase for e in cue_record(msgs, m.cue_id)[1]] == ["queued", "suppressed"]
+    fired = cue_record(msgs, ja[2].cue_id)[1]
+    assert [e.phase for e in fired] == ["sent", "acknowledged", "started", "completed"]
+    proto = read(session, ["/gazewoz/protocol"])  # (the simulated participant's own are on /gazewoz/sim/events)
+    decisions = [m.value for m in proto if m.value.startswith("gate timeout")]
+    assert decisions == ["gate timeout: retry", "gate timeout: fire"]
+    stages = [(m.value, m.detail) for m in proto if m.kind == "stage"]
+    assert stages == [("ready", "start"), ("ja", "from ready by operator"), ("after", "from ja by event cue_done")]
+    end = next(m for m in proto if m.kind == "stage" and m.value == "after")
+    assert end.t_ns == fired[-1].t_ns  # ended by the fired JA's completion, not the Neutral's
+
+
+def test_skipping_a_timed_out_stage_cue_moves_on_and_says_so(tmp_path: Path) -> None:
+    looking = ScriptedLooking(lambda s: (0.1, None))
+    with live_loop(tmp_path, _short_gate_protocol(tmp_path, 1.0), perception=looking, gate_entry_cues=True) as loop:
+        wait_until(lambda: _tracked(loop), 10, "the participant to be tracked")
+        looking.start()
+        loop.advance_stage()
+        wait_until(lambda: loop.status().gate_timeout, 15, "the JA gate to time out")
+        loop.resolve_timeout("skip")
+        wait_until(lambda: loop.status().stage_id == "after", 5, "the stage to be skipped")
+        session = loop.session_path
+    msgs = read(session)
+    proto = read(session, ["/gazewoz/protocol"])
+    assert [(m.value, m.detail) for m in proto if m.kind == "stage"][-1] == (
+        "after",
+        "from ja by skip (ja_left timed out)",
+    )
+    assert any(m.value == "gate timeout: skip" and "cue=ja_left" in m.detail for m in proto)
+    assert not any(isinstance(m, CueEvent) and m.cue == "ja_left" and m.phase == "sent" for m in msgs)  # never made

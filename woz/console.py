@@ -36,12 +36,16 @@ from viewer.callbacks import InOrder
 from viewer.frame import SceneFrame
 from viewer.scene import LiveScene
 
-from .live import SAFE_KINDS, LiveLoop, LiveStatus
+from .live import SAFE_KINDS, TIMEOUT_CHOICES, LiveLoop, LiveStatus
 from .robot import LIGHTS
 
 log = logging.getLogger("gazewoz.console")
 NEXT_STAGE_KEY = "pagedown"  # a presentation clicker's "next"
 STOP_KEY = "escape"
+TIMEOUT_BUTTONS = tuple(
+    zip(TIMEOUT_CHOICES, ("Retry (arm again)", "Fire now", "Skip this cue"), ("green", "orange", "gray"), strict=True)
+)
+"""The choices offered when a gated cue times out: (``LiveLoop.resolve_timeout``'s choice, label, colour)."""
 VIEW_SLACK = 0.1
 """The live view may send this much faster than ``view_hz``, so that a camera at that rate passes whole."""
 
@@ -268,6 +272,14 @@ class Console:
                 cmd = gui.add_command("Next stage", hotkey=NEXT_STAGE_KEY, description="advance the protocol")
                 cmd.on_trigger(self._act(lambda e, t: self.loop.advance_stage()))
                 control += [nxt, cmd]
+                # a gated cue that timed out: the wizard decides (shown only then)
+                w["timeout"] = gui.add_markdown("", visible=False)
+                w["timeout_buttons"] = []
+                for choice, label, colour in TIMEOUT_BUTTONS:
+                    b = gui.add_button(label, color=colour, visible=False)
+                    b.on_click(self._act(lambda e, t, c=choice: self.loop.resolve_timeout(c, t_press_ns=t)))
+                    w["timeout_buttons"].append(b)
+                    control.append(b)
         if wizard:
             with gui.add_folder("Cues"):
                 w["cues_none"] = gui.add_markdown("_no cues in this stage_")
@@ -487,7 +499,8 @@ class Console:
         self._set(a, "robot", robot_markdown(s))
         self._set(a, "people", people_markdown(s))
         self._set(a, "log", log_markdown(s))
-        self._set(a, "gate", f"**armed:** {s.armed}" if s.armed else "_no cue armed_")
+        gate = f"**armed:** {s.armed}" if s.armed else "_no cue armed_"
+        self._set(a, "gate", f"{gate}  \n**timed out:** {s.gate_timeout}" if s.gate_timeout else gate)
         in_control = controller == a.client.client_id
         if a.role == "observer":
             self._set(a, "role", f"**Observer** (read only) · {self._who(controller)}")
@@ -500,6 +513,13 @@ class Console:
                 a.widgets["take"].visible = not in_control
                 a.in_control = in_control
                 a.last_allowed = None  # re-apply the commands' disabled state
+            asking = bool(s.gate_timeout)
+            if "timeout" in a.widgets and a.widgets["timeout"].visible != asking:
+                a.widgets["timeout"].visible = asking
+                for b in a.widgets["timeout_buttons"]:
+                    b.visible = asking
+            if asking:
+                self._set(a, "timeout", f"<span style='color:#b60'>**Timed out:** {s.gate_timeout}.</span> What now?")
             if s.allowed != a.last_allowed:
                 for name, b in a.cue_buttons.items():
                     b.visible = name in s.allowed

@@ -50,6 +50,7 @@ from pipelines.protocol import (
     ProtocolRun,
     advance,
     allowed_cues,
+    ending_cues,
     entry_cues,
     on_event,
     record_choice,
@@ -70,6 +71,9 @@ SIM_EVENTS_TOPIC = "/gazewoz/sim/events"
 wizard's protocol on ``/gazewoz/protocol``."""
 TIMINGS_SHOWN = 12
 """How many cues the status keeps for the timing table (the newest always among them)."""
+TIMEOUT_CHOICES = ("retry", "fire", "skip")
+"""What the wizard may do with a gated cue that timed out: arm it again, fire it now (ungated), or
+go on without it (a stage waiting for it ends)."""
 SAFE_KINDS = ("stop", "neutral")
 """Cues the operator may issue in any stage: Stop, and the neutral pose (looking away, §6.2.5)."""
 
@@ -138,6 +142,9 @@ class LiveStatus:
     armed: str = ""
     """The armed cue's gate, in words ("" when none)."""
     armed_cue: str = ""
+    gate_timeout: str = ""
+    """A gated cue that timed out and waits for the wizard's decision (``TIMEOUT_CHOICES``), in
+    words ("" when none)."""
     gate_entry_cues: bool = False
     robot: RobotHealth = field(default_factory=lambda: RobotHealth(True))
     pan_deg: float = 0.0
@@ -180,6 +187,16 @@ class _Armed:
     state: GateState
     source: str
     last: GateDecision | None = None
+
+
+@dataclass(frozen=True)
+class _TimedOut:
+    """A gated cue whose gate timed out, until the wizard decides (or the stage moves on)."""
+
+    cue_id: str
+    cue: Cue
+    cfg: GateConfig
+    waited_s: float
 
 
 class _Rate:
@@ -236,6 +253,7 @@ class LiveLoop:
         self._timings: list[CueTiming] = []
         self._open: dict[str, _OpenCue] = {}
         self._armed: _Armed | None = None
+        self._timed_out: _TimedOut | None = None
         self._presence = Presence()
         self._perceived: Perceived | None = None
         self._gate_entry = cfg.gate_entry_cues
@@ -341,6 +359,13 @@ class LiveLoop:
         cue_id = self._new_id()
         self._submit(self._do_stop, cue_id, t)
         return cue_id
+
+    def resolve_timeout(self, choice: str, t_press_ns: int | None = None) -> None:
+        """The wizard's decision on the gated cue that timed out (one of ``TIMEOUT_CHOICES``)."""
+        if choice not in TIMEOUT_CHOICES:
+            raise ValueError(f"resolve_timeout: {choice!r} is not one of {', '.join(TIMEOUT_CHOICES)}")
+        t = self.clock() if t_press_ns is None else t_press_ns
+        self._submit(self._do_resolve, choice, t)
 
     def cancel_armed(self) -> None:
         self._submit(lambda: self._disarm(self.clock(), "cancelled by the operator"))
@@ -593,6 +618,9 @@ class LiveLoop:
             elif e.kind == "choice":
                 self._note(e.t_ns, "info", f"choice {e.value}")
         if any(e.kind == "stage" for e in events):
+            if self._timed_out is not None:  # the stage it was about is over: nothing left to decide
+                self._note(self.clock(), "info", f"{self._timed_out.cue.label}: timed out; its stage has ended")
+                self._timed_out = None
             for name in entry_cues(self._run):
                 cue = self.cfg.cues.get(name)
                 gated = self._gate_entry and cue.kind == "joint_attention"
@@ -605,6 +633,33 @@ class LiveLoop:
             return
         self._run, events = advance(self._run, self.clock())
         self._after_protocol(events)
+
+    def _waits_for(self, cue: str) -> bool:
+        """Whether the stage now running waits for ``cue`` to be done (said, or completed)."""
+        assert self._run is not None
+        s = self._run.stage
+        return (
+            s is not None and s.advance == "event" and s.event in ("cue_done", "said") and cue in ending_cues(self._run)
+        )
+
+    def _do_resolve(self, choice: str, t: int) -> None:
+        assert self._run is not None
+        pending = self._timed_out
+        if pending is None:
+            self._note(t, "warn", f"{choice}: no timed-out cue waits for a decision")
+            return
+        self._timed_out = None
+        name = pending.cue.name
+        stage = self._run.stage_id or "end"
+        self._record(ProtocolEvent(t, "note", f"gate timeout: {choice}", f"cue={name} {pending.cue_id}; stage={stage}"))
+        self._note(t, "info", f"{pending.cue.label} (timed out): {choice}")
+        if choice == "retry":
+            self._do_trigger(self._new_id(), name, "operator", True, pending.cfg, t)
+        elif choice == "fire":
+            self._do_trigger(self._new_id(), name, "operator", False, None, t)
+        elif self._waits_for(name):  # skip: the stage it held goes on without it
+            self._run, events = advance(self._run, t, f"skip ({name} timed out)")
+            self._after_protocol(events)
 
     def _do_choice(self, name: str, value: str, t: int) -> None:
         assert self._run is not None
@@ -763,9 +818,11 @@ class LiveLoop:
         }[ev.kind]
         self._cue_event(ev.t_ns, oc, phase, ev.detail)
         assert self._run is not None
-        # Only a cue issued in the stage now running may end it: a late "done" of an earlier
-        # stage's cue must not skip the stage that followed.
-        if ev.kind == "completed" and oc.stage == self._run.stage_id and oc.stage is not None:
+        # Only the stage's own cue, issued in the stage now running, may end it: a late "done" of an
+        # earlier stage's cue must not skip the stage that followed, nor a Neutral or a Stop stand in
+        # for a JA cue that was never made.
+        own = oc.cue.name in ending_cues(self._run)
+        if ev.kind == "completed" and own and oc.stage == self._run.stage_id and oc.stage is not None:
             self._do_event(ev.t_ns, "said" if oc.cue.kind == "say" else "cue_done")
 
     # perception and the gate
@@ -838,6 +895,9 @@ class LiveLoop:
         self._cue_event(t, oc, "suppressed", f"{why}; fallback {issue}" if issue else why, d.looking)
         if issue:
             self._do_trigger(self._new_id(), issue, "gate", False, None, t)
+        # the cue was not made: the wizard decides what now (a stage waiting for it would wait forever)
+        self._timed_out = _TimedOut(a.cue_id, a.cue, a.cfg, d.waited_s)
+        self._note(t, "warn", f"{a.cue.label}: gate timed out: retry, fire now or skip?")
 
     def _disarm(self, t: int, why: str) -> None:
         a = self._armed
@@ -887,6 +947,11 @@ class LiveLoop:
                 f"{a.cue.label}: waiting for {_gate_words(a.cfg)} — held {held:.0f}/{a.cfg.hold_ms:.0f} ms, "
                 f"{waited:.1f}/{a.cfg.timeout_s:g} s; {seen}"
             )
+        timed_out = ""
+        if self._timed_out is not None:
+            c = self._timed_out
+            held = "; the stage waits for it" if self._waits_for(c.cue.name) else ""
+            timed_out = f"{c.cue.label}: the gate timed out after {c.waited_s:.1f} s, the cue was not made{held}"
         pan, tilt = self._pan_tilt()
         w = self._writer
         with self._rec_lock:
@@ -908,6 +973,7 @@ class LiveLoop:
             choices=run.choices,
             armed=armed,
             armed_cue=a.cue.name if a else "",
+            gate_timeout=timed_out,
             gate_entry_cues=self._gate_entry,
             robot=self.robot.health(),
             pan_deg=math.degrees(pan),
