@@ -66,6 +66,7 @@ def analyze(args: argparse.Namespace) -> int:
     """
     from pipelines.analysis import analyze as run
     from pipelines.session import SessionError
+    from pipelines.session.sidecar import refuse_repeats, session_id
     from pipelines.session.study import load_study_session
 
     if args.min_dwell < 0 or args.window < 0:
@@ -75,6 +76,7 @@ def analyze(args: argparse.Namespace) -> int:
     for path in args.sessions:
         if not path.is_file():
             raise UserError(f"{path}: no such file")
+    refuse_repeats([(path, session_id(path)) for path in args.sessions])
     survey = read_survey(args.survey) if args.survey is not None else None
     sessions = []
     for path in args.sessions:

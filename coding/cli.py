@@ -195,7 +195,7 @@ def _import(args: argparse.Namespace, read: Any) -> int:
         raise UserError(str(e)) from None
     from pipelines.session.sidecar import RESERVED
 
-    coders = read(args.file, scheme, tl.t_ns)
+    coders = read(args.file, scheme, tl.t_ns, tl.ref.session_id)
     for name in RESERVED:
         if coders.pop(name, None) is not None:
             print(f"{name}: skipped (a majority vote is recomputed from the coders, not imported)")
@@ -264,12 +264,20 @@ def export(args: argparse.Namespace) -> int:
         if len(coders) < 2:
             raise UserError("--consensus needs the codes of at least two coders")
         coders.append(consensus_codes(coders))
+    sid = tl.ref.session_id
     if args.format == "csv":
-        write_csv(args.out, coders, tl.t_ns)
+        write_csv(args.out, coders, tl.t_ns, session_id=sid)
     elif args.format == "eaf":
-        write_eaf(args.out, coders, tl.t_ns, media=str(args.session))
+        write_eaf(args.out, coders, tl.t_ns, media=str(args.session), session_id=sid)
     else:
-        write_boris(args.out, coders, tl.t_ns, observation_id=args.session.stem, media_file=args.session.name)
+        write_boris(
+            args.out,
+            coders,
+            tl.t_ns,
+            observation_id=args.session.stem,
+            media_file=args.session.name,
+            description=f"gazewoz session {sid}",
+        )
     print(f"{len(coders)} coders ({', '.join(c.coder for c in coders)}) -> {args.out}")
     return 0
 
@@ -283,7 +291,12 @@ def agreement(args: argparse.Namespace) -> int:
     `pairwise` list has {coders, group, scope, kappa, percent_agreement, n_frames, confusion}.
     """
     from pipelines.agreement import agreement_report
+    from pipelines.session.sidecar import refuse_repeats, session_id
 
+    for path in args.sessions:
+        if not path.is_file():
+            raise UserError(f"{path}: no such file")
+    refuse_repeats([(path, session_id(path)) for path in args.sessions])
     per_session, strata = [], []
     for path in args.sessions:
         tl, coders = _coders(path, None)

@@ -221,7 +221,7 @@ def test_a_sidecar_of_another_session_is_refused(session: Path, tmp_path: Path) 
     ws.close()
     other = coding_session(tmp_path / "other.mcap", n_frames=60)
     sidecar_path(session, "ann").rename(sidecar_path(other, "ann"))
-    with pytest.raises(SessionError, match="codes of another session or other frames"):
+    with pytest.raises(SessionError, match="made for another session"):
         Workstation(other, "ann", SCHEME)
     sidecar_path(other, "ann").write_text('{"format": "gazewoz.codes", "version": 1, "session": {}}')
     with pytest.raises(SessionError, match="damaged codes file"):

@@ -57,10 +57,11 @@ def test_export_import_round_trips(coded: Path, tmp_path: Path, capsys: pytest.C
     for fmt in ("csv", "eaf"):
         out = tmp_path / f"codes.{fmt}"
         assert main(["code", "export", str(coded), "--format", fmt, "--out", str(out), "--consensus"]) == 0
-        copy = coding_session(tmp_path / f"copy-{fmt}.mcap")
-        assert main(["code", f"import-{fmt}", str(copy), str(out)]) == 0
+        for p in find_sidecars(coded).values():
+            p.unlink()
+        assert main(["code", f"import-{fmt}", str(coded), str(out)]) == 0
         assert "consensus: skipped" in capsys.readouterr().out
-        after = {c: load_codes(p) for c, p in find_sidecars(copy).items()}
+        after = {c: load_codes(p) for c, p in find_sidecars(coded).items()}
         assert set(after) == set(before)
         for c in before:
             for g in ("gaze", "point", "pickup"):
@@ -97,3 +98,80 @@ def test_bad_input_one_line_exit_2(coded: Path, tmp_path: Path, capsys: pytest.C
         assert len(err.splitlines()) == 1 and message in err and "Traceback" not in err, (argv, err)
         assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
     assert load_codes(sidecar_path(coded, "ann")).names("gaze")[0] == "robot"  # nothing lost
+
+
+def test_codes_never_cross_sessions(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Simulated sessions can share their first frame's time and their frame count: only the session's
+    own id tells p03's codes from p04's, in sidecars, in every export, and in what is pooled."""
+    import shutil
+
+    p03, p04 = coding_session(tmp_path / "p03.mcap"), coding_session(tmp_path / "p04.mcap")
+    _code(p03, "c1", [("s", 89)])
+    _code(p04, "c2", [("a", 89)])
+    from pipelines.session import Session
+
+    with Session.open(p03) as a, Session.open(p04) as b:
+        assert a.session_id != b.session_id and len(a.session_id) == 32
+    assert json.loads(sidecar_path(p04, "c2").read_text())["session"]["session_id"] == Session.open(p04).session_id
+    cases = []
+    for fmt in ("csv", "eaf"):  # p04's exports, imported into p03
+        out = tmp_path / f"p04_c2.{fmt}"
+        assert main(["code", "export", str(p04), "--format", fmt, "--out", str(out)]) == 0
+        cases.append((["code", f"import-{fmt}", str(p03), str(out)], "made for another session"))
+    boris = tmp_path / "p04.boris.csv"
+    assert main(["code", "export", str(p04), "--format", "boris", "--out", str(boris)]) == 0
+    assert Session.open(p04).session_id in boris.read_text()
+    capsys.readouterr()
+    renamed = sidecar_path(p03, "x")  # p04's sidecar under p03's name
+    shutil.copy(sidecar_path(p04, "c2"), renamed)
+    copy = tmp_path / "p03-copy.mcap"
+    shutil.copy(p03, copy)
+    cases += [
+        (["code", "export", str(p03), "--format", "csv", "--out", str(tmp_path / "x.csv")], "made for another session"),
+        (["code", "open", str(p03), "--coder", "x", "--rerun", "none", "--seconds", "0"], "made for another session"),
+        (["code", "agreement", str(p03), str(p03)], "given twice"),
+        (["code", "agreement", str(p03), str(copy)], "same session as"),
+        (["analyze", str(p03), str(copy), "--out", str(tmp_path / "an")], "same session as"),
+    ]
+    for argv, message in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and message in err and "Traceback" not in err, (argv, err)
+    renamed.unlink()
+    assert not (tmp_path / "an").exists()
+    assert set(find_sidecars(p03)) == {"c1"} and load_codes(sidecar_path(p03, "c1")).names("gaze")[0] == "robot"
+
+
+def test_sessions_and_sidecars_from_before_session_ids(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A file recorded before sessions had ids is named by its content (stable; another file's differs);
+    a sidecar that named it the old way (participant@start) still opens and is upgraded on its next
+    save, and one that names another session is refused."""
+    import types
+
+    import pipelines.session.writer as writer
+    from pipelines.session import Session, SessionError
+
+    monkeypatch.setattr(writer.uuid, "uuid4", lambda: types.SimpleNamespace(hex=""))  # as written before ids
+    old03 = coding_session(tmp_path / "p03.mcap")
+    old04 = coding_session(tmp_path / "p04.mcap", condition="NJA")
+    monkeypatch.undo()
+    with Session.open(old03) as a, Session.open(old04) as b, Session.open(old03) as again:
+        assert a.metadata.session_id == "" and a.session_id.startswith("sha256:")
+        assert a.session_id == again.session_id != b.session_id
+        legacy, new_id = a.legacy_session_id, a.session_id
+    _code(old03, "c1", [("s", 10)])
+    path = sidecar_path(old03, "c1")
+    doc = json.loads(path.read_text())
+    assert doc["session"]["session_id"] == new_id
+    for sid, ok in ((legacy, True), ("P04@1", False)):
+        doc["session"]["session_id"] = sid
+        path.write_text(json.dumps(doc))
+        if not ok:
+            with pytest.raises(SessionError, match="made for another session"):
+                Workstation(old03, "c1", SCHEME)
+            continue
+        ws = Workstation(old03, "c1", SCHEME)
+        assert ws.snapshot().names("gaze")[0] == "robot"
+        ws.hotkey("a")
+        ws.close()
+        assert json.loads(path.read_text())["session"]["session_id"] == new_id

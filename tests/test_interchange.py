@@ -97,7 +97,7 @@ def test_csv_round_trip_is_exact(tmp_path: Path, data) -> None:
     for c in coders:
         if _coded(c):
             assert _equal(back[c.coder], c)
-    rows, _ = read_csv_rows(path)
+    rows, _, _ = read_csv_rows(path)
     assert len(rows) == sum(int(tr.coded.sum()) for c in coders for tr in c.tracks.values())
 
 

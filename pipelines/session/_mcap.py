@@ -7,8 +7,10 @@ and every problem surfaces as one ``SessionError`` naming the file.
 
 from __future__ import annotations
 
+import hashlib
 import heapq
 import io
+import json
 import os
 import struct
 import threading
@@ -36,6 +38,7 @@ MAGIC = b"\x89MCAP0\r\n"
 COMPRESSIONS = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
 _MESSAGE_HEADER = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _RECORD_HEADER = struct.Struct("<BQ")  # opcode, length
+_FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offset start, summary CRC
 _MAX_CHUNK_BYTES = 1 << 30  # refuse to inflate a (corrupted) size field beyond this
 
 
@@ -267,6 +270,19 @@ class McapIn:
 
     def close(self) -> None:
         self._f.close()
+
+    def content_hash(self) -> str:
+        """SHA-256 of the summary section (schemas, channels, every chunk's extent, time span and
+        size, the statistics) and of the metadata records: it names the file's content without
+        reading its data, and any other recording differs in it."""
+        size = os.fstat(self._fd).st_size
+        footer = os.pread(self._fd, _FOOTER.size, size - len(MAGIC) - _FOOTER.size)
+        opcode, _length, summary_start, _offsets, _crc = _FOOTER.unpack(footer)
+        if opcode != Opcode.FOOTER or not 0 < summary_start <= size:
+            raise SessionError(f"{self.path}: damaged MCAP footer")
+        h = hashlib.sha256(os.pread(self._fd, size - summary_start, summary_start))
+        h.update(json.dumps(self.metadata, sort_keys=True).encode())
+        return h.hexdigest()
 
     def _record(self, offset: int, length: int | None = None) -> tuple[int, ReadDataStream]:
         """(opcode, body stream) of the record at ``offset``; ``length`` is the whole record's

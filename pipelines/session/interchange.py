@@ -8,9 +8,11 @@ maps one to the other. Bad input raises ``InterchangeError`` (a ``ValueError`` a
 in the same folder, fsync, ``os.replace`` (a crash leaves the old file or the new one, never half).
 
 **Tidy CSV**: exactly the columns ``t_ns,frame,coder,group,code,source``, one row per coded frame
-per coder per frame group (``pipelines.codes.tidy_rows``). Reading checks every row against the
-scheme and the session (``t_ns`` must be its frame's time) and refuses a frame coded twice. A coder
-with no coded frame has no rows, so is not read back. Exact round trip, sources included.
+per coder per frame group (``pipelines.codes.tidy_rows``), and ``session_id`` last where the
+session's id is given (gazewoz's exports always give it). Reading checks every row against the
+scheme and the session (``t_ns`` must be its frame's time, ``session_id`` where present must be
+the session's) and refuses a frame coded twice. A coder with no coded frame has no rows, so is not
+read back. Exact round trip, sources included.
 
 **ELAN**: one tier per coder per frame group, id ``coder/group`` (ANNOTATOR = the coder), with
 a controlled vocabulary of the group's code names; one annotation per run of equal code and source.
@@ -19,7 +21,8 @@ Times are integer milliseconds from the session's first frame ``t_ns[0]``:
 ``[ms(a), ms(b + 1))``; the last frame ends one median frame interval after its start. Reading maps
 an annotation ``[start, end)`` back to the frames with ``start <= ms(i) < end``, which gives exactly
 the frames written (needs frames >= 1 ms apart, checked on writing). The header stores
-``gazewoz_t0_ns`` and ``gazewoz_n_frames``; reading refuses a file made for another session. The
+``gazewoz_t0_ns``, ``gazewoz_n_frames`` and ``gazewoz_session_id``; reading refuses a file made for
+another session. The
 source of each annotation is kept on a dependent tier ``coder/group/source``
 (Symbolic_Association), so the round trip is exact for sources too; a file without it (made in
 ELAN) reads as ``manual``. Tiers without a ``/`` (other annotation) are ignored; an annotation
@@ -30,7 +33,7 @@ that covers no frame, overlaps another, or holds a value not in the scheme is re
 each run a state event as a START and a STOP row (``Behavior`` = code, ``Behavioral category`` =
 group, ``Comment`` on START = the source), ``Time`` in seconds from the first frame, 3 decimals;
 ``Observation date`` is the first frame's time (UTC), ``Total length`` the session's, ``FPS`` from
-the median frame interval.
+the median frame interval; ``Description`` names the session's id.
 STOP is at the start of the frame after the run (the state holds until changed), so the next
 code's START has the same time and is listed after it. BORIS 8 and later export more columns
 (``Observation duration``, ``Media duration (s)``, ``Behavior type`` for START/STOP, ...);
@@ -57,6 +60,7 @@ from ..codes import SOURCES, CodeGroup, CoderCodes, CodeRow, Scheme, Track, from
 from .errors import SessionError
 
 CSV_COLUMNS = ("t_ns", "frame", "coder", "group", "code", "source")
+SESSION_COLUMN = "session_id"
 BORIS_COLUMNS = (
     "Observation id",
     "Observation date",
@@ -160,29 +164,35 @@ def _frame_step_ns(t: np.ndarray) -> int:
 # Tidy CSV
 
 
-def write_csv(path: str | Path, codes: CoderCodes | Sequence[CoderCodes], t_ns: Any) -> None:
-    """The coders' codes as the tidy table ``t_ns,frame,coder,group,code,source`` (atomically)."""
+def write_csv(
+    path: str | Path, codes: CoderCodes | Sequence[CoderCodes], t_ns: Any, session_id: str | None = None
+) -> None:
+    """The coders' codes as the tidy table ``t_ns,frame,coder,group,code,source`` (atomically), with
+    a last column ``session_id`` when it is given."""
     coders = _as_list(codes)
     t = _frame_times(t_ns, coders[0].n_frames, str(path))
+    tail = () if session_id is None else (session_id,)
 
     def write(f: IO[bytes]) -> None:
         text = io.TextIOWrapper(f, encoding="utf-8", newline="", write_through=False)
         w = csv.writer(text, lineterminator="\n")
-        w.writerow(CSV_COLUMNS)
+        w.writerow(CSV_COLUMNS + (() if session_id is None else (SESSION_COLUMN,)))
         for c in coders:
-            w.writerows((r.t_ns, r.frame, r.coder, r.group, r.code, r.source) for r in tidy_rows(c, t))
+            w.writerows((r.t_ns, r.frame, r.coder, r.group, r.code, r.source, *tail) for r in tidy_rows(c, t))
         text.flush()
         text.detach()  # leave the binary file open for the fsync
 
     atomic_write(path, write)
 
 
-def read_csv_rows(path: str | Path) -> tuple[list[CodeRow], list[int]]:
-    """The rows of a tidy CSV and the file line of each, with the table's shape checked (columns,
-    six fields a row, integer ``t_ns`` and ``frame``, a coder name); not yet against a scheme."""
+def read_csv_rows(path: str | Path) -> tuple[list[CodeRow], list[int], set[str]]:
+    """The rows of a tidy CSV, the file line of each and the session ids it names (none without a
+    ``session_id`` column), with the table's shape checked (columns, six or seven fields a row,
+    integer ``t_ns`` and ``frame``, a coder name); not yet against a scheme."""
     path = Path(path)
     rows: list[CodeRow] = []
     lines: list[int] = []
+    session_ids: set[str] = set()
 
     def fail(line: int, msg: str) -> InterchangeError:
         return InterchangeError(f"{path}: line {line}: {msg}")
@@ -195,17 +205,20 @@ def read_csv_rows(path: str | Path) -> tuple[list[CodeRow], list[int]]:
                 header = next(reader, None)
                 if header is None:
                     raise InterchangeError(f"{path}: empty file, expected the header {','.join(CSV_COLUMNS)}")
-                if tuple(h.strip() for h in header) != CSV_COLUMNS:
+                columns = tuple(h.strip() for h in header)
+                if columns not in (CSV_COLUMNS, (*CSV_COLUMNS, SESSION_COLUMN)):
                     raise fail(1, f"the columns must be exactly {','.join(CSV_COLUMNS)}, got {','.join(header)}")
                 while True:
                     line = reader.line_num + 1
                     fields = next(reader, None)
                     if fields is None:
                         break
-                    if len(fields) != len(CSV_COLUMNS):
+                    if len(fields) != len(columns):
                         if not fields:
                             continue  # a blank line
-                        raise fail(line, f"{len(CSV_COLUMNS)} fields expected, got {len(fields)}")
+                        raise fail(line, f"{len(columns)} fields expected, got {len(fields)}")
+                    if len(columns) > len(CSV_COLUMNS):
+                        session_ids.add(fields.pop().strip())
                     t_txt, frame_txt, coder, group, code, source = fields
                     try:
                         row = CodeRow(int(t_txt), int(frame_txt), coder, group, code, source)
@@ -224,15 +237,23 @@ def read_csv_rows(path: str | Path) -> tuple[list[CodeRow], list[int]]:
         raise InterchangeError(f"{path}: not UTF-8 text") from None
     except IsADirectoryError:
         raise InterchangeError(f"{path}: is a folder, not a CSV file") from None
-    return rows, lines
+    return rows, lines, session_ids
 
 
-def read_csv(path: str | Path, scheme: Scheme, t_ns: Any) -> dict[str, CoderCodes]:
-    """Coders' codes from a tidy CSV of this session: every row checked against the scheme and the
-    frame times (a table made for another session is refused, not misaligned)."""
+def _check_session(path: Path, named: set[str], session_id: str | None) -> None:
+    if session_id is not None and named - {session_id}:
+        other = sorted(named - {session_id})[0]
+        raise InterchangeError(f"{path}: made for another session (session id {other}; this one is {session_id})")
+
+
+def read_csv(path: str | Path, scheme: Scheme, t_ns: Any, session_id: str | None = None) -> dict[str, CoderCodes]:
+    """Coders' codes from a tidy CSV of this session: every row checked against the scheme, the
+    frame times and, where the table names one, ``session_id`` (a table made for another session
+    is refused, not misaligned)."""
     path = Path(path)
     t = _frame_times(t_ns, None, str(path))
-    rows, lines = read_csv_rows(path)
+    rows, lines, named = read_csv_rows(path)
+    _check_session(path, named, session_id)
     n = len(t)
     times = t.tolist()  # Python ints: one comparison per row, no numpy scalar each time
     groups = {g.name: (g, frozenset(g.names)) for g in scheme.groups}
@@ -284,7 +305,12 @@ def _source_tier(tier: str) -> str:
 
 
 def write_eaf(
-    path: str | Path, codes: CoderCodes | Sequence[CoderCodes], t_ns: Any, *, media: str | None = None
+    path: str | Path,
+    codes: CoderCodes | Sequence[CoderCodes],
+    t_ns: Any,
+    *,
+    media: str | None = None,
+    session_id: str | None = None,
 ) -> None:
     """The coders' codes as an ELAN file (atomically): tiers ``coder/group`` with their sources on
     ``coder/group/source``; ``media`` optionally links the session's video."""
@@ -307,6 +333,7 @@ def write_eaf(
         ("gazewoz_t0_ns", str(int(t[0]))),
         ("gazewoz_n_frames", str(len(t))),
         ("gazewoz_scheme", scheme.name),
+        *([] if session_id is None else [("gazewoz_session_id", session_id)]),
     ):
         eaf.add_property(key, value)
     eaf.add_language("und", "http://cdb.iso.org/lg/CDB-00130975-001", "undetermined (und)")
@@ -366,7 +393,7 @@ def _tier_frames(
     return out
 
 
-def read_eaf(path: str | Path, scheme: Scheme, t_ns: Any) -> dict[str, CoderCodes]:
+def read_eaf(path: str | Path, scheme: Scheme, t_ns: Any, session_id: str | None = None) -> dict[str, CoderCodes]:
     """Coders' codes from an ELAN file of this session (see the module doc for the mapping)."""
     import pympi
 
@@ -382,6 +409,7 @@ def read_eaf(path: str | Path, scheme: Scheme, t_ns: Any) -> dict[str, CoderCode
     if units != "milliseconds":
         raise InterchangeError(f"{path}: time units '{units}', only milliseconds are read")
     props = dict(eaf.get_properties())
+    _check_session(path, {props["gazewoz_session_id"]} if "gazewoz_session_id" in props else set(), session_id)
     if "gazewoz_t0_ns" in props and props["gazewoz_t0_ns"] != str(int(t[0]) if len(t) else ""):
         raise InterchangeError(
             f"{path}: made for a session whose first frame is at {props['gazewoz_t0_ns']} ns, not this one's"
@@ -505,6 +533,7 @@ def write_boris(
 __all__ = [
     "BORIS_COLUMNS",
     "CSV_COLUMNS",
+    "SESSION_COLUMN",
     "InterchangeError",
     "atomic_path",
     "atomic_write",

@@ -21,6 +21,10 @@ def software_version() -> str:
 class SessionMetadata:
     """The ``session`` metadata record of a session file (MCAP metadata values are strings)."""
 
+    session_id: str = ""
+    """Unique to one recording (a UUID), given by the writer when the session is recorded or
+    imported; empty in files recorded before gazewoz gave one (``Session.session_id`` then names
+    the file by its content). Sidecars and exports carry it, so codes never cross sessions."""
     participant_id: str = ""
     protocol: str = ""
     condition: str = ""

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal
 
@@ -143,6 +144,19 @@ class Session:
     @property
     def metadata(self) -> SessionMetadata:
         return SessionMetadata.from_record(self._mcap.metadata.get("session", {}))
+
+    @cached_property
+    def session_id(self) -> str:
+        """Which recording this is: the unique id its writer gave it, or, for a file recorded before
+        gazewoz gave one, ``sha256:`` and 32 hex digits of its content (``McapIn.content_hash``)."""
+        return self.metadata.session_id or f"sha256:{self._mcap.content_hash()[:32]}"
+
+    @property
+    def legacy_session_id(self) -> str:
+        """How sidecars written before sessions had ids named this one (participant@start), which is
+        not unique: it only lets such a sidecar be read, with its frames checked."""
+        md = self.metadata
+        return f"{md.participant_id or Path(self.path).stem}@{md.start_time_ns}"
 
     @property
     def metadata_records(self) -> dict[str, dict[str, str]]:

@@ -141,8 +141,7 @@ def open_timeline(s: Session, camera: str | None = None) -> Timeline:
             if isinstance(m, CueEvent) and m.phase == "started":
                 frame = min(int(np.searchsorted(t, m.t_ns, side="left")), len(t) - 1)
                 cues.append(CueMark(m.t_ns, frame, m.cue, m.cue_id))
-    session_id = f"{md.participant_id or Path(s.path).stem}@{md.start_time_ns}"
-    ref = SessionRef(Path(s.path).name, session_id, topic, len(t), int(t[0]), int(t[-1]))
+    ref = SessionRef(Path(s.path).name, s.session_id, topic, len(t), int(t[0]), int(t[-1]), (s.legacy_session_id,))
     return Timeline(ref, camera, t, stage_of_frame, tuple(stages), condition, tuple(choices), tuple(cues))
 
 

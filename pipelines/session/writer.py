@@ -15,9 +15,10 @@ import os
 import queue
 import threading
 import time
+import uuid
 from collections import Counter
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -111,6 +112,8 @@ class SessionWriter:
                 raise SessionError(f"{self.path}: already exists; recordings are never overwritten")
             self._file.unlink(missing_ok=True)  # a leftover of an earlier failed run
         self.metadata = metadata or SessionMetadata()
+        if not self.metadata.session_id:  # every recording is one session of its own
+            self.metadata = replace(self.metadata, session_id=uuid.uuid4().hex)
         self._jpeg_quality = jpeg_quality
         self._chunk_s = chunk_duration_s
         try:
