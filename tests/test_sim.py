@@ -259,7 +259,7 @@ def test_sim_record_writes_a_normal_session(tmp_path: Path) -> None:
     info = subprocess.run(
         [sys.executable, "-m", "woz.cli", "session", "info", str(out)], cwd=ROOT, capture_output=True, text=True
     )
-    assert info.returncode == 0 and "/gazewoz/sim/truth" in info.stdout
+    assert info.returncode == 0 and "/gazewoz/sim/truth" in info.stdout and "session id  " in info.stdout
 
 
 def test_sim_record_bad_arguments(tmp_path: Path) -> None:

@@ -69,6 +69,7 @@ def info(args: argparse.Namespace) -> int:
             "file": str(args.file),
             "size_bytes": args.file.stat().st_size,
             "library": s.library,
+            "session_id": s.session_id,
             "start_ns": s.start_ns,
             "end_ns": s.end_ns,
             "duration_s": round(s.duration_s, 3),
@@ -94,6 +95,7 @@ def info(args: argparse.Namespace) -> int:
         print(json.dumps(doc, indent=2))
         return 0
     print(f"file        {doc['file']}  ({doc['size_bytes'] / 1e6:.1f} MB, written by {doc['library']})")
+    print(f"session id  {doc['session_id']}")
     print(f"duration    {doc['duration_s']:.3f} s   {_time(s.start_ns)} -> {_time(s.end_ns)}")
     print(f"messages    {sum(t['count'] for t in doc['topics'])}")
     for name, rec in doc["metadata"].items():
