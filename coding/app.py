@@ -17,11 +17,16 @@ disagreement with another coder; Shift+Enter next frame to review (prefill); Spa
 
 Access is ``viewer.access``'s: on another address than 127.0.0.1 a browser without the token is
 sent nothing (participants' images are personal data). A blind coder's browser is never sent the
-condition, cues or robot look direction (the server leaves them out; the page does not hide them).
+condition, the stage names, cues, the robot's look direction, the choices, other coders' codes or
+the JA windows (cue times): the server leaves them out, the page does not hide them.
+
+Every action that fails (a damaged part of the file, a sidecar that cannot be written) shows as one
+line at the top of the page and is logged once; the page goes on.
 """
 
 from __future__ import annotations
 
+import html
 import logging
 import threading
 import time
@@ -30,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from pipelines.session.errors import SessionError
 from pipelines.session.timeline import CueMark
 from viewer.access import Access, Role, TokenGate
 from viewer.callbacks import InOrder
@@ -61,6 +67,7 @@ def info_markdown(i: FrameInfo) -> str:
 
 
 def codes_markdown(i: FrameInfo) -> str:
+    """The frame's codes as stored (with their source), and the prefill's proposal with what → does with it."""
     rows = []
     for g, v in i.codes.items():
         if v is None:
@@ -68,10 +75,28 @@ def codes_markdown(i: FrameInfo) -> str:
         else:
             rows.append(f"{g}: **{v[0]}**" + ("" if v[1] == "manual" else f" _({v[1].replace('_', ' ')})_"))
     if i.proposal is not None:
-        rows.append(f"prefill: {i.proposal[0]} (p = {i.proposal[1]:.2f})")
+        group, code, p = i.proposal
+        then = " · → confirms it for this frame" if i.codes.get(group) is None else ""
+        rows.append(f"prefill: {code} (p = {p:.2f}){then}")
     if i.others_disagree:
         rows.append(f"<span style='color:#c00'>differs from {', '.join(i.others_disagree)}</span>")
     return "  \n".join(rows)
+
+
+def problem_line(e: BaseException, path: Any = None) -> str:
+    """An error as one readable line (the session's path shortened to its name)."""
+    if isinstance(e, OSError) and e.strerror:
+        text = f"{e.filename}: {e.strerror}" if e.filename else e.strerror
+    else:
+        text = str(e).strip()
+        if not isinstance(e, SessionError | ValueError):
+            text = f"{type(e).__name__}: {text}" if text else type(e).__name__
+    line = (text.splitlines() or [type(e).__name__])[0]
+    return line.replace(str(path), path.name) if path is not None else line
+
+
+def status_markdown(problem: str | None) -> str:
+    return "" if not problem else f"<span style='color:#c00'>⚠ {html.escape(problem)}</span>"
 
 
 @dataclass
@@ -105,6 +130,12 @@ class CodingApp:
         self.layout = session_layout(ws.session)[0]
         self.shown: dict[int, tuple[int, float]] = {}
         """client id -> (frame, monotonic time) of the last image sent (the benchmark reads it)."""
+        self.action_problem: str | None = None
+        """Why the last action failed (None: it did not); shown at the top of the page."""
+        self.frame_problem: str | None = None
+        """What of the frame at the cursor could not be read (None: all of it could)."""
+        self._frame_shape: tuple[int, ...] = (480, 640, 3)
+        self._logged: tuple[int, str] | None = None
         ws.listeners.append(self._changed)
         self._gate = TokenGate(server, access, self._admit, self._lock, "gazewoz coding", self._leave)
 
@@ -139,9 +170,10 @@ class CodingApp:
         w = c.widgets
         blind = " · **blind**" if ws.blind else ""
         w["title"] = gui.add_markdown(f"### {ws.path.name}\ncoder **{ws.coder}**{blind} · `{ws.sidecar.name}`")
+        w["status"] = gui.add_markdown("")  # one line: why the last action failed, or what of this frame is unreadable
         tabs = gui.add_tab_group()
         with tabs.add_tab("Frames"):
-            w["image"] = gui.add_image(self._image(), format="jpeg", jpeg_quality=85)
+            w["image"] = gui.add_image(self._frame_image(), format="jpeg", jpeg_quality=85)
             w["info"] = gui.add_markdown("")
             w["slider"] = gui.add_slider("Frame", min=1, max=ws.timeline.n_frames, step=1, initial_value=1)
             w["slider"].on_update(self._cb(lambda e: ws.goto(int(e.target.value) - 1), skip=self._slider_echo))
@@ -196,12 +228,12 @@ class CodingApp:
             if self.replay_note:
                 gui.add_markdown(f"Rerun: {self.replay_note}")
         cues = ws.timeline.ja_cues
-        if cues:
+        if cues and not ws.blind:  # the windows are the cues' times: a blind coder is not given them
             with tabs.add_tab("JA windows"):
                 labels = [self._cue_label(k, q) for k, q in enumerate(cues)]
                 dd = gui.add_dropdown("JA cue", options=labels, initial_value=labels[0])
                 c.window_cue = cues[0]
-                w["sheet"] = gui.add_image(ws.window_sheet(cues[0]), format="jpeg", jpeg_quality=80)
+                w["sheet"] = gui.add_image(self._sheet(cues[0]), format="jpeg", jpeg_quality=80)
                 w["window"] = gui.add_markdown("")
                 dd.on_update(self._cb(lambda e, c=c: self._pick_window(c, cues[labels.index(e.target.value)])))
                 yes = gui.add_button("Looking (L)")
@@ -225,9 +257,31 @@ class CodingApp:
                 return  # a browser not let in acts on nothing
             if skip is not None and skip(e):
                 return
-            f(e)
+            self._act(lambda: f(e))
 
         return self._in_order.wrap(run)
+
+    def _act(self, f: Any) -> None:
+        """Run one action (under the lock); if it fails, say why in every page, log it once, go on."""
+        before, self.action_problem = self.action_problem, None
+        try:
+            f()
+        except Exception as e:
+            self.action_problem = problem_line(e, self.ws.path)
+            # a damaged file or a full disk is the coder's news, not a bug: no traceback for those
+            log.error("%s", self.action_problem, exc_info=not isinstance(e, SessionError | OSError))
+        if self.action_problem is not None or before is not None:
+            self._refresh_all()  # the line appears, or goes
+
+    def _refresh_all(self) -> None:
+        for c in list(self._clients.values()):
+            try:
+                self._refresh(c)
+            except SessionError as e:
+                log.error("%s", problem_line(e, self.ws.path))
+                return
+            except Exception:  # a browser that just left
+                continue
 
     def _slider_echo(self, e: Any) -> bool:
         return int(e.target.value) - 1 == self.ws.cursor
@@ -269,13 +323,23 @@ class CodingApp:
                 if self.ws.cursor >= self.ws.timeline.n_frames - 1:
                     self.toggle_play()
                 else:
-                    self.ws.step(1)
+                    self._act(lambda: self.ws.step(1))
+                    if self.action_problem is not None:
+                        self.toggle_play()  # a step that failed (a sidecar that cannot be saved): stop there
             time.sleep(max(0.0, next_t - time.monotonic()))
 
     def _pick_window(self, c: _Client, cue: CueMark) -> None:
         c.window_cue = cue
-        c.widgets["sheet"].image = self.ws.window_sheet(cue)
+        c.widgets["sheet"].image = self._sheet(cue)
         self._refresh(c)
+
+    def _sheet(self, cue: CueMark) -> np.ndarray:
+        try:
+            return self.ws.window_sheet(cue)
+        except SessionError as e:  # a window in a damaged part of the file: said at the top, not a broken page
+            self.action_problem = f"the window before the cue at frame {cue.frame + 1}: {problem_line(e, self.ws.path)}"
+            log.error("%s", self.action_problem)
+            return self._placeholder()
 
     # -- what is shown ---------------------------------------------------------------------------
 
@@ -285,6 +349,21 @@ class CodingApp:
             step = int(np.ceil(img.shape[1] / IMAGE_WIDTH))
             img = np.ascontiguousarray(img[::step, ::step])
         return img
+
+    def _frame_image(self) -> np.ndarray:
+        """The cursor's frame; a grey frame where it cannot be read (``frame_problem`` says why)."""
+        try:
+            img = self._image()
+        except SessionError as e:
+            self.frame_problem = f"frame {self.ws.cursor + 1} cannot be shown: {problem_line(e, self.ws.path)}"
+            log.error("%s", self.frame_problem)
+            return self._placeholder()
+        self.frame_problem = None
+        self._frame_shape = img.shape
+        return img
+
+    def _placeholder(self) -> np.ndarray:
+        return np.full(self._frame_shape, 96, np.uint8)  # grey, the size of the frames shown
 
     def _scene_loop(self) -> None:
         drawn = -1
@@ -317,7 +396,7 @@ class CodingApp:
     def _changed(self, what: str) -> None:  # a Workstation listener: runs under the lock
         if what == "cursor":
             self._scene_wanted.set()
-        img = self._image() if what == "cursor" else None
+        img = self._frame_image() if what == "cursor" else None
         for c in list(self._clients.values()):
             try:
                 if img is not None and c.last.get("frame") != self.ws.cursor:
@@ -326,6 +405,8 @@ class CodingApp:
                     c.last["frame"] = self.ws.cursor
                     self.shown[c.client.client_id] = (self.ws.cursor, time.monotonic())
                 self._refresh(c)
+            except SessionError:
+                raise  # not a browser's doing: the action fails, and _act says why
             except Exception:  # a browser that just left
                 continue
 
@@ -333,9 +414,13 @@ class CodingApp:
         ws, w = self.ws, c.widgets
         i = ws.info()
         if force:
-            w["image"].image = self._image()
+            w["image"].image = self._frame_image()
             c.last["frame"] = ws.cursor
         texts = {"info": info_markdown(i), "codes": codes_markdown(i)}
+        if i.problem is not None and self.frame_problem is None and self._logged != (i.frame, i.problem):
+            self._logged = (i.frame, i.problem)  # once (not per browser; the image's failure said it already)
+            log.error("frame %d: %s", i.frame + 1, i.problem)
+        texts["status"] = status_markdown(self.action_problem or self.frame_problem or i.problem)
         snap_counts = {g: int((t.code >= 0).sum()) for g, t in ws.tracks.items()}
         texts["summary"] = "coded frames: " + ", ".join(f"{g} {n}" for g, n in snap_counts.items())
         if "window" in w and c.window_cue is not None:

@@ -35,7 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--review", choices=("confidence", "transitions"), default="confidence", help="review order with --prefill"
     )
     p.add_argument("--model", type=Path, default=None, help="head-yaw model for --prefill (default: the shipped one)")
-    p.add_argument("--blind", action="store_true", help="hide the condition, the cues and the robot's gaze")
+    p.add_argument(
+        "--blind",
+        action="store_true",
+        help="hide the condition, stage names, cues, robot's gaze, choices and others' codes (not with --prefill)",
+    )
     p.add_argument("--camera", default=None, help="camera whose frames are coded (default: the first)")
     p.add_argument(
         "--scene",
@@ -88,8 +92,10 @@ def open_(args: argparse.Namespace) -> int:
     from viewer.scene import console_url, start_server, stop_server
 
     from .app import CodingApp
-    from .workstation import Workstation
+    from .workstation import BLIND_PREFILL, Workstation
 
+    if args.blind and args.prefill:
+        raise UserError(BLIND_PREFILL)
     if not args.session.is_file():
         raise UserError(f"{args.session}: no such file")
     try:

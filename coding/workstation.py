@@ -6,10 +6,16 @@ thread pool), and each change of a code is saved to the coder's sidecar before t
 
 Codes are states that hold until changed: a forward move (Next, +10, play) carries each group's
 code at the frame being left onto the frames stepped over that have no code yet; jumps (to a
-stage, a cue, a disagreement, a review frame) carry nothing. With a prefill, each frame shows the
-pipeline's proposal; a forward move confirms the proposal of the frame left if the coder gave it
-no code, and a code typed where a proposal is shown is stored as ``prefill_changed`` (or
-``prefill_confirmed`` when it is the proposal).
+stage, a cue, a disagreement, a review frame) carry nothing. A prefill changes one thing only:
+each frame shows the pipeline's proposal, and a forward move from a frame the coder left uncoded
+confirms that frame's proposal, there only (the frames stepped over were not seen). A code at the
+frame left carries on exactly as without a prefill; a code typed where a proposal is shown is stored
+as ``prefill_changed`` (or ``prefill_confirmed`` when it is the proposal).
+
+A blind coder is given nothing derived from the condition, the outcomes, the estimator or other
+coders: ``info`` leaves out the condition, the stage names (the protocol's stages depend on the
+condition), the cues, the robot's gaze, the choices, the prefill's proposal and other coders'
+disagreements, and a blind workstation takes no prefill.
 """
 
 from __future__ import annotations
@@ -33,6 +39,10 @@ from viewer.frame import PersonView, SceneFrame
 
 MANUAL, CONFIRMED, CHANGED = (SOURCES.index(s) for s in SOURCES)
 SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0)
+BLIND_PREFILL = (
+    "--blind and --prefill cannot be used together: the prefill's proposals come from the estimator, "
+    "which a blind coder must not see"
+)
 
 
 @dataclass(frozen=True)
@@ -44,17 +54,21 @@ class FrameInfo:
     t_ns: int
     t_s: float
     stage: str
+    """The stage's name ("#3", its number, for a blind coder)."""
     condition: str | None
     robot_pan_tilt_deg: tuple[float, float] | None
     cue: str | None
     """The last cue started at or before this frame (and within 3 s)."""
     choices: str
+    """The choices recorded so far ("" for a blind coder)."""
     codes: dict[str, tuple[str, str] | None]
     """group -> (code, source) at this frame."""
-    proposal: tuple[str, float] | None
-    """The prefill's code and its probability."""
+    proposal: tuple[str, str, float] | None
+    """The prefill's group, code and probability."""
     others_disagree: tuple[str, ...]
     """Other coders whose code of a frame group differs here."""
+    problem: str | None = None
+    """What of this frame could not be read (a damaged part of the file), in one line."""
 
 
 class Workstation:
@@ -68,6 +82,8 @@ class Workstation:
         camera: str | None = None,
         prefill: Prefill | None = None,
     ) -> None:
+        if blind and prefill is not None:
+            raise ValueError(BLIND_PREFILL)
         self.path = Path(session_path)
         self.coder = check_coder(coder)
         self.session = Session.open(self.path)
@@ -77,7 +93,7 @@ class Workstation:
             self.session.close()
             raise
         self.blind = blind
-        self.prefill = prefill
+        self._prefill = prefill
         self.people: dict[int, tuple[PersonView, ...]] = {}
         """Who the pipeline saw in each depth frame (by t_ns; with a prefill), for the 3D view."""
         self._static = {t.child_frame: t for t in self.session.static_transforms()}
@@ -104,8 +120,19 @@ class Workstation:
         self.cursor = 0
         self.others: list[CoderCodes] = []
         self.reload_others()
-        self._review: np.ndarray | None = None
+        self._skipped: set[int] = set()
+        """Frames left uncoded by "next to review": offered again only after all the others."""
         self.saves = 0
+
+    @property
+    def prefill(self) -> Prefill | None:
+        return self._prefill
+
+    @prefill.setter
+    def prefill(self, value: Prefill | None) -> None:
+        if self.blind and value is not None:
+            raise ValueError(BLIND_PREFILL)
+        self._prefill = value
 
     def close(self) -> None:
         self.session.close()
@@ -154,16 +181,16 @@ class Workstation:
             b = int(np.clip(a + n, 0, self.timeline.n_frames - 1))
             changed = False
             if b > a:
+                pf = self.prefill
                 for g, t in self.tracks.items():
-                    if self.prefill is not None and g == self.prefill.group and t.code[a] == UNCODED:
-                        if self.prefill.code[a] != UNCODED:
-                            t.code[a], t.source[a] = self.prefill.code[a], CONFIRMED
+                    if t.code[a] == UNCODED:
+                        if pf is not None and g == pf.group and pf.code[a] != UNCODED:
+                            # frame a was shown with its proposal and left without a code: the coder
+                            # accepts it, at a only (the frames stepped over were not seen)
+                            t.code[a], t.source[a] = pf.code[a], CONFIRMED
                             changed = True
                         continue
-                    if self.prefill is not None and g == self.prefill.group:
-                        continue  # with a prefill, each frame has its own proposal: nothing carries
-                    if t.code[a] == UNCODED:
-                        continue
+                    # the coder's code holds onto the uncoded frames stepped over, prefill or not
                     empty = t.code[a + 1 : b + 1] == UNCODED
                     if empty.any():
                         t.code[a + 1 : b + 1][empty] = t.code[a]
@@ -213,10 +240,18 @@ class Workstation:
         order = self.prefill.review_order(self.review_how)
         if self.review_how == "transitions":
             return next_mark(np.sort(order), self.cursor, direction)
-        # lowest confidence first: the next frame in that order the coder has not coded yet
+        # lowest confidence first: the first frame in that order not coded yet, other than the one
+        # shown; a frame left uncoded this way waits until the others were offered (no ping-pong)
         g = self.tracks[self.prefill.group]
-        todo = order[g.code[order] == UNCODED]
-        return int(todo[0]) if len(todo) else None
+        if g.code[self.cursor] == UNCODED:
+            self._skipped.add(self.cursor)
+        todo = order[(g.code[order] == UNCODED) & (order != self.cursor)]
+        fresh = [int(f) for f in todo if int(f) not in self._skipped]
+        if not fresh:
+            self._skipped.clear()  # every frame was offered: round again
+            self._skipped.add(self.cursor)
+            fresh = [int(f) for f in todo]
+        return fresh[0] if fresh else None
 
     # -- coding ----------------------------------------------------------------------------------
 
@@ -272,9 +307,9 @@ class Workstation:
                     t = self.tracks[g.name]
                     codes[g.name] = None if t.code[f] == UNCODED else (g.codes[t.code[f]].name, SOURCES[t.source[f]])
             proposal = None
-            if self.prefill is not None and self.prefill.code[f] != UNCODED:
+            if self.prefill is not None and self.prefill.code[f] != UNCODED and not self.blind:
                 g = self.scheme.group(self.prefill.group)
-                proposal = (g.codes[self.prefill.code[f]].name, float(self.prefill.confidence[f]))
+                proposal = (g.name, g.codes[self.prefill.code[f]].name, float(self.prefill.confidence[f]))
             cue = None
             if not self.blind:
                 recent = [c for c in tl.cues if c.t_ns <= t_ns and t_ns - c.t_ns <= 3_000_000_000]
@@ -289,19 +324,29 @@ class Workstation:
                         for g, t in self.tracks.items()
                     )
                 )
+            look, problem = None, None
+            if not self.blind:
+                try:
+                    look = robot_look(self.session, t_ns)
+                except SessionError as e:  # a damaged part of the file: shown, and the frame still is
+                    problem = str(e).replace(str(self.path), self.path.name)
+            stage = tl.stage(f)
+            if self.blind and stage:
+                stage = f"#{int(tl.stage_of_frame[f]) + 1}"
             return FrameInfo(
                 f,
                 tl.n_frames,
                 t_ns,
                 (t_ns - int(tl.t_ns[0])) / 1e9,
-                tl.stage(f),
+                stage,
                 None if self.blind else tl.condition,
-                None if self.blind else robot_look(self.session, t_ns),
+                look,
                 cue,
-                tl.choices_at(f),
+                "" if self.blind else tl.choices_at(f),
                 codes,
                 proposal,
                 disagree,
+                problem,
             )
 
     def image(self, frame: int | None = None) -> np.ndarray:
@@ -330,7 +375,8 @@ class Workstation:
         pts = view_cloud(depth, pose, stride)
         look = None if self.blind else robot_look(self.session, t)
         pan, tilt = (np.radians(look[0]), np.radians(look[1])) if look else (0.0, 0.0)
-        return SceneFrame(t, f, pts, self.people.get(depth.t_ns, ()), float(pan), float(tilt))
+        people = () if self.blind else self.people.get(depth.t_ns, ())  # the estimator's view
+        return SceneFrame(t, f, pts, people, float(pan), float(tilt))
 
     def _pose(self, depth: DepthFrame) -> np.ndarray | None:
         """T_base_optical at the frame: from /tf where the camera moves (a robot's head), else /tf_static."""

@@ -32,3 +32,21 @@ def coding_session(path: Path, n_frames: int = N_FRAMES, condition: str = "JA") 
                 w.write(CueCommand(t, "c1", "ja_left", "operator", target="left_object"), block=True)
                 w.write(CueEvent(t, "c1", "ja_left", "started", 1_000_000, True), block=True)
     return path
+
+
+def damage_chunk(path: Path, k: int) -> tuple[int, int]:
+    """Overwrite bytes in the middle of the session's ``k``-th chunk (in time order), as a disk
+    error would; the file still opens. Returns the frames (first, last) of that chunk."""
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    ci = sorted(summary.chunk_indexes, key=lambda c: c.message_start_time)[k]
+    data = bytearray(path.read_bytes())
+    middle = ci.chunk_start_offset + ci.chunk_length // 2
+    data[middle : middle + 64] = bytes(64)
+    path.write_bytes(data)
+    times = frame_times(N_FRAMES)
+    inside = [i for i, t in enumerate(times) if ci.message_start_time <= t <= ci.message_end_time]
+    return inside[0], inside[-1]

@@ -15,10 +15,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from coding.app import codes_markdown, info_markdown
 from coding.workstation import Workstation
 from pipelines.codes import (
+    SOURCES,
     UNCODED,
     CoderCodes,
+    Prefill,
     from_rows,
     from_runs,
     load_scheme,
@@ -31,7 +34,7 @@ from pipelines.session import Session, SessionError
 from pipelines.session.sidecar import find_sidecars, load_codes, sidecar_path
 from pipelines.session.timeline import open_timeline
 
-from .coding_helpers import JA_FRAME, N_FRAMES, coding_session
+from .coding_helpers import JA_FRAME, N_FRAMES, coding_session, damage_chunk
 from .conftest import ROOT
 
 SCHEME = load_scheme()
@@ -201,17 +204,111 @@ def test_prefill_confirmed_and_changed(session: Path) -> None:
     ws.hotkey("s")  # typing the proposal: confirmed
     ws.step(1)
     ws.hotkey("f")  # typing another code: changed
-    ws.step(3)  # frames 3-4 were stepped over, not seen: not confirmed
+    ws.step(3)  # the coder's own code carries onto frames 3-5, as without a prefill
     c = ws.snapshot()
-    assert [c.names("gaze")[i] for i in range(5)] == ["robot", "robot", "other", None, None]
-    assert list(c.tracks["gaze"].source[:3]) == [1, 1, 2]  # prefill_confirmed, prefill_confirmed, prefill_changed
+    assert [c.names("gaze")[i] for i in range(7)] == ["robot", "robot"] + ["other"] * 4 + [None]
+    assert list(c.tracks["gaze"].source[:6]) == [1, 1, 2, 0, 0, 0]  # confirmed, confirmed, changed, manual...
     ws.review_how = "transitions"
     ws.goto(0)
     assert ws.jump("review") == 40  # where the proposal turns from robot to right_object
     ws.review_how = "confidence"
+    ws.goto(0)
     assert ws.jump("review") == 40  # lowest confidence first (0.8 < 0.9)...
     ws.hotkey("d")
     assert ws.jump("review") == 41  # ...of the frames not yet coded
+    ws.close()
+
+
+def _proposals(session: Path, p_looking: np.ndarray | float, target: str = "other") -> Prefill:
+    """A prefill with an estimate at every frame: P(Looking) ``p_looking``, gaze target ``target``."""
+    with Session.open(session) as s:
+        t = open_timeline(s).t_ns
+    p = np.broadcast_to(np.asarray(p_looking, float), t.shape)
+    return prefill_codes(SCHEME, t, t, p, [target] * len(t), np.zeros(len(t)))
+
+
+def test_with_a_prefill_next_carries_the_coders_code_as_without(tmp_path: Path) -> None:
+    session = coding_session(tmp_path / "p03.mcap", n_frames=240)
+    ws = Workstation(session, "pat", SCHEME, prefill=_proposals(session, 0.2))  # proposes other, p = 0.8
+    ws.goto(200)
+    ws.hotkey("a")  # left_object at frame 200, where the proposal is other
+    for f in (201, 202, 203):  # → three times: the coder's code holds, as without a prefill
+        ws.step(1)
+        i, stored = ws.info(), load_codes(ws.sidecar)
+        assert i.frame == f and i.codes["gaze"] == ("left_object", "manual")
+        assert stored.names("gaze")[f] == "left_object" and SOURCES[stored.tracks["gaze"].source[f]] == "manual"
+        md = codes_markdown(i)  # the page: the stored code, and the proposal it differs from
+        assert "gaze: **left_object**" in md and "prefill: other (p = 0.80)" in md and "confirms" not in md
+    c = load_codes(ws.sidecar)
+    assert [c.names("gaze")[f] for f in range(200, 205)] == ["left_object"] * 4 + [None]
+    assert [SOURCES[k] for k in c.tracks["gaze"].source[200:204]] == ["prefill_changed"] + ["manual"] * 3
+    ws.goto(100)  # an uncoded frame shown with its proposal, and what → will do with it
+    assert codes_markdown(ws.info()).startswith("gaze: –") and "→ confirms it" in codes_markdown(ws.info())
+    ws.step(10)  # confirms frame 100 only: the frames stepped over were not seen
+    c = load_codes(ws.sidecar)
+    assert c.names("gaze")[100] == "other" and SOURCES[c.tracks["gaze"].source[100]] == "prefill_confirmed"
+    assert all(c.names("gaze")[f] is None for f in range(101, 111))
+    for f in range(95, 215):  # what the page says of each frame is what the sidecar holds
+        code = c.tracks["gaze"].code[f]
+        want = None if code == UNCODED else (c.names("gaze")[f], SOURCES[c.tracks["gaze"].source[f]])
+        assert ws.info(f).codes["gaze"] == want, f
+    ws.close()
+
+
+def test_next_to_review_moves_on_from_an_uncoded_frame(session: Path) -> None:
+    n = N_FRAMES
+    ws = Workstation(session, "pat", SCHEME, prefill=_proposals(session, np.linspace(0.95, 0.55, n)))
+    assert ws.jump("review") == n - 1  # the lowest confidence: the last frame
+    assert ws.jump("review") == n - 2  # left uncoded: Shift+Enter moves on...
+    assert ws.jump("review") == n - 3  # ...and does not go back to the frame passed over
+    ws.hotkey("s")
+    ws.goto(0)
+    ws.hotkey("s")
+    ws.step(n - 5)  # codes frames 0 .. n-5 (a code holds)
+    assert ws.jump("review") == n - 4  # the one frame never offered
+    assert ws.jump("review") == n - 1  # then the frames passed over, lowest confidence first
+    assert ws.jump("review") == n - 2
+    ws.close()
+
+
+def test_blind_is_given_nothing_derived_from_the_answer(session: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    seeing = Workstation(session, "ann", SCHEME)
+    assert seeing.info(60).choices == "choice1=left_object"  # the recording has a choice, a condition, a cue...
+    assert "choices: choice1=left_object" in info_markdown(seeing.info(60))
+    seeing.close()
+    ws = Workstation(session, "cy", SCHEME, blind=True)
+    texts = []
+    for f in range(N_FRAMES):
+        i = ws.info(f)
+        assert i.choices == "" and i.condition is None and i.cue is None and i.robot_pan_tilt_deg is None
+        assert i.proposal is None and i.others_disagree == ()
+        texts.append(info_markdown(i) + "\n" + codes_markdown(i))
+    text = "\n".join(texts)
+    for secret in ("choice", "left_object", "JA", "ja", "condition", "robot looks", "cue"):
+        assert secret not in text, secret
+    assert "stage **#1**" in texts[0] and "stage **#3**" in texts[JA_FRAME]  # stages by number, not name
+    with pytest.raises(ValueError, match="--blind and --prefill cannot be used together"):
+        ws.prefill = _proposals(session, 0.2)  # the estimator's proposals are not for a blind coder
+    ws.close()
+    with pytest.raises(ValueError, match="--blind and --prefill"):
+        Workstation(session, "cy", SCHEME, blind=True, prefill=_proposals(session, 0.2))
+    from woz.cli import main
+
+    assert main(["code", str(session), "--coder", "cy", "--blind", "--prefill", "--rerun", "none"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--blind and --prefill cannot be used together" in err[0]
+    assert not sidecar_path(session, "cy").exists()
+
+
+def test_a_damaged_chunk_is_said_and_the_rest_still_codes(session: Path) -> None:
+    first, last = damage_chunk(session, 1)
+    ws = Workstation(session, "ann", SCHEME)
+    ws.goto(first + 2)
+    with pytest.raises(SessionError, match="damaged chunk"):
+        ws.image()
+    assert ws.info().problem is not None and "damaged chunk" in ws.info().problem
+    ws.goto(last + 1)
+    assert ws.image().shape[2] == 3 and ws.info().problem is None and ws.info().robot_pan_tilt_deg is not None
     ws.close()
 
 

@@ -21,7 +21,7 @@ import pytest
 
 from pipelines.session.sidecar import load_codes, sidecar_path
 
-from .coding_helpers import JA_FRAME, coding_session
+from .coding_helpers import JA_FRAME, coding_session, damage_chunk
 from .conftest import ROOT
 from .test_coding import track_from_rrd
 from .test_woz_browser import UI_TIMEOUT_MS, _open, browser  # noqa: F401 - the browser fixture
@@ -133,3 +133,63 @@ def test_token_and_blind(browser: Any, session: Path) -> None:  # noqa: F811
     finally:
         stop(proc, 2, timeout_s=90)
     assert not sidecar_path(session, "cy").exists()  # moving alone codes nothing
+
+
+def test_blind_page_is_sent_nothing_derived_from_the_answer(browser: Any, session: Path) -> None:  # noqa: F811
+    proc, url = _start(session, "--coder", "cy", "--blind", "--rerun", "none")
+    try:
+        page = browser.new_page(viewport={"width": 1000, "height": 760})
+        sent: list[bytes] = []  # everything the server sends this browser
+        page.on(
+            "websocket",
+            lambda ws: ws.on("framereceived", lambda m: sent.append(m if isinstance(m, bytes) else m.encode())),
+        )
+        page.goto(url)
+        page.get_by_text("frame 1 / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        page.evaluate("document.activeElement && document.activeElement.blur()")
+        for _ in range(7):
+            page.keyboard.press("Shift+ArrowRight")
+        for _ in range(6):
+            page.keyboard.press("ArrowRight")  # past the choice (frame 51) to just after the JA cue (frame 76)
+        page.get_by_text(f"frame {JA_FRAME + 2} / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        body = page.inner_text("body")
+        for secret in ("choice", "JA", "ja_", "condition", "left_object", "cue", "robot looks"):
+            assert secret not in body, secret
+        assert "stage #3" in body  # the stage by number
+        wire = b"".join(sent)
+        for secret in (b"choice1", b"ja_left", b"left_object", b"condition", b"JA windows"):
+            assert secret not in wire, secret
+        page.close()
+    finally:
+        stop(proc, 2, timeout_s=90)
+
+
+def test_a_damaged_chunk_shows_one_line_and_the_page_goes_on(browser: Any, session: Path) -> None:  # noqa: F811
+    first, last = damage_chunk(session, 1)  # frames 16-30 (0.5 s of the recording) cannot be read
+    assert (first, last) == (15, 29)
+    proc, url = _start(session, "--coder", "ann", "--rerun", "none")
+    try:
+        page, _ = _open(browser, url)
+        page.get_by_text("frame 1 / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        page.evaluate("document.activeElement && document.activeElement.blur()")
+        page.keyboard.press("Shift+ArrowRight")
+        page.keyboard.press("Shift+ArrowRight")  # into the damaged chunk
+        page.get_by_text("frame 21 / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        line = page.get_by_text("damaged chunk")
+        line.wait_for(timeout=UI_TIMEOUT_MS)
+        text = line.inner_text()
+        assert text.startswith("⚠ frame 21 cannot be shown: p03.mcap: damaged chunk at byte") and "\n" not in text
+        assert page.inner_text("body").count("damaged chunk") == 1  # one line
+        page.keyboard.press("Shift+ArrowRight")  # on to readable frames: the page still answers
+        page.get_by_text("frame 31 / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        page.keyboard.press("ArrowRight")
+        page.get_by_text("frame 32 / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        page.keyboard.press("s")
+        page.get_by_text("gaze: robot").wait_for(timeout=UI_TIMEOUT_MS)
+        assert "damaged chunk" not in page.inner_text("body")  # the line goes with the problem
+        page.close()
+    finally:
+        _out, err = stop(proc, 2, timeout_s=90)
+    assert proc.returncode == 0, err
+    assert err.count("damaged chunk") == 1 and "Traceback" not in err, err  # logged once, in the terminal too
+    assert load_codes(sidecar_path(session, "ann")).names("gaze")[31] == "robot"
