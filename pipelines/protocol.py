@@ -48,7 +48,7 @@ Every stage must be reachable, every target must exist, conditions, choices and 
 declared, and every cue must be in the cue library.
 
 The state machine: ``start``, then ``tick`` (timers), ``advance`` (operator), ``on_event``,
-``record_choice``; each returns the new (frozen) ``ProtocolRun`` and the ``ProtocolEvent`` messages
+``record_choice``, and ``pause`` / ``resume`` (the run holds its stage and its timer); each returns the new (frozen) ``ProtocolRun`` and the ``ProtocolEvent`` messages
 to record. Stage changes are stamped with the moment they happened: a timer's stage ends exactly at
 its deadline, whatever the tick rate, and every call first catches up on the timers due by its
 time, so the stage an event or a choice lands in is the one that was running then, and the
@@ -424,10 +424,16 @@ class ProtocolRun:
     choices: tuple[tuple[str, str], ...] = ()
     """Every choice recorded, in order (a name may be recorded again: the latest counts)."""
     trial: str = ""
+    paused_since_ns: int | None = None
+    """Paused since then (None: running); see ``pause``."""
 
     @property
     def finished(self) -> bool:
         return self.stage_id is None
+
+    @property
+    def paused(self) -> bool:
+        return self.paused_since_ns is not None
 
     @property
     def stage(self) -> Stage | None:
@@ -464,9 +470,12 @@ def advance(run: ProtocolRun, t_ns: int, how: str = "operator") -> tuple[Protoco
     """The operator moves on (allowed in any stage: the operator is in charge); ``how`` goes into
     the stage event's detail (``from <stage> by <how>``).
 
-    Timers due by ``t_ns`` run out first; if they end the protocol, there is nothing left to leave."""
+    Timers due by ``t_ns`` run out first; if they end the protocol, there is nothing left to leave.
+    A paused run is not moved on (ValueError): resume it first."""
     if run.finished:
         raise ValueError(f"protocol '{run.protocol.name}' has already ended")
+    if run.paused:
+        raise ValueError(f"protocol '{run.protocol.name}' is paused: resume it first")
     run, events = tick(run, t_ns)
     if run.finished:
         return run, events
@@ -475,8 +484,11 @@ def advance(run: ProtocolRun, t_ns: int, how: str = "operator") -> tuple[Protoco
 
 
 def tick(run: ProtocolRun, t_ns: int) -> tuple[ProtocolRun, list[ProtocolEvent]]:
-    """Advance past every timer stage whose time is up by ``t_ns`` (each at its own deadline)."""
+    """Advance past every timer stage whose time is up by ``t_ns`` (each at its own deadline);
+    nothing while paused (the timer is held)."""
     events: list[ProtocolEvent] = []
+    if run.paused:
+        return run, events
     while (s := run.stage) is not None and s.advance == "timer":
         due = run.stage_started_ns + round(s.duration_s * 1e9)  # type: ignore[operator]
         if due > t_ns:
@@ -493,9 +505,10 @@ def on_event(run: ProtocolRun, t_ns: int, event: str) -> tuple[ProtocolRun, list
     if event not in known:
         raise ValueError(f"unknown event '{event}' (known: {', '.join(sorted(known))})")
     run, events = tick(run, t_ns)
-    events.append(ProtocolEvent(t_ns, "note", f"event={event}", f"stage={run.stage_id or END}"))
+    paused = "; paused" if run.paused else ""
+    events.append(ProtocolEvent(t_ns, "note", f"event={event}", f"stage={run.stage_id or END}{paused}"))
     s = run.stage
-    if s is not None and s.advance == "event" and s.event == event:
+    if s is not None and not run.paused and s.advance == "event" and s.event == event:
         run, ev = _leave(run, t_ns, f"event {event}")
         events += ev
     return run, events
@@ -511,12 +524,39 @@ def record_choice(run: ProtocolRun, t_ns: int, name: str, value: str) -> tuple[P
         raise ValueError(f"choice '{name}': {value!r} is not one of {', '.join(choices[name])}")
     run, events = tick(run, t_ns)
     run = replace(run, choices=(*run.choices, (name, value)))
-    events.append(ProtocolEvent(t_ns, "choice", f"{name}={value}", f"stage={run.stage_id or END}"))
+    paused = "; paused" if run.paused else ""
+    events.append(ProtocolEvent(t_ns, "choice", f"{name}={value}", f"stage={run.stage_id or END}{paused}"))
     s = run.stage
-    if s is not None and s.advance == "choice" and s.choice == name:
+    if s is not None and not run.paused and s.advance == "choice" and s.choice == name:
         run, ev = _leave(run, t_ns, f"choice {name}")
         events += ev
     return run, events
+
+
+def pause(run: ProtocolRun, t_ns: int) -> tuple[ProtocolRun, list[ProtocolEvent]]:
+    """Hold the run at ``t_ns`` (timers due by then run out first): while paused it stays in its
+    stage. Its timer is held, an event is noted but ends no stage, a choice is recorded but ends
+    no stage, and ``advance`` is refused. ValueError if it has ended or is paused already."""
+    if run.finished:
+        raise ValueError(f"protocol '{run.protocol.name}' has already ended")
+    if run.paused:
+        raise ValueError(f"protocol '{run.protocol.name}' is already paused")
+    t_ns = int(t_ns)
+    run, events = tick(run, t_ns)
+    if run.finished:
+        return run, events
+    run = replace(run, paused_since_ns=t_ns)
+    return run, [*events, ProtocolEvent(t_ns, "note", "paused", f"stage={run.stage_id}")]
+
+
+def resume(run: ProtocolRun, t_ns: int) -> tuple[ProtocolRun, list[ProtocolEvent]]:
+    """Go on after ``pause``: the stage's timer has what it had left when paused."""
+    if run.paused_since_ns is None:
+        raise ValueError(f"protocol '{run.protocol.name}' is not paused")
+    t_ns = int(t_ns)
+    held = max(0, t_ns - run.paused_since_ns)
+    run = replace(run, paused_since_ns=None, stage_started_ns=run.stage_started_ns + held)
+    return run, [ProtocolEvent(t_ns, "note", "resumed", f"stage={run.stage_id or END}; paused {held / 1e9:.1f} s")]
 
 
 def allowed_cues(run: ProtocolRun) -> tuple[str, ...]:
@@ -547,7 +587,8 @@ def remaining_s(run: ProtocolRun, t_ns: int) -> float | None:
     s = run.stage
     if s is None or s.duration_s is None:
         return None
-    return max(0.0, s.duration_s - (int(t_ns) - run.stage_started_ns) / 1e9)
+    now = int(t_ns) if run.paused_since_ns is None else run.paused_since_ns  # a paused timer is held
+    return max(0.0, s.duration_s - (now - run.stage_started_ns) / 1e9)
 
 
 # --------------------------------------------------------------------------------------------

@@ -549,3 +549,34 @@ def test_only_a_stages_own_cue_may_end_it() -> None:
     gl = start(ch4, "JAR", T0)[0]
     gl = advance(advance(gl, T0)[0], T0)[0]
     assert gl.stage_id == "GL" and ending_cues(gl) == ("ja_right",)
+
+
+def test_a_paused_run_holds_its_stage_and_its_timer(mini) -> None:
+    from pipelines.protocol import pause, resume
+
+    run, _ = start(mini, "A", T0)
+    run, ev = pause(run, T0 + S // 2)  # half of stage one's 1 s timer gone
+    assert run.paused and kinds(ev) == [("note", "paused")] and ev[0].detail == "stage=one"
+    run, ev = tick(run, T0 + 10 * S)
+    assert run.stage_id == "one" and ev == [] and remaining_s(run, T0 + 10 * S) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="paused"):
+        advance(run, T0 + 10 * S)
+    with pytest.raises(ValueError, match="already paused"):
+        pause(run, T0 + 10 * S)
+    run, ev = resume(run, T0 + 10 * S)
+    assert not run.paused and ev[0].value == "resumed" and "paused 9.5 s" in ev[0].detail
+    run, ev = tick(run, T0 + 10 * S + S // 2 - 1)
+    assert run.stage_id == "one"  # what was left of the timer, no less
+    run, ev = tick(run, T0 + 10 * S + S // 2)
+    assert run.stage_id == "two" and ev[0].t_ns == T0 + 10 * S + S // 2
+    # events and choices while paused are noted, and move nothing
+    run, _ = advance(run, T0 + 11 * S)
+    assert run.stage_id == "wait"
+    run, _ = pause(run, T0 + 12 * S)
+    run, ev = on_event(run, T0 + 13 * S, "said")
+    assert run.stage_id == "wait" and ev[-1].detail == "stage=wait; paused"
+    run, _ = resume(run, T0 + 14 * S)
+    run, _ = on_event(run, T0 + 15 * S, "said")
+    assert run.stage_id == "pick"
+    with pytest.raises(ValueError, match="not paused"):
+        resume(run, T0 + 16 * S)

@@ -88,6 +88,7 @@ def test_ja_left_by_button_and_by_hotkey_end_to_end(browser: Any, tmp_path: Path
             "5",
             "--cloud-stride",
             "8",
+            "--autostart",
         ],
         cwd=ROOT,
         stdout=subprocess.PIPE,
@@ -256,3 +257,50 @@ def test_a_timed_out_gated_cue_offers_retry_fire_now_and_skip_and_fire_now_makes
     assert [e.phase for e in msgs if isinstance(e, CueEvent) and e.cue_id == ja[1].cue_id][-1] == "completed"
     notes = [m.value for m in read(session, ["/gazewoz/protocol"]) if m.kind == "note"]
     assert "gate timeout: fire" in notes
+
+
+FAST = ["--looking", "truth", "--pipeline-hz", "4", "--view-hz", "5", "--cloud-stride", "8"]
+"""A console that leaves the shared cores to the browser."""
+
+
+def test_in_token_mode_nothing_runs_or_is_recorded_until_an_admitted_wizard_presses_start(
+    browser: Any, tmp_path: Path
+) -> None:
+    rec = tmp_path / "sessions"
+    token = "start-test-token-0123456789"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "woz.cli", "woz", "--port", "0", "--record-dir", str(rec), "--token", token, *FAST],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        url = url_in(banner(proc), "gazewoz console: ")
+        assert "token%3D" in url, proc.stderr.read() if proc.stderr else ""
+        time.sleep(4.0)  # long enough for ch.6's first stage and its Neutral cue, were it running
+        assert not list(rec.glob("*.mcap"))
+        page, _ = _open(browser, url)
+        page.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+        page.get_by_text("Not started:").wait_for(timeout=UI_TIMEOUT_MS)
+        assert not list(rec.glob("*.mcap"))  # admitted, but not started: still nothing
+        t_start = time.time_ns()
+        page.get_by_role("button", name=re.compile(r"^Start")).click(timeout=UI_TIMEOUT_MS)
+        page.get_by_text("Waiting for the participant").first.wait_for(timeout=UI_TIMEOUT_MS)  # ch.6's first stage
+        page.evaluate("document.activeElement && document.activeElement.blur()")
+        page.keyboard.press("End")  # pause by its key
+        page.get_by_text("PAUSED", exact=False).first.wait_for(timeout=UI_TIMEOUT_MS)
+        page.get_by_role("button", name=re.compile(r"^Resume")).wait_for(timeout=UI_TIMEOUT_MS)
+        page.keyboard.press("Home")  # and resume
+        page.get_by_role("button", name=re.compile(r"^Pause")).wait_for(timeout=UI_TIMEOUT_MS)
+        page.close()
+    finally:
+        out, err = stop(proc, signal.SIGINT, timeout_s=90)
+    assert proc.returncode == 0, err
+    (path,) = rec.glob("*.mcap")
+    assert f"session: {path}" in out
+    msgs = read(path)
+    proto = read(path, ["/gazewoz/protocol"])
+    assert (proto[0].kind, proto[0].value) == ("note", "protocol started")
+    assert all(m.t_ns >= t_start for m in msgs if isinstance(m, CueCommand | CueEvent)) and proto[0].t_ns >= t_start
+    assert [m.value for m in proto if m.value in ("paused", "resumed")] == ["paused", "resumed"]

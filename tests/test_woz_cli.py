@@ -93,6 +93,7 @@ def test_ctrl_c_or_kill_leaves_a_complete_session(sig: int, inherited: Any, tmp_
             "truth",
             "--token",
             "s3cret-token",
+            "--autostart",
         ],
         cwd=ROOT,
         stdout=subprocess.PIPE,
@@ -129,3 +130,11 @@ def test_access_needs_a_token_off_the_loopback_address() -> None:
     assert Access("::1").required is False and Access("localhost").required is False
     with pytest.raises(ValueError):
         Access("0.0.0.0", token="same", observer_token="same")
+
+
+def test_woz_runs_nothing_until_a_wizard_starts_it(tmp_path: Path) -> None:
+    """No browser, no Start: the console serves, and neither the protocol nor a recording begins."""
+    r = _gazewoz("woz", "--port", "0", "--seconds", "4", "--looking", "truth", "--record-dir", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    assert "wait for a wizard's Start" in r.stdout and "no session recorded" in r.stdout
+    assert not any(tmp_path.iterdir())

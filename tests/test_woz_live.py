@@ -532,3 +532,91 @@ def test_skipping_a_timed_out_stage_cue_moves_on_and_says_so(tmp_path: Path) -> 
     )
     assert any(m.value == "gate timeout: skip" and "cue=ja_left" in m.detail for m in proto)
     assert not any(isinstance(m, CueEvent) and m.cue == "ja_left" and m.phase == "sent" for m in msgs)  # never made
+
+
+TIMED_PROTOCOL = """
+name = "timed"
+conditions = ["A", "B"]
+always_cues = ["stop"]
+
+[[stages]]
+id = "ready"
+advance = "manual"
+
+[[stages]]
+id = "hold"
+advance = "timer"
+duration_s = 2.0
+
+[[stages]]
+id = "greet"
+advance = "event"
+event = "cue_done"
+on_enter = ["mutual_gaze"]
+
+[[stages]]
+id = "after"
+advance = "manual"
+"""
+
+
+def test_the_protocol_waits_for_start_pauses_and_the_next_participant_gets_a_new_session(tmp_path: Path) -> None:
+    path = tmp_path / "timed.toml"
+    path.write_text(TIMED_PROTOCOL)
+    rec = tmp_path / "sessions"
+    assigned = lambda n: ("B", f"assigned: test participant={n}")  # noqa: E731
+    with live_loop(tmp_path, path, condition="A", autostart=False, assign=assigned) as loop:
+        wait_until(lambda: _tracked(loop), 10, "the participant to be tracked")
+        early = loop.trigger("mutual_gaze")  # before Start: refused, and nothing is recorded
+        wait_until(lambda: _done(loop, early), 5, "the early cue to be refused")
+        s = loop.status()
+        assert not s.started and s.stage_id is None and s.recording_path == "" and loop.session_path is None
+        assert next(t for t in s.timings if t.cue_id == early).outcome.startswith("suppressed: the protocol has not")
+        assert not rec.exists() or not any(rec.iterdir())
+        loop.start_protocol()
+        wait_until(lambda: loop.status().stage_id == "ready", 5, "the protocol to start")
+        first = loop.session_path
+        loop.advance_stage()
+        wait_until(lambda: loop.status().stage_id == "hold", 5, "the timer stage")
+        loop.pause_protocol()
+        wait_until(lambda: loop.status().paused, 5, "the pause")
+        time.sleep(2.5)  # longer than the stage's timer
+        s = loop.status()
+        assert s.stage_id == "hold" and s.remaining_s is not None and s.remaining_s > 1.0  # held
+        loop.advance_stage()  # refused while paused
+        loop.sync()
+        t_resume = time.time_ns()
+        loop.resume_protocol()
+        wait_until(lambda: loop.status().stage_id == "after", 20, "the timer, then the greeting, to end")
+        loop.next_participant()  # refused: the protocol is running
+        loop.sync()
+        assert loop.status().started and loop.session_path == first
+        loop.pause_protocol()
+        loop.next_participant()
+        wait_until(lambda: not loop.status().started, 5, "the first session to end")
+        s = loop.status()
+        assert (s.participant, s.condition, s.sessions) == ("P02", "B", (str(first),))
+        loop.start_protocol()
+        wait_until(lambda: loop.status().stage_id == "ready", 5, "the second participant's protocol")
+        second = loop.session_path
+    assert first != second and sorted(rec.glob("*.mcap")) == sorted([first, second])
+    with Session.open(first) as a, Session.open(second) as b:
+        assert (a.metadata.participant_id, a.metadata.condition) == ("P01", "A")
+        assert (b.metadata.participant_id, b.metadata.condition) == ("P02", "B")
+        assert b.metadata.extra["assignment"] == "assigned: test participant=2"
+    proto = read(first, ["/gazewoz/protocol"])
+    notes = [(m.kind, m.value) for m in proto if m.kind in ("note", "stage")]
+    assert notes[0] == ("note", "protocol started") and notes[-1] == ("note", "session ended")
+    assert proto[-1].detail == "next participant"
+    stages = [m for m in proto if m.kind == "stage"]
+    assert [m.value for m in stages] == ["ready", "hold", "greet", "after"]  # the Next stage while paused: refused
+    paused = next(m for m in proto if m.value == "paused")
+    resumed = next(m for m in proto if m.value == "resumed")
+    hold, greet = stages[1], stages[2]
+    # the timer ran 2 s in all, paused in between
+    assert (paused.t_ns - hold.t_ns) + (greet.t_ns - resumed.t_ns) == pytest.approx(2e9, abs=1e6)
+    assert resumed.t_ns >= t_resume and greet.t_ns - resumed.t_ns > 1e9
+    cues = [m for m in read(first) if isinstance(m, CueCommand)]
+    assert [m.cue for m in cues] == ["mutual_gaze"] and cues[0].source == "script"  # not the one before Start
+    assert cues[0].t_ns >= greet.t_ns
+    assert [m.value for m in read(second, ["/gazewoz/protocol"]) if m.kind == "condition"] == ["B"]

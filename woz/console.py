@@ -42,6 +42,8 @@ from .robot import LIGHTS
 log = logging.getLogger("gazewoz.console")
 NEXT_STAGE_KEY = "pagedown"  # a presentation clicker's "next"
 STOP_KEY = "escape"
+GO_KEY = "home"  # start the protocol, or resume it
+PAUSE_KEY = "end"
 TIMEOUT_BUTTONS = tuple(
     zip(TIMEOUT_CHOICES, ("Retry (arm again)", "Fire now", "Skip this cue"), ("green", "orange", "gray"), strict=True)
 )
@@ -63,21 +65,30 @@ def recording_markdown(s: LiveStatus) -> str:
     if s.record_error:
         return f"<span style='color:#c00'>**RECORDING FAILED:** {s.record_error}</span>"
     if not s.recording_path:
-        return "**not recording**"
+        done = f"  \nfinished: `{s.sessions[-1]}`" if s.sessions else ""
+        return ("**not recording**" if s.started else "**not recording yet**: the session file opens at Start") + done
     state = "● REC" if s.recording_sensors else "● REC (events only until the protocol's recording stage)"
     drops = f" · <span style='color:#c00'>**{dropped} dropped**</span>" if dropped else " · 0 dropped"
     return f"<span style='color:#c00'>{state}</span> {s.written} messages{drops}  \n`{s.recording_path}`"
 
 
 def stage_markdown(s: LiveStatus) -> str:
+    who = f"{s.participant} · " if s.participant else ""
+    if not s.started:
+        return (
+            f"**Not started:** press **Start** (Home) when the participant is ready  \n"
+            f"{s.protocol} · {who}condition **{s.condition}**"
+        )
     if s.finished:
-        return f"**Protocol {s.protocol} finished** · condition **{s.condition}**"
+        return f"**Protocol {s.protocol} finished** · {who}condition **{s.condition}**"
     timer = f"{s.remaining_s:.1f} s left" if s.remaining_s is not None else f"{s.stage_elapsed_s:.1f} s in this stage"
     waits = {"timer": "", "manual": "advance by hand"}.get(s.stage_advance, f"waits for {s.stage_advance}")
     lines = [f"**{s.stage_title}** (`{s.stage_id}`)", f"{timer} · {waits}".rstrip(" ·")]
+    if s.paused:
+        lines.insert(0, "<span style='color:#b60'>**PAUSED**: no timer runs, no cue of the protocol's own</span>")
     if s.stage_description:
         lines.append(f"_{s.stage_description}_")
-    lines.append(f"{s.protocol} · condition **{s.condition}**")
+    lines.append(f"{s.protocol} · {who}condition **{s.condition}**")
     if s.choices:
         lines.append("choices: " + ", ".join(f"{k}={v}" for k, v in s.choices))
     return "  \n".join(lines)
@@ -267,6 +278,23 @@ class Console:
         with gui.add_folder("Protocol"):
             w["stage"] = gui.add_markdown("")
             if wizard:
+                # the protocol runs only when a wizard starts it; Next participant opens a new session
+                run_buttons = {
+                    "start": gui.add_button("Start ▶  [Home]", color="green", visible=False),
+                    "pause": gui.add_button("Pause ⏸  [End]", color="orange", visible=False),
+                    "resume": gui.add_button("Resume ▶  [Home]", color="green", visible=False),
+                    "next": gui.add_button("Next participant", color="gray", visible=False),
+                }
+                run_buttons["start"].on_click(self._act(lambda e, t: self.loop.start_protocol()))
+                run_buttons["pause"].on_click(self._act(lambda e, t: self.loop.pause_protocol()))
+                run_buttons["resume"].on_click(self._act(lambda e, t: self.loop.resume_protocol()))
+                run_buttons["next"].on_click(self._act(lambda e, t: self.loop.next_participant()))
+                go = gui.add_command("Start / resume", hotkey=GO_KEY, description="start or resume the protocol")
+                go.on_trigger(self._act(lambda e, t: self._go()))
+                hold = gui.add_command("Pause", hotkey=PAUSE_KEY, description="pause the protocol")
+                hold.on_trigger(self._act(lambda e, t: self.loop.pause_protocol()))
+                w["run_buttons"] = run_buttons
+                control += [*run_buttons.values(), go, hold]
                 nxt = gui.add_button("Next stage ▶  [PageDown]", color="blue")
                 nxt.on_click(self._act(lambda e, t: self.loop.advance_stage()))
                 cmd = gui.add_command("Next stage", hotkey=NEXT_STAGE_KEY, description="advance the protocol")
@@ -387,6 +415,13 @@ class Console:
             self.loop.note(f"gate not armed: {e}")
             return
         self.loop.trigger(name, gated=True, gate=cfg, t_press_ns=t)
+
+    def _go(self) -> None:
+        s = self.loop.status()
+        if s.paused:
+            self.loop.resume_protocol()
+        else:
+            self.loop.start_protocol()  # (refused, and said so, when it runs already)
 
     def _cue_action(self, name: str) -> Callable[[Any, int], None]:
         def act(_e: Any, t: int) -> None:
@@ -513,6 +548,16 @@ class Console:
                 a.widgets["take"].visible = not in_control
                 a.in_control = in_control
                 a.last_allowed = None  # re-apply the commands' disabled state
+            if "run_buttons" in a.widgets:
+                shown = {
+                    "start": not s.started,
+                    "pause": s.started and not s.paused and not s.finished,
+                    "resume": s.paused,
+                    "next": s.paused or s.finished,
+                }
+                for key, b in a.widgets["run_buttons"].items():
+                    if b.visible != shown[key]:
+                        b.visible = shown[key]
             asking = bool(s.gate_timeout)
             if "timeout" in a.widgets and a.widgets["timeout"].visible != asking:
                 a.widgets["timeout"].visible = asking

@@ -53,8 +53,10 @@ from pipelines.protocol import (
     ending_cues,
     entry_cues,
     on_event,
+    pause,
     record_choice,
     remaining_s,
+    resume,
     start,
     tick,
 )
@@ -95,6 +97,14 @@ class LiveConfig:
     seed: int = 0
     assignment: str = ""
     """How the condition was assigned (``seed=.. participant=.. block=..``), for the record."""
+    participant_no: int = 1
+    """The participant's number; "next participant" counts on from it (ids ``participant_id(n)``)."""
+    assign: Callable[[int], tuple[str, str]] | None = None
+    """Participant number -> (condition, how it was assigned), for the next participant (None: the
+    same condition and assignment)."""
+    autostart: bool = True
+    """Start the protocol, and its session file, at ``start()``; False: when a wizard starts it
+    (``start_protocol``), as ``gazewoz woz`` does."""
     pipeline_hz: float = 8.0
     """The most the Read pipeline runs per second (it skips frames when slower)."""
     gate_entry_cues: bool = False
@@ -137,6 +147,10 @@ class LiveStatus:
     stage_elapsed_s: float = 0.0
     remaining_s: float | None = None
     finished: bool = False
+    started: bool = False
+    """A participant's session is under way (False: waiting for a wizard to press Start)."""
+    paused: bool = False
+    participant: str = ""
     allowed: tuple[str, ...] = ()
     choices: tuple[tuple[str, str], ...] = ()
     armed: str = ""
@@ -167,6 +181,8 @@ class LiveStatus:
     source: str = ""
     source_finished: bool = False
     sim_events: tuple[str, ...] = ()
+    sessions: tuple[str, ...] = ()
+    """The session files finished so far (one per participant)."""
 
 
 @dataclass
@@ -244,6 +260,7 @@ class LiveLoop:
         self._ids = 0
         self._ids_lock = threading.Lock()
         self._rec_lock = threading.Lock()
+        self._writer_lock = threading.Lock()  # a writer is swapped (next participant) between two writes
         self._writer: SessionWriter | None = None
         self._written = 0
         self._record_error = ""
@@ -264,32 +281,26 @@ class LiveLoop:
         self._status = LiveStatus()
         self.session_path: Path | None = None
         self.stats: Any = None
+        self.sessions: list[tuple[Path, Any, int]] = []
+        """Every session file finished: (path, the writer's stats, cues commanded)."""
+        self._cues_recorded = 0
         self._run: ProtocolRun | None = None
         self._started = False
 
     # -- life cycle -----------------------------------------------------------------------------
 
     def start(self) -> None:
-        """Open the session file, start the protocol and the threads."""
+        """Start the threads, and with ``cfg.autostart`` the protocol and its session file (else
+        they wait for ``start_protocol``)."""
         if self._started:
             raise RuntimeError("LiveLoop.start: already started")
         self._started = True
         self.robot.poll()  # what the robot reported before the session began is not part of it
         t0 = self.clock()
-        if self.cfg.record_dir is not None:
-            self._open_writer(t0)
-        for m in self.source.static(t0):
-            self._record(m, "/tf_static")
-        run, events = start(self.cfg.protocol, self.cfg.condition, t0, trial=self.cfg.participant)
-        events = [
-            dataclasses.replace(e, detail=f"{e.detail}; {self.cfg.assignment}")
-            if e.kind == "condition" and self.cfg.assignment
-            else e
-            for e in events
-        ]
-        self._run = run
-        self._after_protocol(events)
-        self._note(t0, "info", f"{self.cfg.protocol.name}: condition {self.cfg.condition}; {self.source.label}")
+        if self.cfg.autostart:
+            self._begin(t0, "autostart")
+        else:
+            self._note(t0, "info", f"{self.cfg.protocol.name}: waiting for a wizard to press Start")
         for name, target in (("control", self._control_loop), ("pipeline", self._pipeline_loop)):
             self._threads.append(threading.Thread(target=self._guard(target), name=f"live-{name}", daemon=True))
         self._threads.append(threading.Thread(target=self._guard(self._sensor_loop), name="live-sensor", daemon=True))
@@ -305,21 +316,12 @@ class LiveLoop:
                 self._frame_cv.notify_all()
             for t in self._threads:
                 t.join(timeout=10.0)
-            t = self.clock()
-            if self._run is not None:
-                if self._armed is not None:
-                    self._disarm(t, "session ended")
-                for c in list(self._open.values()):
-                    self._cue_event(t, c, "suppressed", "session ended")
-                self._record(ProtocolEvent(t, "note", "session ended", "console stopped"))
-            self.source.close()
-            self.robot.close()
-            if self._writer is not None:
-                try:
-                    self.stats = self._writer.close()
-                except SessionError as e:
-                    self._record_error = str(e)
-                    raise
+            try:
+                if self._run is not None:
+                    self._end_session(self.clock(), "console stopped")
+            finally:
+                self.source.close()
+                self.robot.close()
         return self.stats
 
     @property
@@ -335,6 +337,53 @@ class LiveLoop:
                 raise
 
         return run
+
+    def _begin(self, t0: int, origin: str) -> None:
+        """One participant's session: its file opens, and the protocol runs from its first stage."""
+        self._recording_sensors = not self.cfg.protocol.record_from
+        self._cues_recorded = 0
+        with self._rec_lock:
+            self._written = 0
+        if self.cfg.record_dir is not None:
+            self._open_writer(t0)
+        for m in self.source.static(t0):
+            self._record(m, "/tf_static")
+        run, events = start(self.cfg.protocol, self.cfg.condition, t0, trial=self.cfg.participant)
+        events = [
+            dataclasses.replace(e, detail=f"{e.detail}; {self.cfg.assignment}")
+            if e.kind == "condition" and self.cfg.assignment
+            else e
+            for e in events
+        ]
+        self._run = run
+        self._record(ProtocolEvent(t0, "note", "protocol started", origin))
+        self._after_protocol(events)
+        who = f"{self.cfg.participant}, " if self.cfg.participant else ""
+        self._note(t0, "info", f"{self.cfg.protocol.name} started: {who}condition {self.cfg.condition}")
+
+    def _end_session(self, t: int, why: str) -> None:
+        """Finish the participant's session: what is under way is cancelled, and the file closed
+        (SessionError if closing it fails: it is in ``status()`` too)."""
+        if self._armed is not None:
+            self._disarm(t, "session ended")
+        for c in list(self._open.values()):
+            self._cue_event(t, c, "suppressed", "session ended")
+        self._timed_out = None
+        self._record(ProtocolEvent(t, "note", "session ended", why))
+        self._run = None
+        with self._writer_lock:
+            w, self._writer = self._writer, None
+        if w is None:
+            return
+        try:
+            self.stats = w.close()
+        except SessionError as e:
+            with self._rec_lock:
+                self._record_error = str(e)
+            raise
+        finally:
+            assert self.session_path is not None
+            self.sessions.append((self.session_path, self.stats, self._cues_recorded))
 
     # -- the wizard's commands (any thread) -----------------------------------------------------
 
@@ -373,12 +422,27 @@ class LiveLoop:
     def advance_stage(self) -> None:
         self._submit(self._do_advance)
 
+    def start_protocol(self, origin: str = "") -> None:
+        """Start the protocol, and the participant's session file (when ``cfg.autostart`` is off)."""
+        self._submit(self._do_start_protocol, self.clock(), origin)
+
+    def pause_protocol(self, origin: str = "") -> None:
+        """Hold the protocol in its stage: no timer runs, no event moves it on, no cue of its own."""
+        self._submit(self._do_pause, self.clock(), origin)
+
+    def resume_protocol(self, origin: str = "") -> None:
+        self._submit(self._do_resume, self.clock(), origin)
+
+    def next_participant(self, origin: str = "") -> None:
+        """End this participant's session (the protocol ended, or is paused to end it early) and
+        make ready for the next one: the next number, its condition; the file opens at Start."""
+        self._submit(self._do_next_participant, self.clock(), origin)
+
     def record_choice(self, name: str, value: str) -> None:
         self._submit(self._do_choice, name, value, self.clock())
 
     def note(self, text: str) -> None:
-        t = self.clock()
-        self._submit(lambda: self._protocol_events([ProtocolEvent(t, "note", text, "wizard")]))
+        self._submit(self._do_note, self.clock(), text)
 
     def set_lights(self, colour: str) -> None:
         self._submit(self._do_lights, colour)
@@ -485,15 +549,22 @@ class LiveLoop:
             },
             **self.source.config(),
         }
-        self._writer = SessionWriter(path, meta, config=config, queue_size=1024)
+        writer = SessionWriter(path, meta, config=config, queue_size=1024)
+        with self._writer_lock:
+            self._writer = writer
         self.session_path = path
 
     def _record(self, msg: Message, topic: str | None = None, *, sensor: bool = False) -> None:
-        w = self._writer
-        if w is None or (sensor and not self._recording_sensors):
+        if sensor and not self._recording_sensors:
             return
         try:
-            ok = w.write(msg, topic)
+            with self._writer_lock:  # (a write is a queue put: never blocks)
+                w = self._writer
+                if w is None:
+                    return
+                ok = w.write(msg, topic)
+                if ok and isinstance(msg, CueCommand):
+                    self._cues_recorded += 1
         except SessionError as e:
             with self._rec_lock:
                 first = not self._record_error
@@ -580,10 +651,9 @@ class LiveLoop:
                     break
                 self._on_perception(p)
             self._gate_tick(now)
-            assert self._run is not None
-            run, events = tick(self._run, now)
-            self._run = run
-            self._after_protocol(events)
+            if self._run is not None:
+                self._run, events = tick(self._run, now)
+                self._after_protocol(events)
             if time.monotonic() >= next_status:
                 self._status = self._make_status(self.clock())
                 next_status = time.monotonic() + 0.05
@@ -627,25 +697,82 @@ class LiveLoop:
                 self._do_trigger(self._new_id(), name, "script", gated, None, self.clock())
 
     def _do_advance(self) -> None:
-        assert self._run is not None
-        if self._run.finished:
-            self._note(self.clock(), "warn", "the protocol has already ended")
+        t = self.clock()
+        if self._run is None:
+            self._note(t, "warn", "next stage: the protocol has not started")
             return
-        self._run, events = advance(self._run, self.clock())
+        if self._run.finished:
+            self._note(t, "warn", "the protocol has already ended")
+            return
+        if self._run.paused:
+            self._note(t, "warn", "next stage: the protocol is paused (resume it first)")
+            return
+        self._run, events = advance(self._run, t)
         self._after_protocol(events)
+
+    def _do_start_protocol(self, t: int, origin: str) -> None:
+        if self._run is not None:
+            why = "it has ended: Next participant starts a new session" if self._run.finished else "it is running"
+            self._note(t, "warn", f"start: {why}")
+            return
+        try:
+            self._begin(t, origin)
+        except SessionError as e:
+            with self._rec_lock:
+                self._record_error = str(e)
+            self._note(t, "error", f"start: {e}")
+
+    def _do_pause(self, t: int, origin: str) -> None:
+        run = self._run
+        if run is None or run.finished or run.paused:
+            why = "it has not started" if run is None else "it has ended" if run.finished else "it is paused already"
+            self._note(t, "warn", f"pause: {why}")
+            return
+        self._run, events = pause(run, t)
+        if self._armed is not None:  # an armed cue would fire by itself
+            self._disarm(t, "protocol paused")
+        self._after_protocol(_by(events, origin))
+        self._note(t, "info", "protocol paused: no timer runs, no cue of its own")
+
+    def _do_resume(self, t: int, origin: str) -> None:
+        if self._run is None or not self._run.paused:
+            self._note(t, "warn", "resume: the protocol is not paused")
+            return
+        self._run, events = resume(self._run, t)
+        self._after_protocol(_by(events, origin))
+        self._note(t, "info", "protocol resumed")
+
+    def _do_next_participant(self, t: int, origin: str) -> None:
+        run = self._run
+        if run is not None and not (run.finished or run.paused):
+            self._note(t, "warn", "next participant: the protocol is running (pause it to end this session early)")
+            return
+        if run is not None:
+            try:
+                self._end_session(t, "next participant" + (f"; {origin}" if origin else ""))
+            except SessionError as e:
+                self._note(t, "error", f"recording: {e}")
+        n = self.cfg.participant_no + 1
+        condition, assignment = (
+            self.cfg.assign(n) if self.cfg.assign is not None else (self.cfg.condition, self.cfg.assignment)
+        )
+        self.cfg = dataclasses.replace(
+            self.cfg, participant=participant_id(n), participant_no=n, condition=condition, assignment=assignment
+        )
+        self._note(t, "info", f"next participant {participant_id(n)}, condition {condition}: press Start when ready")
 
     def _waits_for(self, cue: str) -> bool:
         """Whether the stage now running waits for ``cue`` to be done (said, or completed)."""
-        assert self._run is not None
+        if self._run is None:
+            return False
         s = self._run.stage
         return (
             s is not None and s.advance == "event" and s.event in ("cue_done", "said") and cue in ending_cues(self._run)
         )
 
     def _do_resolve(self, choice: str, t: int) -> None:
-        assert self._run is not None
         pending = self._timed_out
-        if pending is None:
+        if pending is None or self._run is None:
             self._note(t, "warn", f"{choice}: no timed-out cue waits for a decision")
             return
         self._timed_out = None
@@ -657,12 +784,14 @@ class LiveLoop:
             self._do_trigger(self._new_id(), name, "operator", True, pending.cfg, t)
         elif choice == "fire":
             self._do_trigger(self._new_id(), name, "operator", False, None, t)
-        elif self._waits_for(name):  # skip: the stage it held goes on without it
+        elif self._waits_for(name) and not self._run.paused:  # skip: the stage it held goes on without it
             self._run, events = advance(self._run, t, f"skip ({name} timed out)")
             self._after_protocol(events)
 
     def _do_choice(self, name: str, value: str, t: int) -> None:
-        assert self._run is not None
+        if self._run is None:
+            self._note(t, "warn", f"choice {name}={value}: no session (the protocol has not started)")
+            return
         try:
             self._run, events = record_choice(self._run, t, name, value)
         except ValueError as e:
@@ -671,9 +800,16 @@ class LiveLoop:
         self._after_protocol(events)
 
     def _do_event(self, t: int, event: str) -> None:
-        assert self._run is not None
+        if self._run is None:  # no protocol to tell
+            return
         self._run, events = on_event(self._run, t, event)
         self._after_protocol(events)
+
+    def _do_note(self, t: int, text: str) -> None:
+        if self._writer is None and self.cfg.record_dir is not None:
+            self._note(t, "warn", f"note not recorded: no session (the protocol has not started): {text}")
+            return
+        self._record(ProtocolEvent(t, "note", text, "wizard"))
 
     def _do_lights(self, colour: str) -> None:
         t = self.clock()
@@ -693,7 +829,7 @@ class LiveLoop:
     def _do_trigger(
         self, cue_id: str, name: str, source: str, gated: bool, gate: GateConfig | None, t_press: int
     ) -> None:
-        assert self._run is not None
+        run = self._run
         if name not in self.cfg.cues:
             self._note(t_press, "error", f"no cue '{name}' in cue library '{self.cfg.cues.name}'")
             return
@@ -703,13 +839,19 @@ class LiveLoop:
         side = dict(cue.params).get("side", "")
         target = f"{side}_object" if side else ("participant" if cue.kind == "mutual_gaze" else "")
         self._record(CueCommand(t_press, cue_id, name, source, gate_kind, target))  # type: ignore[arg-type]
-        oc = _OpenCue(
-            cue, source, gate_kind, t_press, self._run.stage_id, CueTiming(cue_id, name, source, gate_kind, t_press)
-        )
+        stage = run.stage_id if run is not None else None
+        oc = _OpenCue(cue, source, gate_kind, t_press, stage, CueTiming(cue_id, name, source, gate_kind, t_press))
         self._open[cue_id] = oc
-        if source == "operator" and cue.kind not in SAFE_KINDS and name not in allowed_cues(self._run):
-            stage = self._run.stage_id or "end"
-            self._cue_event(self.clock(), oc, "suppressed", f"not allowed in stage {stage}")
+        refused = ""
+        if source == "operator" and cue.kind not in SAFE_KINDS:
+            if run is None:
+                refused = "the protocol has not started"
+            elif name not in allowed_cues(run):
+                refused = f"not allowed in stage {stage or 'end'}"
+        if gated and run is not None and run.paused:
+            refused = "the protocol is paused (a gated cue would fire by itself)"
+        if refused:
+            self._cue_event(self.clock(), oc, "suppressed", refused)
             return
         if gated:
             if self._armed is not None:
@@ -726,16 +868,14 @@ class LiveLoop:
         self._perform(oc)
 
     def _do_stop(self, cue_id: str, t_press: int) -> None:
-        assert self._run is not None
         if self._armed is not None:
             self._disarm(self.clock(), "stopped")
         stop_cue = next((c for c in self.cfg.cues.cues if c.kind == "stop"), None)
         name = stop_cue.name if stop_cue else "stop"
         self._record(CueCommand(t_press, cue_id, name, "operator"))
         cue = stop_cue or Cue("stop", "STOP", "0", "stop")
-        oc = _OpenCue(
-            cue, "operator", "none", t_press, self._run.stage_id, CueTiming(cue_id, name, "operator", "none", t_press)
-        )
+        stage = self._run.stage_id if self._run is not None else None
+        oc = _OpenCue(cue, "operator", "none", t_press, stage, CueTiming(cue_id, name, "operator", "none", t_press))
         self._open[cue_id] = oc
         self._perform(oc)
 
@@ -817,7 +957,8 @@ class LiveLoop:
             "failed": "failed",
         }[ev.kind]
         self._cue_event(ev.t_ns, oc, phase, ev.detail)
-        assert self._run is not None
+        if self._run is None:
+            return
         # Only the stage's own cue, issued in the stage now running, may end it: a late "done" of an
         # earlier stage's cue must not skip the stage that followed, nor a Neutral or a Stop stand in
         # for a JA cue that was never made.
@@ -931,9 +1072,8 @@ class LiveLoop:
     # status
 
     def _make_status(self, t: int) -> LiveStatus:
-        run = self._run
-        assert run is not None
-        s = run.stage
+        run = self._run  # None: waiting for Start
+        s = run.stage if run is not None else None
         a = self._armed
         armed = ""
         if a is not None:
@@ -958,19 +1098,23 @@ class LiveLoop:
             written, err = self._written, self._record_error
         perceived = self._perceived
         stale = perceived is None or t - perceived.t_ns > 2e9
+        held_at = t if run is None or run.paused_since_ns is None else run.paused_since_ns
         return LiveStatus(
             t_ns=t,
-            protocol=run.protocol.name,
-            condition=run.condition,
-            stage_id=run.stage_id,
-            stage_title=s.title if s else "(end)",
+            protocol=self.cfg.protocol.name,
+            condition=self.cfg.condition,
+            stage_id=run.stage_id if run is not None else None,
+            stage_title=s.title if s else ("(end)" if run is not None else "(not started)"),
             stage_description=s.description if s else "",
             stage_advance=(f"{s.advance} {s.event or s.choice}".strip() if s else ""),
-            stage_elapsed_s=(t - run.stage_started_ns) / 1e9,
-            remaining_s=remaining_s(run, t),
-            finished=run.finished,
-            allowed=allowed_cues(run),
-            choices=run.choices,
+            stage_elapsed_s=(held_at - run.stage_started_ns) / 1e9 if run is not None else 0.0,
+            remaining_s=remaining_s(run, t) if run is not None else None,
+            finished=run is not None and run.finished,
+            started=run is not None,
+            paused=run is not None and run.paused,
+            participant=self.cfg.participant,
+            allowed=allowed_cues(run) if run is not None else (),
+            choices=run.choices if run is not None else (),
             armed=armed,
             armed_cue=a.cue.name if a else "",
             gate_timeout=timed_out,
@@ -981,7 +1125,7 @@ class LiveLoop:
             speaking=self.robot.speaking,
             display=self.robot.display.mode,
             lights=self.robot.lights,
-            recording_path=str(self.session_path or ""),
+            recording_path=str(self.session_path) if w is not None else "",
             recording_sensors=self._recording_sensors and w is not None,
             written=written,
             dropped=w.dropped if w is not None else {},
@@ -995,7 +1139,22 @@ class LiveLoop:
             source=self.source.label,
             source_finished=self.source.finished,
             sim_events=tuple(self._sim_events),
+            sessions=tuple(str(p) for p, _stats, _cues in self.sessions),
         )
+
+
+def _by(events: list[ProtocolEvent], origin: str) -> list[ProtocolEvent]:
+    """The events a wizard's command caused, with who gave it in their detail."""
+    return (
+        [dataclasses.replace(e, detail=f"{e.detail}; {origin}" if e.detail else origin) for e in events]
+        if origin
+        else events
+    )
+
+
+def participant_id(n: int) -> str:
+    """The id of participant number ``n`` (as ``gazewoz woz --participant`` names them)."""
+    return f"P{n:02d}"
 
 
 def _gate_words(cfg: GateConfig) -> str:

@@ -55,6 +55,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--observer-token", default=None, help="an extra token for read-only observers")
     p.add_argument("--replay-speed", type=float, default=1.0, help="a replayed FILE's speed (default 1)")
     p.add_argument("--loop", action="store_true", help="replay FILE over and over")
+    p.add_argument(
+        "--autostart",
+        action="store_true",
+        help="start the protocol (and its session file) at once, without waiting for a wizard to press Start",
+    )
     _common(p)
 
 
@@ -91,7 +96,8 @@ def demo(args: argparse.Namespace) -> int:
     """Start the console with the simulated robot in the synthetic world (box-choice), on 127.0.0.1.
 
     Open the printed URL in a browser. The participant of the scenario enters, the protocol of
-    the thesis study it re-enacts runs stage by stage (box-choice: ch6-box-choice), and the
+    the thesis study it re-enacts runs stage by stage (box-choice: ch6-box-choice), started at
+    once (the demo runs unattended; `gazewoz woz` waits for a wizard to press Start), and the
     console records everything into one session in --record-dir. Ctrl-C (or --seconds) stops it
     and finishes the session file. Keys: the cue library's hotkeys, 0 or Esc STOP, PageDown next
     stage. See docs/console.md.
@@ -99,6 +105,7 @@ def demo(args: argparse.Namespace) -> int:
     args.robot, args.sensor, args.host = "sim", f"sim:{args.scenario}", "127.0.0.1"
     args.protocol = args.cues = args.token = args.observer_token = None
     args.replay_speed, args.loop, args.ros_config = 1.0, False, None
+    args.autostart = True
     return woz(args)
 
 
@@ -110,7 +117,9 @@ def woz(args: argparse.Namespace) -> int:
     through rosbridge, and --sensor rosbridge[://HOST:PORT] reads a ROS camera (topics in
     --ros-config; needs the ros extra). The condition is drawn by seeded block randomisation
     (--seed, --participant; see: gazewoz protocol assign) unless --condition is given, and is
-    stored in the session. Binding another --host than 127.0.0.1 requires an access token
+    stored in the session. The protocol starts when a wizard presses Start in the page (or at once
+    with --autostart); Next participant then starts a new session (participant N+1, its condition
+    by the same assignment). Binding another --host than 127.0.0.1 requires an access token
     (--token, else one is generated and printed); --observer-token adds read-only observers.
     Ctrl-C (or --seconds) stops cleanly, leaving a complete session file in --record-dir.
     """
@@ -119,7 +128,7 @@ def woz(args: argparse.Namespace) -> int:
     from pipelines.session import SessionError
     from viewer.access import Access
 
-    from .live import LiveConfig, LiveLoop
+    from .live import LiveConfig, LiveLoop, participant_id
     from .perception import TruthPerception
     from .robot import SimulatedRobot
     from .rosbridge import RosbridgeRobot, RosbridgeSource
@@ -176,21 +185,23 @@ def woz(args: argparse.Namespace) -> int:
         cues = cues or protocol_cues(protocol)
     except ValueError as e:
         raise UserError(str(e)) from None
-    if args.condition is not None:
-        if args.condition not in protocol.conditions:
-            raise UserError(
-                f"--condition {args.condition!r}: protocol {protocol.name} has {', '.join(protocol.conditions)}"
-            )
-        condition, assignment = args.condition, "condition given with --condition"
-    else:
-        try:
-            row = assign(protocol, args.participant, args.seed)[args.participant - 1]
-        except ValueError as e:
-            raise UserError(str(e)) from None
-        condition = row.condition
-        assignment = f"assigned: seed={args.seed} participant={args.participant} block={row.block} " + (
-            f"scheme={protocol.counterbalance.scheme}"
+    if args.condition is not None and args.condition not in protocol.conditions:
+        raise UserError(
+            f"--condition {args.condition!r}: protocol {protocol.name} has {', '.join(protocol.conditions)}"
         )
+
+    def condition_of(n: int) -> tuple[str, str]:
+        """Participant n's condition, and how it was given (also for each next participant)."""
+        if args.condition is not None:
+            return args.condition, "condition given with --condition"
+        row = assign(protocol, n, args.seed)[n - 1]
+        scheme = protocol.counterbalance.scheme
+        return row.condition, f"assigned: seed={args.seed} participant={n} block={row.block} scheme={scheme}"
+
+    try:
+        condition, assignment = condition_of(args.participant)
+    except ValueError as e:
+        raise UserError(str(e)) from None
     try:
         access = Access(args.host, args.token, args.observer_token)
     except ValueError as e:
@@ -233,9 +244,12 @@ def woz(args: argparse.Namespace) -> int:
         cues,
         condition,
         args.record_dir,
-        participant=f"P{args.participant:02d}",
+        participant=participant_id(args.participant),
         seed=args.seed,
         assignment=assignment,
+        participant_no=args.participant,
+        assign=condition_of,
+        autostart=args.autostart,
         pipeline_hz=args.pipeline_hz,
         gate_entry_cues=args.gate_ja,
         cloud_stride=args.cloud_stride,
@@ -315,7 +329,12 @@ def _serve(args: argparse.Namespace, loop: Any, access: Any) -> int:
             )
         print(f"  {cfg.protocol.name}, condition {cfg.condition} ({cfg.assignment})")
         print(f"  sensor {loop.source.label}, robot {loop.robot.name}, Looking from {loop.perception.status}")
-        print(f"  recording: {loop.session_path}" if loop.session_path else "  not recording")
+        if loop.session_path:
+            print(f"  recording: {loop.session_path}")
+        elif cfg.record_dir is not None:
+            print(f"  {cfg.participant}: the protocol and its recording ({cfg.record_dir}) wait for a wizard's Start")
+        else:
+            print("  not recording")
         print("  Ctrl-C stops" + (f" (or after {args.seconds:g} s)" if args.seconds else ""), flush=True)
         t_end = None if args.seconds is None else time.monotonic() + args.seconds
         while t_end is None or time.monotonic() < t_end:
@@ -327,15 +346,18 @@ def _serve(args: argparse.Namespace, loop: Any, access: Any) -> int:
             signal.signal(sig, signal.SIG_IGN)
         try:
             console.stop()
-            stats = loop.stop()
+            loop.stop()
         finally:
             stop_server(server)
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
-    if loop.session_path is not None and stats is not None:
-        s = loop.status()
-        dropped = f", {stats.dropped_total} dropped ({stats.dropped})" if stats.dropped_total else ", nothing dropped"
-        print(f"session: {loop.session_path} ({sum(stats.written.values())} messages{dropped}; {len(s.timings)} cues)")
+    for path, st, cues in loop.sessions:
+        if st is None:
+            continue
+        dropped = f", {st.dropped_total} dropped ({st.dropped})" if st.dropped_total else ", nothing dropped"
+        print(f"session: {path} ({sum(st.written.values())} messages{dropped}; {cues} cues)")
+    if not loop.sessions and loop.cfg.record_dir is not None:
+        print("no session recorded: the protocol was never started")
     return 0
 
 
