@@ -304,3 +304,50 @@ def test_in_token_mode_nothing_runs_or_is_recorded_until_an_admitted_wizard_pres
     assert (proto[0].kind, proto[0].value) == ("note", "protocol started")
     assert all(m.t_ns >= t_start for m in msgs if isinstance(m, CueCommand | CueEvent)) and proto[0].t_ns >= t_start
     assert [m.value for m in proto if m.value in ("paused", "resumed")] == ["paused", "resumed"]
+
+
+def test_refused_keys_are_said_to_that_wizard_logged_and_recorded(browser: Any, tmp_path: Path) -> None:
+    """A key from a wizard not in control, a cue key the stage does not allow, Next stage after the
+    end: each is said in that wizard's page, in the log, and in the session with its reason."""
+    from viewer.access import Access
+    from viewer.scene import stop_server
+
+    def key(page: Any, k: str) -> None:
+        page.evaluate("document.activeElement && document.activeElement.blur()")
+        page.keyboard.press(k)
+
+    with live_loop(tmp_path, free_protocol(tmp_path), rate_hz=3.0, cloud_stride=8) as loop:
+        console, server, port = _console(loop, Access("127.0.0.1"))
+        try:
+            w1, _ = _open(browser, f"http://127.0.0.1:{port}/")
+            w1.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+            w2, _ = _open(browser, f"http://127.0.0.1:{port}/")
+            w2.get_by_text("Not in control").wait_for(timeout=UI_TIMEOUT_MS)
+            key(w2, "j")
+            w2.get_by_text("not in control (W1 is): take control first").wait_for(timeout=UI_TIMEOUT_MS)
+            w2.close()
+            key(w1, "PageDown")
+            wait_until(lambda: loop.status().stage_id == "after", 30, "the stage 'after'")
+            key(w1, "j")  # JA left: not a cue of the stage 'after'
+            w1.get_by_text("JA left: not allowed in stage after").first.wait_for(timeout=UI_TIMEOUT_MS)
+            key(w1, "PageDown")
+            wait_until(lambda: loop.status().finished, 30, "the end")
+            key(w1, "PageDown")
+            w1.get_by_text("next stage: the protocol has already ended").first.wait_for(timeout=UI_TIMEOUT_MS)
+            w1.get_by_text(re.compile(r"refused: next stage: the protocol has already ended")).first.wait_for(
+                timeout=UI_TIMEOUT_MS
+            )  # the log panel
+            w1.close()
+        finally:
+            console.stop()
+            stop_server(server)
+        session = loop.session_path
+    msgs = read(session)
+    refused = [(m.value, m.detail) for m in read(session, ["/gazewoz/protocol"]) if m.value.startswith("refused")]
+    assert refused[0][0] == "refused: JA left" and refused[0][1].startswith("not in control (W1 is)")
+    assert "wizard W2 (browser #" in refused[0][1]
+    assert refused[-1][0] == "refused: next stage" and refused[-1][1].startswith("the protocol has already ended")
+    assert "wizard W1 (browser #" in refused[-1][1]
+    (cmd,) = [m for m in msgs if isinstance(m, CueCommand) and m.cue == "ja_left"]
+    (event,) = [e for e in msgs if isinstance(e, CueEvent) and e.cue_id == cmd.cue_id]
+    assert event.phase == "suppressed" and event.detail.startswith("not allowed in stage after; wizard W1 (browser #")

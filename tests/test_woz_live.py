@@ -620,3 +620,39 @@ def test_the_protocol_waits_for_start_pauses_and_the_next_participant_gets_a_new
     assert [m.cue for m in cues] == ["mutual_gaze"] and cues[0].source == "script"  # not the one before Start
     assert cues[0].t_ns >= greet.t_ns
     assert [m.value for m in read(second, ["/gazewoz/protocol"]) if m.kind == "condition"] == ["B"]
+
+
+def test_every_refusal_is_in_the_status_for_its_wizard_in_the_log_and_in_the_session(tmp_path: Path) -> None:
+    w1, w2 = "wizard W1 (browser #1)", "wizard W2 (browser #2)"
+    with live_loop(tmp_path, free_protocol(tmp_path), autostart=False, rate_hz=5.0) as loop:
+        loop.note("too early", origin=w1)  # no session yet: refused (and nowhere to record it)
+        loop.start_protocol(origin=w1)
+        loop.start_protocol(origin=w2)
+        loop.record_choice("choice1", "box9", origin=w1)
+        loop.resume_protocol(origin=w1)
+        loop.cancel_armed(origin=w2)
+        loop.refuse("JA left", "not in control (W1 is)", origin=w2)  # as the console says it
+        loop.sync()
+        time.sleep(0.2)  # the next status
+        s = loop.status()
+        log = [text for _t, level, text in s.log if level == "warn"]
+        path = loop.session_path
+    said = [(origin, text) for _seq, origin, text in reversed(s.refusals)]
+    assert said == [
+        (w1, "note 'too early': no session to record it in (the protocol has not started)"),
+        (w2, "start: it is running"),
+        (w1, "choice choice1=box9: choice 'choice1': 'box9' is not one of box1, box2"),
+        (w1, "resume: the protocol is not paused"),
+        (w2, "cancel armed cue: no cue is armed"),
+        (w2, "JA left: not in control (W1 is)"),
+    ]
+    assert [s for s, _o, _t in s.refusals] == sorted((s for s, _o, _t in s.refusals), reverse=True)
+    assert sum(text.startswith("refused: ") for text in log) == 6
+    notes = [(m.value, m.detail) for m in read(path, ["/gazewoz/protocol"]) if m.value.startswith("refused")]
+    assert notes == [
+        ("refused: start", f"it is running; {w2}"),
+        ("refused: choice choice1=box9", f"choice 'choice1': 'box9' is not one of box1, box2; {w1}"),
+        ("refused: resume", f"the protocol is not paused; {w1}"),
+        ("refused: cancel armed cue", f"no cue is armed; {w2}"),
+        ("refused: JA left", f"not in control (W1 is); {w2}"),
+    ]

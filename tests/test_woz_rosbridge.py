@@ -349,7 +349,7 @@ def test_the_console_records_the_fake_robots_joint_states(tmp_path: Path) -> Non
     try:
         r = _gazewoz(
             "woz", "--robot", b.url, "--sensor", "sim", "--seconds", "6", "--looking", "truth", "--port", "0",
-            "--record-dir", str(tmp_path), "--mute",
+            "--record-dir", str(tmp_path), "--mute", "--autostart",
         )  # fmt: skip
     finally:
         b.stop()
@@ -381,7 +381,7 @@ def test_the_console_with_the_robots_camera_records_its_depth_frames(tmp_path: P
     try:
         r = _gazewoz(
             "woz", "--robot", b.url, "--sensor", "rosbridge", "--seconds", "6", "--port", "0",
-            "--record-dir", str(tmp_path / "rec"), "--mute", "--sensor-hz", "5",
+            "--record-dir", str(tmp_path / "rec"), "--mute", "--sensor-hz", "5", "--autostart",
             "--protocol", str(free_protocol(tmp_path)),  # records from the start (ch5 waits for someone)
         )  # fmt: skip
     finally:

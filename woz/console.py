@@ -167,9 +167,17 @@ class _Admitted:
     control: list[Any]
     """Widgets that act: disabled while this browser is not in control."""
     last_text: dict[str, str]
+    name: str = ""
+    """A short name for the record ("W1", "O1": wizards and observers in the order they came)."""
     last_frame: int = -1
     last_allowed: tuple[str, ...] | None = None
     in_control: bool | None = None
+    last_refusal: int = 0
+
+    @property
+    def origin(self) -> str:
+        """Who this is, in the session's records: short name, role and browser."""
+        return f"{self.role} {self.name} (browser #{self.client.client_id})"
 
 
 class Pacer:
@@ -203,6 +211,7 @@ class Console:
         self._lock = threading.RLock()
         self._in_order = InOrder(self._lock, "console-actions")  # clicks and keys applied as they came
         self._admitted: dict[int, _Admitted] = {}
+        self._names = {"wizard": 0, "observer": 0}
         self.controller: int | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._update_loop, name="console-view", daemon=True)
@@ -264,17 +273,17 @@ class Console:
             keys = [*[c.hotkey for c in cues.cues if c.kind == "stop"][:1], STOP_KEY]
             shown = " / ".join(k.upper() if len(k) == 1 else k.capitalize() for k in keys)
             stop = gui.add_button(f"STOP  [{shown}]", color="red", hint="Cancel everything; head back to rest")
-            stop.on_click(self._act(lambda e, t: self.loop.stop_robot(t), any_wizard=True))
+            stop.on_click(self._act(lambda e, t, o: self.loop.stop_robot(t, o), any_wizard=True))
             for key in keys:
                 cmd = gui.add_command("STOP", hotkey=key.upper() if len(key) == 1 else key, description="stop")
-                cmd.on_trigger(self._act(lambda e, t: self.loop.stop_robot(t), any_wizard=True))
+                cmd.on_trigger(self._act(lambda e, t, o: self.loop.stop_robot(t, o), any_wizard=True))
             for cue in cues.cues:  # the neutral pose, like STOP, is there in every stage
                 if cue.kind in SAFE_KINDS and cue.kind != "stop":
                     b = gui.add_button(f"{cue.label}  [{cue.hotkey.upper()}]", color="gray", hint=cue.description)
                     b.on_click(self._act(self._cue_action(cue.name)))
                     cmd = gui.add_command(cue.label, hotkey=cue.hotkey.upper(), description=cue.kind)
                     cmd.on_trigger(self._act(self._cue_action(cue.name)))
-                    control += [b, cmd]
+                    control.append(b)  # (keys stay live: a key from a wizard not in control is refused aloud)
         with gui.add_folder("Protocol"):
             w["stage"] = gui.add_markdown("")
             if wizard:
@@ -285,27 +294,27 @@ class Console:
                     "resume": gui.add_button("Resume ▶  [Home]", color="green", visible=False),
                     "next": gui.add_button("Next participant", color="gray", visible=False),
                 }
-                run_buttons["start"].on_click(self._act(lambda e, t: self.loop.start_protocol()))
-                run_buttons["pause"].on_click(self._act(lambda e, t: self.loop.pause_protocol()))
-                run_buttons["resume"].on_click(self._act(lambda e, t: self.loop.resume_protocol()))
-                run_buttons["next"].on_click(self._act(lambda e, t: self.loop.next_participant()))
+                run_buttons["start"].on_click(self._act(lambda e, t, o: self.loop.start_protocol(o)))
+                run_buttons["pause"].on_click(self._act(lambda e, t, o: self.loop.pause_protocol(o)))
+                run_buttons["resume"].on_click(self._act(lambda e, t, o: self.loop.resume_protocol(o)))
+                run_buttons["next"].on_click(self._act(lambda e, t, o: self.loop.next_participant(o)))
                 go = gui.add_command("Start / resume", hotkey=GO_KEY, description="start or resume the protocol")
-                go.on_trigger(self._act(lambda e, t: self._go()))
+                go.on_trigger(self._act(lambda e, t, o: self._go(o)))
                 hold = gui.add_command("Pause", hotkey=PAUSE_KEY, description="pause the protocol")
-                hold.on_trigger(self._act(lambda e, t: self.loop.pause_protocol()))
+                hold.on_trigger(self._act(lambda e, t, o: self.loop.pause_protocol(o)))
                 w["run_buttons"] = run_buttons
-                control += [*run_buttons.values(), go, hold]
+                control += run_buttons.values()
                 nxt = gui.add_button("Next stage ▶  [PageDown]", color="blue")
-                nxt.on_click(self._act(lambda e, t: self.loop.advance_stage()))
+                nxt.on_click(self._act(lambda e, t, o: self.loop.advance_stage(o)))
                 cmd = gui.add_command("Next stage", hotkey=NEXT_STAGE_KEY, description="advance the protocol")
-                cmd.on_trigger(self._act(lambda e, t: self.loop.advance_stage()))
-                control += [nxt, cmd]
+                cmd.on_trigger(self._act(lambda e, t, o: self.loop.advance_stage(o)))
+                control.append(nxt)
                 # a gated cue that timed out: the wizard decides (shown only then)
                 w["timeout"] = gui.add_markdown("", visible=False)
                 w["timeout_buttons"] = []
                 for choice, label, colour in TIMEOUT_BUTTONS:
                     b = gui.add_button(label, color=colour, visible=False)
-                    b.on_click(self._act(lambda e, t, c=choice: self.loop.resolve_timeout(c, t_press_ns=t)))
+                    b.on_click(self._act(lambda e, t, o, c=choice: self.loop.resolve_timeout(c, t, o)))
                     w["timeout_buttons"].append(b)
                     control.append(b)
         if wizard:
@@ -319,7 +328,8 @@ class Console:
                     )
                     b.on_click(self._act(self._cue_action(cue.name)))
                     buttons[cue.name] = b
-                    cmd = gui.add_command(cue.label, hotkey=cue.hotkey.upper(), description=cue.kind, disabled=True)
+                    # never disabled: a key the stage does not allow is refused, and the wizard told so
+                    cmd = gui.add_command(cue.label, hotkey=cue.hotkey.upper(), description=cue.kind)
                     cmd.on_trigger(self._act(self._cue_action(cue.name)))
                     commands[cue.name] = cmd
                     control += [b]
@@ -335,11 +345,11 @@ class Console:
                 fallbacks = ["cancel", "fire", *names]
                 w["g_fallback"] = gui.add_dropdown("Then", options=fallbacks, initial_value=g.fallback)
                 arm = gui.add_button("Arm", color="green", hint="Fire the cue when the condition holds")
-                arm.on_click(self._act(lambda e, t: self._arm(w, t)))
+                arm.on_click(self._act(lambda e, t, o: self._arm(w, t, o)))
                 disarm = gui.add_button("Cancel armed cue", color="gray")
-                disarm.on_click(self._act(lambda e, t: self.loop.cancel_armed()))
+                disarm.on_click(self._act(lambda e, t, o: self.loop.cancel_armed(o)))
                 entry = gui.add_checkbox("Gate the protocol's JA cues", initial_value=self.loop.cfg.gate_entry_cues)
-                entry.on_update(self._act(lambda e, t: self.loop.set_gate_entry_cues(bool(e.target.value))))
+                entry.on_update(self._act(lambda e, t, o: self.loop.set_gate_entry_cues(bool(e.target.value), o)))
                 w["g_cue"].on_update(self._cb(lambda e: self._gate_defaults(w, e.target.value)))
                 control += [
                     w["g_cue"],
@@ -361,7 +371,7 @@ class Console:
             w["robot"] = gui.add_markdown("")
             if wizard:
                 lights = gui.add_dropdown("Lights", options=list(LIGHTS), initial_value="off")
-                lights.on_update(self._act(lambda e, t: self.loop.set_lights(str(e.target.value))))
+                lights.on_update(self._act(lambda e, t, o: self.loop.set_lights(str(e.target.value), o)))
                 control.append(lights)
         with gui.add_folder("People"):
             w["people"] = gui.add_markdown("")
@@ -369,15 +379,17 @@ class Console:
             with gui.add_folder("Choices and notes"):
                 for name, values in self.loop.cfg.protocol.choices:
                     bg = gui.add_button_group(name, options=list(values))
-                    bg.on_click(self._act(lambda e, t, name=name: self.loop.record_choice(name, str(e.target.value))))
-                    # (viser cannot disable a button group: a click from a browser not in control is ignored)
+                    bg.on_click(
+                        self._act(lambda e, t, o, name=name: self.loop.record_choice(name, str(e.target.value), o))
+                    )
+                    # (viser cannot disable a button group: a click from a browser not in control is refused)
                 note = gui.add_text("Note", initial_value="")
                 add = gui.add_button("Add note")
 
-                def add_note(_e: Any, _t: int) -> None:
+                def add_note(_e: Any, _t: int, origin: str) -> None:
                     text = str(note.value).strip()
                     if text:
-                        self.loop.note(text)
+                        self.loop.note(text, origin)
                         note.value = ""
 
                 add.on_click(self._act(add_note))
@@ -387,7 +399,9 @@ class Console:
         with gui.add_folder("Log"):
             w["log"] = gui.add_markdown("")
         w["diag"] = gui.add_markdown("")
-        a = _Admitted(client, role, scene, w, buttons, commands, control, {})
+        self._names[role] += 1
+        name = f"{role[0].upper()}{self._names[role]}"
+        a = _Admitted(client, role, scene, w, buttons, commands, control, {}, name)
         self._admitted[client.client_id] = a
         if wizard and self.controller is None:
             self.controller = client.client_id
@@ -399,9 +413,10 @@ class Console:
         w["g_cond"].value, w["g_p"].value, w["g_hold"].value = g.condition, g.p_threshold, g.hold_ms
         w["g_timeout"].value, w["g_fallback"].value = g.timeout_s, g.fallback
 
-    def _arm(self, w: dict[str, Any], t: int) -> None:
+    def _arm(self, w: dict[str, Any], t: int, origin: str) -> None:
         name = str(w["g_cue"].value)
         if name not in self.loop.cfg.cues:
+            self.loop.refuse("arm", "choose a cue first", origin)
             return
         try:
             cfg = GateConfig(
@@ -412,20 +427,20 @@ class Console:
                 str(w["g_fallback"].value),
             )
         except ValueError as e:
-            self.loop.note(f"gate not armed: {e}")
+            self.loop.refuse(f"arm {name}", str(e), origin)
             return
-        self.loop.trigger(name, gated=True, gate=cfg, t_press_ns=t)
+        self.loop.trigger(name, gated=True, gate=cfg, t_press_ns=t, origin=origin)
 
-    def _go(self) -> None:
+    def _go(self, origin: str) -> None:
         s = self.loop.status()
         if s.paused:
-            self.loop.resume_protocol()
+            self.loop.resume_protocol(origin)
         else:
-            self.loop.start_protocol()  # (refused, and said so, when it runs already)
+            self.loop.start_protocol(origin)  # (refused, and said so, when it runs already)
 
-    def _cue_action(self, name: str) -> Callable[[Any, int], None]:
-        def act(_e: Any, t: int) -> None:
-            self.loop.trigger(name, t_press_ns=t)
+    def _cue_action(self, name: str) -> Callable[[Any, int, str], None]:
+        def act(_e: Any, t: int, origin: str) -> None:
+            self.loop.trigger(name, t_press_ns=t, origin=origin)
 
         return act
 
@@ -435,22 +450,27 @@ class Console:
         """Any callback: one at a time, in the order they came (``viewer.callbacks``)."""
         return self._in_order.wrap(fn)
 
-    def _act(self, fn: Callable[[Any, int], None], any_wizard: bool = False) -> Callable[[Any], Any]:
-        """A control action: stamped on arrival (the key press), done only for the wizard in control
-        (``any_wizard``: for every wizard, as STOP is)."""
+    def _act(self, fn: Callable[..., None], any_wizard: bool = False) -> Callable[[Any], Any]:
+        """A control action, ``fn(event, t_press_ns, origin)``: stamped on arrival (the key press),
+        done only for the wizard in control (``any_wizard``: for every wizard, as STOP is); a
+        refusal is said to that wizard, logged and recorded."""
 
         def run(event: Any, t: int) -> None:  # under self._lock
             cid = event.client_id if event.client is not None else self.controller
             a = self._admitted.get(cid) if cid is not None else None
             if a is None or a.role != "wizard":
-                return  # a browser that was never let in, or an observer: nothing happens
+                return  # a browser that was never let in, or an observer: it has no controls
             if self.controller != cid and not any_wizard:
-                event.client.add_notification(
-                    "Not in control", "Take control first.", color="yellow", auto_close_seconds=2.5
-                )
+                holder = self._admitted.get(self.controller) if self.controller is not None else None
+                why = f"not in control ({holder.name} is): take control first" if holder else "not in control"
+                event.client.add_notification("Not in control", why, color="yellow", auto_close_seconds=2.5)
+                try:
+                    self.loop.refuse(str(getattr(event.target, "label", "an action")).strip(), why, a.origin)
+                except RuntimeError:  # the console is stopping
+                    pass
                 return
             try:
-                fn(event, t)
+                fn(event, t, a.origin)
             except RuntimeError as e:  # the console is stopping
                 event.client.add_notification("Not done", str(e), color="red", auto_close_seconds=3.0)
 
@@ -537,6 +557,12 @@ class Console:
         gate = f"**armed:** {s.armed}" if s.armed else "_no cue armed_"
         self._set(a, "gate", f"{gate}  \n**timed out:** {s.gate_timeout}" if s.gate_timeout else gate)
         in_control = controller == a.client.client_id
+        fresh = [r for r in s.refusals if r[0] > a.last_refusal]
+        if fresh:
+            a.last_refusal = fresh[0][0]
+            for _seq, origin, text in reversed(fresh):
+                if origin == a.origin:
+                    a.client.add_notification("Refused", text, color="yellow", auto_close_seconds=4.0)
         if a.role == "observer":
             self._set(a, "role", f"**Observer** (read only) · {self._who(controller)}")
         else:
@@ -568,8 +594,6 @@ class Console:
             if s.allowed != a.last_allowed:
                 for name, b in a.cue_buttons.items():
                     b.visible = name in s.allowed
-                for name, cmd in a.cue_commands.items():
-                    cmd.disabled = not (in_control and name in s.allowed)
                 a.widgets["cues_none"].visible = not any(n in s.allowed for n in a.cue_buttons)
                 a.last_allowed = s.allowed
 

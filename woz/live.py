@@ -183,6 +183,8 @@ class LiveStatus:
     sim_events: tuple[str, ...] = ()
     sessions: tuple[str, ...] = ()
     """The session files finished so far (one per participant)."""
+    refusals: tuple[tuple[int, str, str], ...] = ()
+    """Recent refused actions, newest first: (sequence number, origin, what and why)."""
 
 
 @dataclass
@@ -193,6 +195,9 @@ class _OpenCue:
     t_press: int
     stage: str | None
     timing: CueTiming
+    origin: str = ""
+    """Who asked for it (said in its first event's detail)."""
+    told: bool = False
 
 
 @dataclass
@@ -266,6 +271,8 @@ class LiveLoop:
         self._record_error = ""
         self._recording_sensors = not cfg.protocol.record_from
         self._log: deque[tuple[int, str, str]] = deque(maxlen=40)
+        self._refusals: deque[tuple[int, str, str]] = deque(maxlen=20)
+        self._refused = 0
         self._sim_events: deque[str] = deque(maxlen=12)
         self._timings: list[CueTiming] = []
         self._open: dict[str, _OpenCue] = {}
@@ -395,32 +402,41 @@ class LiveLoop:
         gated: bool = False,
         gate: GateConfig | None = None,
         t_press_ns: int | None = None,
+        origin: str = "",
     ) -> str:
-        """Ask for a cue (by name); gated: hold it back until its gate opens. Returns its cue id."""
+        """Ask for a cue (by name); gated: hold it back until its gate opens. Returns its cue id.
+
+        ``origin``, here and in every command: who gave it (the console's name for the wizard's
+        browser), recorded with what it caused, and the address of a refusal (``status().refusals``)."""
         t = self.clock() if t_press_ns is None else t_press_ns
         cue_id = self._new_id()
-        self._submit(self._do_trigger, cue_id, cue, source, gated, gate, t)
+        self._submit(self._do_trigger, cue_id, cue, source, gated, gate, t, origin)
         return cue_id
 
-    def stop_robot(self, t_press_ns: int | None = None) -> str:
+    def stop_robot(self, t_press_ns: int | None = None, origin: str = "") -> str:
         """Stop: cancel everything and return the head to rest (always allowed)."""
         t = self.clock() if t_press_ns is None else t_press_ns
         cue_id = self._new_id()
-        self._submit(self._do_stop, cue_id, t)
+        self._submit(self._do_stop, cue_id, t, origin)
         return cue_id
 
-    def resolve_timeout(self, choice: str, t_press_ns: int | None = None) -> None:
+    def resolve_timeout(self, choice: str, t_press_ns: int | None = None, origin: str = "") -> None:
         """The wizard's decision on the gated cue that timed out (one of ``TIMEOUT_CHOICES``)."""
         if choice not in TIMEOUT_CHOICES:
             raise ValueError(f"resolve_timeout: {choice!r} is not one of {', '.join(TIMEOUT_CHOICES)}")
         t = self.clock() if t_press_ns is None else t_press_ns
-        self._submit(self._do_resolve, choice, t)
+        self._submit(self._do_resolve, choice, t, origin)
 
-    def cancel_armed(self) -> None:
-        self._submit(lambda: self._disarm(self.clock(), "cancelled by the operator"))
+    def cancel_armed(self, origin: str = "") -> None:
+        self._submit(self._do_cancel_armed, self.clock(), origin)
 
-    def advance_stage(self) -> None:
-        self._submit(self._do_advance)
+    def advance_stage(self, origin: str = "") -> None:
+        self._submit(self._do_advance, origin)
+
+    def refuse(self, what: str, why: str, origin: str = "") -> None:
+        """Say that an action was refused (by the console: a wizard not in control, a bad gate):
+        shown to ``origin``, logged, and recorded in the session."""
+        self._submit(self._refuse, self.clock(), what, why, origin)
 
     def start_protocol(self, origin: str = "") -> None:
         """Start the protocol, and the participant's session file (when ``cfg.autostart`` is off)."""
@@ -438,17 +454,17 @@ class LiveLoop:
         make ready for the next one: the next number, its condition; the file opens at Start."""
         self._submit(self._do_next_participant, self.clock(), origin)
 
-    def record_choice(self, name: str, value: str) -> None:
-        self._submit(self._do_choice, name, value, self.clock())
+    def record_choice(self, name: str, value: str, origin: str = "") -> None:
+        self._submit(self._do_choice, name, value, self.clock(), origin)
 
-    def note(self, text: str) -> None:
-        self._submit(self._do_note, self.clock(), text)
+    def note(self, text: str, origin: str = "") -> None:
+        self._submit(self._do_note, self.clock(), text, origin)
 
-    def set_lights(self, colour: str) -> None:
-        self._submit(self._do_lights, colour)
+    def set_lights(self, colour: str, origin: str = "") -> None:
+        self._submit(self._do_lights, colour, origin)
 
-    def set_gate_entry_cues(self, on: bool) -> None:
-        self._submit(self._do_gate_entry, bool(on))
+    def set_gate_entry_cues(self, on: bool, origin: str = "") -> None:
+        self._submit(self._do_gate_entry, bool(on), origin)
 
     def sync(self, timeout: float = 5.0) -> None:
         """Wait until every command submitted so far has been handled (tests, scripts)."""
@@ -669,6 +685,15 @@ class LiveLoop:
     def _note(self, t_ns: int, level: str, text: str) -> None:
         self._log.appendleft((t_ns, level, text))
 
+    def _refuse(self, t: int, what: str, why: str, origin: str = "", *, record: bool = True) -> None:
+        """A refused action: shown to the wizard who tried it, logged, and recorded (when a session is
+        open; a refused cue is recorded as its ``suppressed`` event instead: ``record=False``)."""
+        self._refused += 1
+        self._refusals.appendleft((self._refused, origin, f"{what}: {why}"))
+        self._note(t, "warn", f"refused: {what}: {why}" + (f" ({origin})" if origin else ""))
+        if record:
+            self._record(ProtocolEvent(t, "note", f"refused: {what}", f"{why}; {origin}" if origin else why))
+
     # protocol
 
     def _protocol_events(self, events: list[ProtocolEvent]) -> None:
@@ -696,24 +721,29 @@ class LiveLoop:
                 gated = self._gate_entry and cue.kind == "joint_attention"
                 self._do_trigger(self._new_id(), name, "script", gated, None, self.clock())
 
-    def _do_advance(self) -> None:
+    def _do_advance(self, origin: str = "") -> None:
         t = self.clock()
-        if self._run is None:
-            self._note(t, "warn", "next stage: the protocol has not started")
+        run = self._run
+        why = (
+            "the protocol has not started"
+            if run is None
+            else "the protocol has already ended"
+            if run.finished
+            else "the protocol is paused (resume it first)"
+            if run.paused
+            else ""
+        )
+        if why:
+            self._refuse(t, "next stage", why, origin)
             return
-        if self._run.finished:
-            self._note(t, "warn", "the protocol has already ended")
-            return
-        if self._run.paused:
-            self._note(t, "warn", "next stage: the protocol is paused (resume it first)")
-            return
-        self._run, events = advance(self._run, t)
-        self._after_protocol(events)
+        assert run is not None
+        self._run, events = advance(run, t)
+        self._after_protocol(_by(events, origin))
 
     def _do_start_protocol(self, t: int, origin: str) -> None:
         if self._run is not None:
             why = "it has ended: Next participant starts a new session" if self._run.finished else "it is running"
-            self._note(t, "warn", f"start: {why}")
+            self._refuse(t, "start", why, origin)
             return
         try:
             self._begin(t, origin)
@@ -726,7 +756,7 @@ class LiveLoop:
         run = self._run
         if run is None or run.finished or run.paused:
             why = "it has not started" if run is None else "it has ended" if run.finished else "it is paused already"
-            self._note(t, "warn", f"pause: {why}")
+            self._refuse(t, "pause", why, origin)
             return
         self._run, events = pause(run, t)
         if self._armed is not None:  # an armed cue would fire by itself
@@ -736,7 +766,7 @@ class LiveLoop:
 
     def _do_resume(self, t: int, origin: str) -> None:
         if self._run is None or not self._run.paused:
-            self._note(t, "warn", "resume: the protocol is not paused")
+            self._refuse(t, "resume", "the protocol is not paused", origin)
             return
         self._run, events = resume(self._run, t)
         self._after_protocol(_by(events, origin))
@@ -745,7 +775,8 @@ class LiveLoop:
     def _do_next_participant(self, t: int, origin: str) -> None:
         run = self._run
         if run is not None and not (run.finished or run.paused):
-            self._note(t, "warn", "next participant: the protocol is running (pause it to end this session early)")
+            why = "the protocol is running (pause it to end this session early)"
+            self._refuse(t, "next participant", why, origin)
             return
         if run is not None:
             try:
@@ -770,34 +801,37 @@ class LiveLoop:
             s is not None and s.advance == "event" and s.event in ("cue_done", "said") and cue in ending_cues(self._run)
         )
 
-    def _do_resolve(self, choice: str, t: int) -> None:
+    def _do_resolve(self, choice: str, t: int, origin: str = "") -> None:
         pending = self._timed_out
         if pending is None or self._run is None:
-            self._note(t, "warn", f"{choice}: no timed-out cue waits for a decision")
+            self._refuse(t, f"timed-out cue: {choice}", "no timed-out cue waits for a decision", origin)
             return
         self._timed_out = None
         name = pending.cue.name
         stage = self._run.stage_id or "end"
-        self._record(ProtocolEvent(t, "note", f"gate timeout: {choice}", f"cue={name} {pending.cue_id}; stage={stage}"))
+        by = f"; {origin}" if origin else ""
+        self._record(
+            ProtocolEvent(t, "note", f"gate timeout: {choice}", f"cue={name} {pending.cue_id}; stage={stage}{by}")
+        )
         self._note(t, "info", f"{pending.cue.label} (timed out): {choice}")
         if choice == "retry":
-            self._do_trigger(self._new_id(), name, "operator", True, pending.cfg, t)
+            self._do_trigger(self._new_id(), name, "operator", True, pending.cfg, t, origin)
         elif choice == "fire":
-            self._do_trigger(self._new_id(), name, "operator", False, None, t)
+            self._do_trigger(self._new_id(), name, "operator", False, None, t, origin)
         elif self._waits_for(name) and not self._run.paused:  # skip: the stage it held goes on without it
             self._run, events = advance(self._run, t, f"skip ({name} timed out)")
-            self._after_protocol(events)
+            self._after_protocol(_by(events, origin))
 
-    def _do_choice(self, name: str, value: str, t: int) -> None:
+    def _do_choice(self, name: str, value: str, t: int, origin: str = "") -> None:
         if self._run is None:
-            self._note(t, "warn", f"choice {name}={value}: no session (the protocol has not started)")
+            self._refuse(t, f"choice {name}={value}", "no session (the protocol has not started)", origin)
             return
         try:
             self._run, events = record_choice(self._run, t, name, value)
         except ValueError as e:
-            self._note(t, "warn", str(e))
+            self._refuse(t, f"choice {name}={value}", str(e), origin)
             return
-        self._after_protocol(events)
+        self._after_protocol(_by(events, origin))
 
     def _do_event(self, t: int, event: str) -> None:
         if self._run is None:  # no protocol to tell
@@ -805,33 +839,46 @@ class LiveLoop:
         self._run, events = on_event(self._run, t, event)
         self._after_protocol(events)
 
-    def _do_note(self, t: int, text: str) -> None:
+    def _do_note(self, t: int, text: str, origin: str = "") -> None:
         if self._writer is None and self.cfg.record_dir is not None:
-            self._note(t, "warn", f"note not recorded: no session (the protocol has not started): {text}")
+            self._refuse(t, f"note {text!r}", "no session to record it in (the protocol has not started)", origin)
             return
-        self._record(ProtocolEvent(t, "note", text, "wizard"))
+        self._record(ProtocolEvent(t, "note", text, origin or "wizard"))
 
-    def _do_lights(self, colour: str) -> None:
+    def _do_lights(self, colour: str, origin: str = "") -> None:
         t = self.clock()
         try:
             self.robot.set_lights(colour)
         except (RobotUnavailableError, ValueError) as e:
             self._note(t, "error", f"lights: {e}")
             return
-        self._record(ProtocolEvent(t, "note", f"lights={colour}", "wizard"))
+        self._record(ProtocolEvent(t, "note", f"lights={colour}", origin or "wizard"))
 
-    def _do_gate_entry(self, on: bool) -> None:
+    def _do_gate_entry(self, on: bool, origin: str = "") -> None:
         self._gate_entry = on
-        self._record(ProtocolEvent(self.clock(), "note", f"gate_entry_cues={on}", "wizard"))
+        self._record(ProtocolEvent(self.clock(), "note", f"gate_entry_cues={on}", origin or "wizard"))
+
+    def _do_cancel_armed(self, t: int, origin: str) -> None:
+        if self._armed is None:
+            self._refuse(t, "cancel armed cue", "no cue is armed", origin)
+            return
+        self._disarm(t, "cancelled by the operator" + (f"; {origin}" if origin else ""))
 
     # cues
 
     def _do_trigger(
-        self, cue_id: str, name: str, source: str, gated: bool, gate: GateConfig | None, t_press: int
+        self,
+        cue_id: str,
+        name: str,
+        source: str,
+        gated: bool,
+        gate: GateConfig | None,
+        t_press: int,
+        origin: str = "",
     ) -> None:
         run = self._run
         if name not in self.cfg.cues:
-            self._note(t_press, "error", f"no cue '{name}' in cue library '{self.cfg.cues.name}'")
+            self._refuse(t_press, f"cue {name}", f"not in cue library '{self.cfg.cues.name}'", origin)
             return
         cue = self.cfg.cues.get(name)
         cfg = gate or cue.gate
@@ -840,7 +887,8 @@ class LiveLoop:
         target = f"{side}_object" if side else ("participant" if cue.kind == "mutual_gaze" else "")
         self._record(CueCommand(t_press, cue_id, name, source, gate_kind, target))  # type: ignore[arg-type]
         stage = run.stage_id if run is not None else None
-        oc = _OpenCue(cue, source, gate_kind, t_press, stage, CueTiming(cue_id, name, source, gate_kind, t_press))
+        timing = CueTiming(cue_id, name, source, gate_kind, t_press)
+        oc = _OpenCue(cue, source, gate_kind, t_press, stage, timing, origin)
         self._open[cue_id] = oc
         refused = ""
         if source == "operator" and cue.kind not in SAFE_KINDS:
@@ -851,7 +899,8 @@ class LiveLoop:
         if gated and run is not None and run.paused:
             refused = "the protocol is paused (a gated cue would fire by itself)"
         if refused:
-            self._cue_event(self.clock(), oc, "suppressed", refused)
+            self._cue_event(self.clock(), oc, "suppressed", refused)  # (its record)
+            self._refuse(self.clock(), cue.label, refused, origin, record=False)
             return
         if gated:
             if self._armed is not None:
@@ -867,7 +916,7 @@ class LiveLoop:
             return
         self._perform(oc)
 
-    def _do_stop(self, cue_id: str, t_press: int) -> None:
+    def _do_stop(self, cue_id: str, t_press: int, origin: str = "") -> None:
         if self._armed is not None:
             self._disarm(self.clock(), "stopped")
         stop_cue = next((c for c in self.cfg.cues.cues if c.kind == "stop"), None)
@@ -875,7 +924,8 @@ class LiveLoop:
         self._record(CueCommand(t_press, cue_id, name, "operator"))
         cue = stop_cue or Cue("stop", "STOP", "0", "stop")
         stage = self._run.stage_id if self._run is not None else None
-        oc = _OpenCue(cue, "operator", "none", t_press, stage, CueTiming(cue_id, name, "operator", "none", t_press))
+        timing = CueTiming(cue_id, name, "operator", "none", t_press)
+        oc = _OpenCue(cue, "operator", "none", t_press, stage, timing, origin)
         self._open[cue_id] = oc
         self._perform(oc)
 
@@ -915,7 +965,10 @@ class LiveLoop:
 
     def _cue_event(self, t: int, oc: _OpenCue, phase: str, detail: str = "", looking: bool | None = None) -> None:
         cue_id = oc.timing.cue_id
-        self._record(CueEvent(t, cue_id, oc.cue.name, phase, max(0, t - oc.t_press), looking, detail))  # type: ignore[arg-type]
+        said = detail
+        if oc.origin and not oc.told:  # the cue's first event says who asked for it
+            said, oc.told = (f"{detail}; {oc.origin}" if detail else oc.origin), True
+        self._record(CueEvent(t, cue_id, oc.cue.name, phase, max(0, t - oc.t_press), looking, said))  # type: ignore[arg-type]
         ms = max(0, t - oc.t_press) / 1e6
         tm = oc.timing
         if phase == "queued":
@@ -1140,6 +1193,7 @@ class LiveLoop:
             source_finished=self.source.finished,
             sim_events=tuple(self._sim_events),
             sessions=tuple(str(p) for p, _stats, _cues in self.sessions),
+            refusals=tuple(self._refusals),
         )
 
 
