@@ -54,10 +54,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--rerun",
         choices=("native", "headless", "web", "none"),
         default=None,
-        help="the Rerun viewer: native (default with a display; follows the frame being coded), headless, "
-        "web (served on --rerun-port+1; not driven), none",
+        help="the Rerun viewer, following the frame being coded: native (default with a display), headless, "
+        "web (a page on 127.0.0.1:--rerun-port+1), none",
     )
-    p.add_argument("--rerun-port", type=int, default=9876, help="Rerun gRPC port (default 9876)")
+    p.add_argument("--rerun-port", type=int, default=9876, help="Rerun gRPC port, on 127.0.0.1 (default 9876)")
     p.add_argument("--rrd", type=Path, default=None, help="also write everything sent to Rerun to this .rrd file")
     p.add_argument("--seconds", type=float, default=None, help="stop by itself after this long (default: Ctrl-C)")
     for name, func in (("import-csv", import_csv), ("import-eaf", import_eaf)):
@@ -88,7 +88,7 @@ def open_(args: argparse.Namespace) -> int:
     """
     from pipelines.codes import load_scheme
     from pipelines.session import SessionError
-    from viewer.access import Access
+    from viewer.access import Access, is_loopback
     from viewer.scene import console_url, start_server, stop_server
 
     from .app import CodingApp
@@ -139,6 +139,10 @@ def open_(args: argparse.Namespace) -> int:
         print(f"  {args.session.name}: {tl.n_frames} frames of {tl.ref.frame_topic}, coder {ws.coder}")
         print(f"  codes: {ws.sidecar}")
         print(f"  Rerun: {replay.url if replay and replay.url else 'not started (--rerun native|web)'}")
+        if replay is not None and replay.page is not None and not is_loopback(args.host):
+            # Rerun has no token of its own: it stays on loopback, and a remote coder tunnels to it
+            tunnel = " ".join(f"-L {p}:127.0.0.1:{p}" for p in replay.ports)
+            print(f"  Rerun listens on 127.0.0.1 only: from another machine, ssh -N {tunnel} USER@THIS_HOST")
         if args.rrd:
             print(f"  Rerun recording: {args.rrd}")
         print("  Ctrl-C stops" + (f" (or after {args.seconds:g} s)" if args.seconds else ""), flush=True)

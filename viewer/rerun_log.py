@@ -18,7 +18,6 @@ import queue
 import shutil
 import sys
 import threading
-import urllib.parse
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -127,6 +126,30 @@ def log_debug(
 # --------------------------------------------------------------------------------------------
 # The coding workstation's Rerun side: a replay of the session being coded, with the codes
 
+LOOPBACK = "127.0.0.1"
+
+
+def _spawn_viewer(port: int, headless: bool) -> Any:
+    """The native viewer, listening on 127.0.0.1:``port`` only, and a ``ViewerClient`` on it.
+
+    ``ViewerClient.spawn`` cannot pass ``--bind`` (the viewer's default is 0.0.0.0), so this is
+    what it does, with that flag: ``rerun_bindings.spawn`` waits until the viewer answers.
+    """
+    import rerun_bindings
+    from rerun.experimental import ViewerClient
+
+    exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    pid = rerun_bindings.spawn(
+        port=port,
+        hide_welcome_screen=True,
+        detach_process=not headless,
+        executable_path=exe,
+        extra_args=["--bind", LOOPBACK],
+        extra_env=[("RERUN_APP_ONLY", "true")],
+        headless=headless,
+    )
+    return ViewerClient(f"rerun+http://{LOOPBACK}:{port}/proxy", _pid=pid, _kill_on_exit=headless)
+
 
 class CodingReplay:
     """The session a coder is coding, in Rerun, on the timelines ``frame`` (the frame index
@@ -142,9 +165,13 @@ class CodingReplay:
     - ``native``: spawns the native Rerun viewer and drives its time cursor to the frame being
       coded (``rerun.experimental.ViewerClient.set_time``) — the viewer follows the coder;
     - ``headless``: the same without a window (tests, screenshots);
-    - ``web``: serves Rerun's web viewer (offline, from the wheel); it cannot be driven from
-      Python, so it shows the data and codes but its cursor is the coder's to move;
+    - ``web``: a gRPC server for the recording, and Rerun's web viewer in a page of ours
+      (``viewer.rerun_web``) that moves the viewer's time cursor to the frame being coded;
     - ``none``: only ``rrd`` (when given): everything sent is also written to that ``.rrd`` file.
+
+    Everything it starts listens on 127.0.0.1 only (gRPC on ``port``, the web page on ``port`` + 1):
+    Rerun has no access control of its own, so it never listens where the coding page's token
+    would be needed (docs/coding.md: a coder on another machine reaches it through ssh).
     """
 
     AHEAD, BEHIND = 45, 15  # frames logged around the cursor
@@ -154,27 +181,27 @@ class CodingReplay:
         tl = ws.timeline
         self.rec = rr.RecordingStream("gazewoz_coding", recording_id=f"{tl.ref.session_id}:{ws.coder}")
         self.client: Any = None
+        self.page: Any = None
         self.url = ""
+        self.ports: list[int] = []  # what it listens on, all on 127.0.0.1
         sinks: list[Any] = [rr.FileSink(str(rrd))] if rrd is not None else []
         if viewer in ("native", "headless"):
-            from rerun.experimental import ViewerClient
-
-            exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
-            self.client = ViewerClient.spawn(
-                headless=viewer == "headless", port=port, hide_welcome_screen=True, executable_path=exe
-            )
-            sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
+            self.client = _spawn_viewer(port, headless=viewer == "headless")
+            sinks.append(rr.GrpcSink(f"rerun+http://{LOOPBACK}:{port}/proxy"))
             self.url = f"native viewer (gRPC port {port})"
+            self.ports = [port]
         elif viewer == "web":
-            uri = self.rec.serve_grpc(grpc_port=port)
-            rr.serve_web_viewer(web_port=port + 1, open_browser=False, connect_to=uri)
-            self.url = f"http://127.0.0.1:{port + 1}/?url={urllib.parse.quote(uri, safe='')}"
+            from viewer.rerun_web import WebViewerPage
+
+            grpc = rr.GrpcServerSink(bind_ip=LOOPBACK, port=port)  # rr.serve_grpc would listen on 0.0.0.0
+            sinks.append(grpc)
+            self.page = WebViewerPage(grpc.uri, port + 1)
+            self.url = self.page.url
+            self.ports = [port, self.page.port]
         elif viewer != "none":
             raise ValueError(f"viewer must be native, headless, web or none, not {viewer!r}")
         if sinks:
             self.rec.set_sinks(*sinks, default_blueprint=self._blueprint())
-        elif viewer == "web":
-            self.rec.send_blueprint(self._blueprint())
         self._logged: set[int] = set()
         self._sent = {g: np.full(tl.n_frames, -2, np.int16) for g in ws.tracks}
         self._queue: queue.Queue[str] = queue.Queue()
@@ -195,7 +222,7 @@ class CodingReplay:
                 ),
                 column_shares=[3, 2],
             ),
-            rrb.TimePanel(state="expanded", timeline="frame"),
+            rrb.TimePanel(state="expanded", timeline="frame", play_state="paused"),  # not following the newest data
             collapse_panels=False,
         )
 
@@ -211,6 +238,8 @@ class CodingReplay:
         self._thread.join(timeout=10.0)
         self.rec.flush()
         self.rec.disconnect()
+        if self.page is not None:
+            self.page.close()
         if self.client is not None:
             with contextlib.suppress(Exception):
                 self.client.quit()
@@ -318,6 +347,8 @@ class CodingReplay:
         ws, tl, rec = self.ws, self.ws.timeline, self.rec
         if self.client is not None:
             self.client.set_time("frame", sequence=int(cursor), play_state="paused")
+        if self.page is not None:
+            self.page.set_frame(int(cursor))
         lo, hi = max(0, cursor - self.BEHIND), min(tl.n_frames, cursor + self.AHEAD)
         s = ws.session
         depth = s.depth(tl.camera)

@@ -1,0 +1,250 @@
+"""Rerun's web viewer in a page of ours that keeps its time cursor on the frame being coded.
+
+Rerun 0.41's own web-viewer page cannot be driven from Python (``ViewerClient`` answers
+*Unimplemented* against it), and ``rr.serve_web_viewer`` always listens on every interface. So
+this module serves its own small page, on loopback only: it loads the viewer's wasm (served by
+``rerun --serve-web --bind 127.0.0.1`` on a loopback port, and passed through here), connects it to
+the recording's gRPC server, and moves its time cursor whenever the coder moves. The page learns
+the coder's frame from ``/cursor`` (a long poll) and hands the viewer the same encoded
+``ViewerControlRequest`` (``set_time_cursor``, paused) that ``ViewerClient.set_time`` sends a native
+viewer, through ``WebHandle.viewer_control`` — the wasm viewer's end of the Viewer Control API.
+
+The field numbers below are those of ``rerun/v1alpha1/viewer_control.proto`` in rerun-sdk 0.41
+(read from the descriptor built into ``rerun_bindings``): ``ViewerControlRequest.set_time_cursor``
+= 6; ``SetTimeCursorRequest``: ``timeline`` = 2 (``Timeline.name`` = 1), ``time`` = 3
+(``TimelineTime.time`` = 1), ``play_state`` = 5 (``PAUSED`` = 1); ``GetStateResponse.recordings`` =
+3, ``ViewerRecording.current_time`` = 3, ``TimeCursor.time`` = 3. They are pinned with the SDK.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import http.client
+import http.server
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.parse
+from pathlib import Path
+
+LOOPBACK = "127.0.0.1"
+ASSETS = ("/re_viewer.js", "/re_viewer_bg.wasm", "/favicon.ico")
+
+PAGE = """<!doctype html>
+<html><head><meta charset="utf-8"><title>gazewoz coding: Rerun</title>
+<style>html,body{margin:0;height:100%;overflow:hidden;background:#0d1011}
+canvas{position:absolute;top:0;left:0;width:100%;height:100%}
+#status{position:absolute;right:8px;bottom:4px;color:#888;font:12px sans-serif;z-index:2}</style>
+</head><body><canvas id="rerun"></canvas><div id="status">loading the Rerun viewer…</div>
+<script src="re_viewer.js"></script>
+<script>
+"use strict";
+const GRPC = __GRPC__, TIMELINE = __TIMELINE__;
+const status = document.getElementById("status");
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+const utf8 = new TextEncoder();
+function varint(n) {
+  const out = []; let v = BigInt(n);
+  do { let b = Number(v & 0x7fn); v >>= 7n; if (v) b |= 0x80; out.push(b); } while (v);
+  return out;
+}
+const bytesField = (num, bytes) => [...varint((num << 3) | 2), ...varint(bytes.length), ...bytes];
+// ViewerControlRequest{set_time_cursor: {timeline: {name}, time: {time: frame}, play_state: PAUSED}}
+function setTimeRequest(frame) {
+  const req = [...bytesField(2, bytesField(1, [...utf8.encode(TIMELINE)])), ...bytesField(3, [0x08, ...varint(frame)]),
+               0x28, 0x01];
+  return new Uint8Array(bytesField(6, req));
+}
+function fields(buf) {  // protobuf wire format: [[field, value]], values of length-delimited fields as bytes
+  const out = []; let i = 0;
+  const rv = () => {
+    let r = 0n, s = 0n, c;
+    do { c = buf[i++]; r |= BigInt(c & 0x7f) << s; s += 7n; } while (c & 0x80);
+    return r;
+  };
+  while (i < buf.length) {
+    const key = Number(rv()), f = key >> 3, t = key & 7;
+    if (t === 0) out.push([f, rv()]);
+    else if (t === 2) { const n = Number(rv()); out.push([f, buf.subarray(i, i + n)]); i += n; }
+    else if (t === 5) i += 4; else if (t === 1) i += 8; else break;
+  }
+  return out;
+}
+const sub = (buf, num) => (fields(buf).find(([f]) => f === num) || [])[1];
+let handle = null, want = null, applied = null, seq = 0, lastError = "";
+// The viewer's own time cursor on the active timeline, read from its GetStateResponse (null: none yet)
+function viewerTime() {
+  if (!handle) return null;
+  let state;
+  try { state = handle.viewer_state(); } catch (e) { return null; }  // busy painting a frame: ask again
+  for (const [f, rec] of fields(state)) {
+    if (f !== 3) continue;
+    const cursor = sub(rec, 3), t = cursor && sub(cursor, 3);
+    if (t !== undefined) return Number(BigInt.asIntN(64, sub(t, 1) || 0n));  // proto3 leaves out a time of 0
+  }
+  return null;
+}
+window.gazewozRerun = { viewerTime, state: () => ({ want, applied, seq, lastError }) };
+async function followCoder() {
+  for (;;) {
+    try {
+      const r = await fetch(`cursor?after=${seq}`, { cache: "no-store" });
+      if (r.ok) { const j = await r.json(); seq = j.seq; want = j.frame; } else await sleep(1000);
+    } catch (e) { await sleep(1000); }
+  }
+}
+async function driveViewer() {
+  for (;;) {
+    if (handle && want !== null && want !== applied) {
+      const target = want;
+      try {
+        await handle.viewer_control(setTimeRequest(target));
+        if (viewerTime() === target) { applied = target; lastError = ""; status.textContent = `frame ${target + 1}`; }
+      } catch (e) { lastError = String(e && e.message || e); }  // e.g. the recording has not arrived yet
+    }
+    await sleep(applied === want ? 50 : 200);
+  }
+}
+(async () => {
+  try {
+    await wasm_bindgen("./re_viewer_bg.wasm");
+    const q = new URLSearchParams(location.search);
+    handle = new wasm_bindgen.WebHandle({
+      url: [GRPC], manifest_url: null, render_backend: q.get("renderer"), video_decoder: null,
+      hide_welcome_screen: true, enable_history: false, notebook: false, persist: false,
+      fallback_token: null, theme: null,
+    });
+    await handle.start(document.getElementById("rerun"));
+    status.textContent = "waiting for the recording…";
+  } catch (e) { lastError = String(e); status.textContent = "the Rerun viewer failed: " + lastError; return; }
+  followCoder(); driveViewer();
+})();
+</script></body></html>
+"""
+
+
+def _free_loopback_port() -> int:
+    with socket.socket() as s:
+        s.bind((LOOPBACK, 0))
+        return int(s.getsockname()[1])
+
+
+class WebViewerPage:
+    """Serves the page on ``127.0.0.1:port`` (never another address: see docs/coding.md for a
+    coder on another machine); ``set_frame`` moves every open page's viewer to that frame."""
+
+    def __init__(self, grpc_url: str, port: int, timeline: str = "frame") -> None:
+        self.grpc_url, self.timeline = grpc_url, timeline
+        self._cond = threading.Condition()
+        self._frame, self._seq = 0, 0
+        self._stopping = False
+        self.files: dict[str, tuple[int, bytes, str]] = {}  # the viewer's files, once fetched
+        self.asset_port = _free_loopback_port()
+        exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+        # the viewer's wasm and js, as Rerun serves them; this server passes them through
+        self.assets = subprocess.Popen(
+            [exe, "--serve-web", "--bind", LOOPBACK, "--web-viewer-port", str(self.asset_port), grpc_url],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env={**os.environ, "RERUN_APP_ONLY": "true"},  # as rr.spawn does: no analytics prompt
+        )
+        page = self
+        try:
+            self._server = http.server.ThreadingHTTPServer((LOOPBACK, port), _handler(page))
+        except OSError:
+            self.assets.terminate()
+            raise
+        self._server.daemon_threads = True
+        self.port = int(self._server.server_address[1])
+        self.url = f"http://{LOOPBACK}:{self.port}/"
+        self._thread = threading.Thread(target=self._server.serve_forever, name="rerun-web-page", daemon=True)
+        self._thread.start()
+
+    def set_frame(self, frame: int) -> None:
+        with self._cond:
+            if frame != self._frame or self._seq == 0:
+                self._frame, self._seq = int(frame), self._seq + 1
+                self._cond.notify_all()
+
+    def cursor(self, after: int, timeout_s: float = 10.0) -> tuple[int, int]:
+        """(seq, frame) once seq > after, or the current one after ``timeout_s``."""
+        with self._cond:
+            self._cond.wait_for(lambda: self._seq > after or self._stopping, timeout_s)
+            return self._seq, self._frame
+
+    def page(self) -> bytes:
+        html = PAGE.replace("__GRPC__", json.dumps(self.grpc_url)).replace("__TIMELINE__", json.dumps(self.timeline))
+        return html.encode()
+
+    def close(self) -> None:
+        with self._cond:
+            self._stopping = True
+            self._cond.notify_all()
+        self._server.shutdown()
+        self._server.server_close()
+        self.assets.terminate()  # a static file server: SIGTERM, then kill
+        try:
+            self.assets.wait(5.0)
+        except subprocess.TimeoutExpired:
+            self.assets.kill()
+            self.assets.wait(5.0)
+
+
+def _handler(page: WebViewerPage) -> type[http.server.BaseHTTPRequestHandler]:
+    class Handler(http.server.BaseHTTPRequestHandler):
+        protocol_version = "HTTP/1.1"
+
+        def log_message(self, format: str, *args: object) -> None:
+            pass  # quiet: the coder's terminal is for the coding tool
+
+        def _send(self, code: int, body: bytes, ctype: str) -> None:
+            with contextlib.suppress(ConnectionError):  # the page was closed meanwhile
+                self.send_response(code)
+                self.send_header("Content-Type", ctype)
+                self.send_header("Content-Length", str(len(body)))
+                self.send_header("Cache-Control", "no-store")
+                self.end_headers()
+                self.wfile.write(body)
+
+        def do_GET(self) -> None:
+            url = urllib.parse.urlsplit(self.path)
+            if url.path in ("/", "/index.html"):
+                self._send(200, page.page(), "text/html; charset=utf-8")
+            elif url.path == "/cursor":
+                after = urllib.parse.parse_qs(url.query).get("after", ["0"])[0]
+                seq, frame = page.cursor(int(after) if after.isdigit() else 0)
+                self._send(200, json.dumps({"seq": seq, "frame": frame}).encode(), "application/json")
+            elif url.path in page.files:
+                self._send(*page.files[url.path])
+            elif url.path in ASSETS:
+                self._pass_through(url.path)
+            else:
+                self._send(404, b"not found", "text/plain")
+
+        def _pass_through(self, path: str) -> None:
+            deadline = time.monotonic() + 20.0  # the asset server may still be starting
+            while True:
+                conn = http.client.HTTPConnection(LOOPBACK, page.asset_port, timeout=30)
+                try:
+                    conn.request("GET", path)
+                    r = conn.getresponse()
+                    break
+                except OSError:
+                    conn.close()
+                    if time.monotonic() > deadline or page.assets.poll() is not None:
+                        self._send(502, b"the Rerun web viewer's files are not available", "text/plain")
+                        return
+                    time.sleep(0.2)
+            with contextlib.closing(conn):
+                got = (r.status, r.read(), r.getheader("Content-Type", "application/octet-stream"))
+            if got[0] == 200:
+                page.files[path] = got
+            self._send(*got)
+
+    return Handler
