@@ -330,15 +330,12 @@ class Workstation:
                     look = robot_look(self.session, t_ns)
                 except SessionError as e:  # a damaged part of the file: shown, and the frame still is
                     problem = str(e).replace(str(self.path), self.path.name)
-            stage = tl.stage(f)
-            if self.blind and stage:
-                stage = f"#{int(tl.stage_of_frame[f]) + 1}"
             return FrameInfo(
                 f,
                 tl.n_frames,
                 t_ns,
                 (t_ns - int(tl.t_ns[0])) / 1e9,
-                stage,
+                self.stage_name(f),
                 None if self.blind else tl.condition,
                 look,
                 cue,
@@ -348,6 +345,14 @@ class Workstation:
                 disagree,
                 problem,
             )
+
+    def stage_name(self, frame: int) -> str:
+        """The stage at a frame: its name, or for a blind coder its number ("#3"): the protocol's
+        stages depend on the condition, so their names would tell it."""
+        k = int(self.timeline.stage_of_frame[frame])
+        if k < 0:
+            return ""
+        return f"#{k + 1}" if self.blind else self.timeline.stages[k]
 
     def image(self, frame: int | None = None) -> np.ndarray:
         """The frame as an RGB array (a depth-only session's depth, false-coloured)."""

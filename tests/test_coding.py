@@ -387,6 +387,39 @@ def test_codes_as_rerun_tracks_match_the_sidecar(session: Path, tmp_path: Path) 
     ws.close()
 
 
+def test_a_blind_coders_rerun_replay_holds_nothing_derived_from_the_answer(session: Path, tmp_path: Path) -> None:
+    """What Rerun is sent for a blind coder: no choices, cues, stage names, robot gaze or other coders."""
+    from rerun.chunk import RrdReader
+
+    from viewer.rerun_log import CodingReplay
+
+    bob = Workstation(session, "bob", SCHEME)
+    bob.hotkey("s")
+    bob.step(30)
+    bob.close()
+    ws = Workstation(session, "cy", SCHEME, blind=True)
+    rrd = tmp_path / "cy.rrd"
+    replay = CodingReplay(ws, "none", rrd)
+    replay.start()
+    ws.hotkey("a")
+    ws.step(2)
+    replay.flush()
+    replay.close()
+    ws.close()
+    texts, entities = [], set()
+    for ch in RrdReader(rrd).stream():
+        entities.add(ch.entity_path)
+        if ch.entity_path == "/events" and not ch.is_static:
+            rb = ch.to_record_batch()
+            texts += [t for v in rb.column(rb.schema.names.index("TextLog:text")).to_pylist() for t in v]
+    assert texts and all(t.startswith("stage #") for t in texts), texts
+    words = " ".join(texts)
+    assert not any(w in words for w in ("choice", "ja", "left_object", "stage1"))
+    assert "/codes/cy/gaze" in entities
+    hidden = ("/codes/bob", "/codes/consensus", "/codes/disagreement", "/signals/robot")
+    assert not any(e.startswith(hidden) for e in entities)
+
+
 def track_from_rrd(rrd: Path, entity: str, n_frames: int) -> list[int]:
     """A code track read back from a Rerun recording: the last row logged at each frame wins."""
     from rerun.chunk import RrdReader

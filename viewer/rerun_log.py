@@ -157,10 +157,10 @@ class CodingReplay:
     in its group, NaN where not coded; every change is appended, so the last row at a frame is
     its code) and ``/codes/<coder>/looking`` (1 L, 0 !L).
 
-    Up front: robot head pan and tilt, protocol stages, choices and cues (not for a blind coder),
-    the prefill's θ and P(Looking). The images (colour, and depth drawn as a cloud under the
-    camera's pinhole) are logged around the coder's cursor as it moves, so an hour-long session
-    never has to fit in the viewer. ``viewer`` chooses the sink:
+    Up front: robot head pan and tilt, choices and cues (not for a blind coder), the protocol's
+    stages (by number for a blind coder), the prefill's θ and P(Looking). The images (colour, and
+    depth drawn as a cloud under the camera's pinhole) are logged around the coder's cursor as it
+    moves, so an hour-long session never has to fit in the viewer. ``viewer`` chooses the sink:
 
     - ``native``: spawns the native Rerun viewer and drives its time cursor to the frame being
       coded (``rerun.experimental.ViewerClient.set_time``) — the viewer follows the coder;
@@ -296,11 +296,11 @@ class CodingReplay:
         for f in np.flatnonzero(np.diff(tl.stage_of_frame, prepend=-2) != 0):
             if tl.stage_of_frame[f] >= 0:
                 rec.set_time("frame", sequence=int(f))
-                rec.log("/events", rr.TextLog(f"stage {tl.stage(int(f))}", level="INFO"))
-        for f, v in tl.choices:
-            rec.set_time("frame", sequence=int(f))
-            rec.log("/events", rr.TextLog(f"choice {v}", level="INFO"))
-        if not ws.blind:
+                rec.log("/events", rr.TextLog(f"stage {ws.stage_name(int(f))}", level="INFO"))
+        if not ws.blind:  # choices are outcomes, cues tell the condition
+            for f, v in tl.choices:
+                rec.set_time("frame", sequence=int(f))
+                rec.log("/events", rr.TextLog(f"choice {v}", level="INFO"))
             for c in tl.cues:
                 rec.set_time("frame", sequence=c.frame)
                 rec.log("/events", rr.TextLog(f"cue {c.cue}", level="WARN"))
