@@ -110,7 +110,9 @@ def test_code_ten_frames_with_hotkeys_sidecar_and_rerun(browser: Any, session: P
 
 
 def test_token_and_blind(browser: Any, session: Path) -> None:  # noqa: F811
-    proc, url = _start(session, "--coder", "cy", "--blind", "--scene", "--rerun", "none", "--token", "tok-123")
+    proc, url = _start(
+        session, "--coder", "cy", "--blind", "--scene", "--rerun", "none", "--token", "tok-1234567890abc"
+    )
     try:
         stranger, got = _open(browser, url.split("?")[0])
         stranger.get_by_text("needs its access token").wait_for(timeout=UI_TIMEOUT_MS)

@@ -53,6 +53,10 @@ def browser() -> Iterator[Any]:
         b.close()
 
 
+SHARE = "svg.tabler-icon-share"
+"""viser's Share button (its icon)."""
+
+
 def _open(browser: Any, url: str) -> tuple[Any, list[int]]:
     """A page on ``url``, and the bytes of every websocket frame it receives."""
     page = browser.new_page(viewport={"width": 1000, "height": 760})  # fewer pixels to rasterise in software
@@ -155,7 +159,7 @@ def test_without_the_token_a_browser_gets_nothing_of_the_session(browser: Any, t
 
     with live_loop(tmp_path, free_protocol(tmp_path), rate_hz=3.0, cloud_stride=8) as loop:
         server = start_server("127.0.0.1", 0)
-        access = Access("127.0.0.1", token="wizard-Token-1", observer_token="observer-Token-2")
+        access = Access("127.0.0.1", token="wizard-Token-1-abcdef", observer_token="observer-Token-2-abcdef")
         console = Console(server, loop, access, view_hz=3.0)
         console.start()
         port = server.get_port()
@@ -163,6 +167,7 @@ def test_without_the_token_a_browser_gets_nothing_of_the_session(browser: Any, t
             stranger, got = _open(browser, f"http://127.0.0.1:{port}/")
             stranger.get_by_text("needs its access token").wait_for(timeout=UI_TIMEOUT_MS)
             time.sleep(3.0)
+            assert stranger.locator(SHARE).count() == 0  # viser's Share would tunnel the page out
             body = stranger.inner_text("body")
             for secret in ("STOP", "REC", "Protocol", "Cue timing", "Camera", "participant", "free"):
                 assert secret not in body
@@ -173,13 +178,14 @@ def test_without_the_token_a_browser_gets_nothing_of_the_session(browser: Any, t
             stranger.get_by_role("button", name="Enter").click(timeout=UI_TIMEOUT_MS)
             stranger.get_by_text("Wrong token").wait_for(timeout=UI_TIMEOUT_MS)
             assert "STOP" not in stranger.inner_text("body") and console.clients == {}
-            stranger.get_by_role("textbox").fill("wizard-Token-1")
+            stranger.get_by_role("textbox").fill("wizard-Token-1-abcdef")
             stranger.get_by_role("button", name="Enter").click(timeout=UI_TIMEOUT_MS)
             stranger.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+            assert stranger.locator(SHARE).count() == 0
             (first,) = console.clients
 
             # one wizard in control at a time: the second sees who is, its controls disabled
-            wizard2, got2 = _open(browser, console_url("127.0.0.1", port, "wizard-Token-1"))
+            wizard2, got2 = _open(browser, console_url("127.0.0.1", port, "wizard-Token-1-abcdef"))
             wizard2.get_by_text(f"in control: browser #{first}").wait_for(timeout=UI_TIMEOUT_MS)
             assert wizard2.get_by_role("button", name=re.compile(r"^JA left")).is_disabled(timeout=UI_TIMEOUT_MS)
             assert sum(got2) > 5 * unadmitted  # the admitted browser is sent the scene and the images
@@ -191,7 +197,7 @@ def test_without_the_token_a_browser_gets_nothing_of_the_session(browser: Any, t
             wizard2.close()
 
             # the URL printed for browsers without a GPU: the token still admits, the 3D view draws half size
-            observer, _ = _open(browser, console_url("127.0.0.1", port, "observer-Token-2", fixed_dpr=0.5))
+            observer, _ = _open(browser, console_url("127.0.0.1", port, "observer-Token-2-abcdef", fixed_dpr=0.5))
             observer.get_by_text("Observer (read only)").wait_for(timeout=UI_TIMEOUT_MS)
             assert observer.get_by_role("button", name=re.compile("STOP")).count() == 0
             # the 3D view: the widest canvas with a drawing buffer (an empty 2D overlay lies over it)
@@ -351,3 +357,51 @@ def test_refused_keys_are_said_to_that_wizard_logged_and_recorded(browser: Any, 
     (cmd,) = [m for m in msgs if isinstance(m, CueCommand) and m.cue == "ja_left"]
     (event,) = [e for e in msgs if isinstance(e, CueEvent) and e.cue_id == cmd.cue_id]
     assert event.phase == "suppressed" and event.detail.startswith("not allowed in stage after; wizard W1 (browser #")
+
+
+def test_the_session_records_who_was_there_who_had_control_and_who_gave_each_command(
+    browser: Any, tmp_path: Path
+) -> None:
+    from viewer.access import Access
+    from viewer.scene import stop_server
+
+    with live_loop(tmp_path, free_protocol(tmp_path), rate_hz=3.0, cloud_stride=8) as loop:
+        console, server, port = _console(loop, Access("127.0.0.1"))
+        try:
+            w1, _ = _open(browser, f"http://127.0.0.1:{port}/")
+            w1.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+            (id1,) = console.clients
+            w2, _ = _open(browser, f"http://127.0.0.1:{port}/")
+            w2.get_by_text("Not in control").wait_for(timeout=UI_TIMEOUT_MS)
+            (id2,) = set(console.clients) - {id1}
+            w2.get_by_role("button", name="Take control").click(timeout=UI_TIMEOUT_MS)
+            w2.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+            w2.get_by_role("button", name=re.compile(r"^Look at participant")).click(timeout=UI_TIMEOUT_MS)
+            wait_until(lambda: any(t.cue == "mutual_gaze" for t in loop.status().timings), 30, "the cue")
+            w2.locator("xpath=//label[normalize-space()='Note']/ancestor::div[.//input][1]//input").fill("audit note")
+            w2.get_by_role("button", name="Add note").click(timeout=UI_TIMEOUT_MS)
+            w2.get_by_role("button", name=re.compile(r"^Next stage")).click(timeout=UI_TIMEOUT_MS)
+            wait_until(lambda: loop.status().stage_id == "after", 30, "the next stage")
+            w2.close()
+            wait_until(lambda: console.controller == id1, 30, "control to pass back to W1")
+            w1.close()
+            wait_until(lambda: console.clients == {}, 30, "both to leave")
+            loop.sync()
+        finally:
+            console.stop()
+            stop_server(server)
+        session = loop.session_path
+    a, b = f"wizard W1 (browser #{id1})", f"wizard W2 (browser #{id2})"
+    proto = read(session, ["/gazewoz/protocol"])
+    notes = [(m.value, m.detail) for m in proto if m.kind == "note"]
+    assert (f"admitted: {a}, in control", f"present: {a} (in control)") in notes
+    assert (f"admitted: {b}", f"present: {a} (in control); {b}") in notes
+    assert (f"control: {b} took control from {a}", f"present: {a}; {b} (in control)") in notes
+    assert (f"left: {b}; control passes to {a}", f"present: {a} (in control)") in notes
+    assert (f"left: {a}; nobody in control", "present: nobody") in notes
+    assert ("audit note", b) in notes
+    assert [m.detail for m in proto if m.kind == "stage"][-1] == f"from free by operator; {b}"
+    msgs = read(session)
+    (cmd,) = [m for m in msgs if isinstance(m, CueCommand) and m.cue == "mutual_gaze"]
+    first = next(e for e in msgs if isinstance(e, CueEvent) and e.cue_id == cmd.cue_id)
+    assert first.detail.endswith(b), first.detail

@@ -37,6 +37,8 @@ def _gazewoz(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str
         (["--protocol", "no-such-protocol"], "protocol"),
         (["--condition", "Bogus"], "has JA, Control"),
         (["--token", ""], "token is empty"),
+        (["--token", "abc"], "the access token is too short (3 characters): give at least 16"),
+        (["--observer-token", "observer"], "the observer token is too short (8 characters)"),
         (["--seconds", "-1"], "--seconds must be > 0"),
     ],
 )
@@ -92,7 +94,7 @@ def test_ctrl_c_or_kill_leaves_a_complete_session(sig: int, inherited: Any, tmp_
             "--looking",
             "truth",
             "--token",
-            "s3cret-token",
+            "s3cret-token-0123456",
             "--autostart",
         ],
         cwd=ROOT,
@@ -108,8 +110,8 @@ def test_ctrl_c_or_kill_leaves_a_complete_session(sig: int, inherited: Any, tmp_
         out, err = stop(p, sig)
     assert p.returncode == 0, err
     text = "".join(lines) + out
-    assert "access token: s3cret-token" in text and "?websocket=ws%3A%2F%2F127.0.0.1%3A" in text
-    assert "token%3Ds3cret-token" in text
+    assert "access token: s3cret-token-0123456" in text and "?websocket=ws%3A%2F%2F127.0.0.1%3A" in text
+    assert "token%3Ds3cret-token-0123456" in text
     (path,) = rec.glob("*.mcap")
     with Session.open(path) as s:
         assert s.metadata_records["recorder"]["written_total"] != "0"
@@ -124,12 +126,16 @@ def test_access_needs_a_token_off_the_loopback_address() -> None:
     assert lan.required and lan.token is not None and len(lan.token) >= 16  # generated
     assert lan.role_for(None) is None and lan.role_for("") is None and lan.role_for(lan.token + "x") is None
     assert lan.role_for(lan.token) == "wizard"
-    both = Access("192.168.1.20", token="wizard-token", observer_token="observer-token")
-    assert both.role_for("observer-token") == "observer" and both.role_for("wizard-token") == "wizard"
-    assert Access("127.0.0.1", token="given").required  # a given token is always asked for
+    both = Access("192.168.1.20", token="wizard-token-0123456", observer_token="observer-token-01234")
+    assert both.role_for("observer-token-01234") == "observer" and both.role_for("wizard-token-0123456") == "wizard"
+    assert Access("127.0.0.1", token="given-token-0123456").required  # a given token is always asked for
     assert Access("::1").required is False and Access("localhost").required is False
-    with pytest.raises(ValueError):
-        Access("0.0.0.0", token="same", observer_token="same")
+    with pytest.raises(ValueError, match="differ"):
+        Access("0.0.0.0", token="same-token-0123456", observer_token="same-token-0123456")
+    for weak in ("a", "abc", "x" * 15):  # a given token must be hard to guess
+        with pytest.raises(ValueError, match="too short"):
+            Access("0.0.0.0", token=weak)
+    assert Access("0.0.0.0", token="x" * 16).token == "x" * 16
 
 
 def test_woz_runs_nothing_until_a_wizard_starts_it(tmp_path: Path) -> None:
@@ -138,3 +144,14 @@ def test_woz_runs_nothing_until_a_wizard_starts_it(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     assert "wait for a wizard's Start" in r.stdout and "no session recorded" in r.stdout
     assert not any(tmp_path.iterdir())
+
+
+def test_the_observer_url_is_printed(tmp_path: Path) -> None:
+    r = _gazewoz(
+        "woz", "--port", "0", "--seconds", "1", "--looking", "truth", "--record-dir", str(tmp_path),
+        "--token", "wizard-token-0123456", "--observer-token", "observer-token-0123",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    (line,) = [x for x in r.stdout.splitlines() if x.startswith("  observers (read only): ")]
+    assert line.split(": ", 1)[1].startswith("http://127.0.0.1:") and "token%3Dobserver-token-0123" in line
+    assert "wizard-token" not in line

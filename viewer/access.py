@@ -22,6 +22,8 @@ from viewer.scene import client_url_token
 
 Role = Literal["wizard", "observer"]
 MAX_TOKEN_TRIES = 5
+MIN_TOKEN_CHARS = 16
+"""A given token must be at least this long (a generated one is 22 characters, 128 random bits)."""
 
 
 def is_loopback(host: str) -> bool:
@@ -42,8 +44,14 @@ class Access:
             raise ValueError("the access token is empty")
         if observer_token is not None and (not observer_token.strip() or observer_token == token):
             raise ValueError("the observer token must be non-empty and differ from the wizard token")
+        for what, given in (("access token", token), ("observer token", observer_token)):
+            if given is not None and len(given) < MIN_TOKEN_CHARS:
+                raise ValueError(
+                    f"the {what} is too short ({len(given)} characters): give at least {MIN_TOKEN_CHARS}, "
+                    "or leave it out for a generated one"
+                )
         self.required = not is_loopback(host) or token is not None or observer_token is not None
-        self.token = token or (secrets.token_urlsafe(12) if self.required else None)
+        self.token = token or (secrets.token_urlsafe(16) if self.required else None)
         self.observer_token = observer_token
 
     def role_for(self, given: str | None) -> Role | None:
@@ -87,6 +95,8 @@ class TokenGate:
 
     def _on_connect(self, client: Any) -> None:
         with self.lock:
+            # viser's Share button would open a tunnel to an outside host: never, not even on the token page
+            client.gui.configure_theme(show_share_button=False, show_logo=False)
             given = client_url_token(self.server, client)
             role = self.access.role_for(given)
             if role is not None:

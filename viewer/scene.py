@@ -53,6 +53,7 @@ def start_server(host: str, port: int, label: str = "gazewoz console") -> Server
     viser moves on to the next port when the one asked for is taken)."""
     with contextlib.redirect_stdout(io.StringIO()):  # viser prints a URL panel; the console prints its own URL
         server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
+    server.gui.configure_theme(show_share_button=False, show_logo=False)  # (each browser's, too: viewer.access)
     server.scene.set_up_direction("+z")
     return server
 

@@ -235,8 +235,14 @@ class Console:
 
     def _on_leave(self, client: Any) -> None:  # under self._lock (the gate's)
         gone = self._admitted.pop(client.client_id, None)
-        if gone is not None and self.controller == client.client_id:
+        if gone is None:
+            return
+        what = f"left: {gone.origin}"
+        if self.controller == client.client_id:
             self.controller = next((c for c, a in self._admitted.items() if a.role == "wizard"), None)
+            heir = self._admitted.get(self.controller) if self.controller is not None else None
+            what += f"; control passes to {heir.origin}" if heir else "; nobody in control"
+        self._audit(what)
 
     def take_control(self, client_id: int) -> bool:
         """Make this wizard the one in control (False for an observer or an unknown browser)."""
@@ -244,8 +250,21 @@ class Console:
             a = self._admitted.get(client_id)
             if a is None or a.role != "wizard":
                 return False
-            self.controller = client_id
+            before = self._admitted.get(self.controller) if self.controller is not None else None
+            if before is not a:
+                self.controller = client_id
+                self._audit(f"control: {a.origin} took control" + (f" from {before.origin}" if before else ""))
             return True
+
+    def _audit(self, what: str) -> None:
+        """Into the session: who came, went or took control, and who is at the console now."""
+        present = "; ".join(
+            a.origin + (" (in control)" if cid == self.controller else "") for cid, a in self._admitted.items()
+        )
+        try:
+            self.loop.audit(what, present)
+        except RuntimeError:  # the console is stopping
+            pass
 
     # -- building one browser's console --------------------------------------------------------
 
@@ -405,6 +424,7 @@ class Console:
         self._admitted[client.client_id] = a
         if wizard and self.controller is None:
             self.controller = client.client_id
+        self._audit(f"admitted: {a.origin}" + (", in control" if self.controller == client.client_id else ""))
 
     def _gate_defaults(self, w: dict[str, Any], name: str) -> None:
         if name not in self.loop.cfg.cues:

@@ -273,6 +273,7 @@ class LiveLoop:
         self._log: deque[tuple[int, str, str]] = deque(maxlen=40)
         self._refusals: deque[tuple[int, str, str]] = deque(maxlen=20)
         self._refused = 0
+        self._present = ""
         self._sim_events: deque[str] = deque(maxlen=12)
         self._timings: list[CueTiming] = []
         self._open: dict[str, _OpenCue] = {}
@@ -364,6 +365,8 @@ class LiveLoop:
         ]
         self._run = run
         self._record(ProtocolEvent(t0, "note", "protocol started", origin))
+        if self._present:
+            self._record(ProtocolEvent(t0, "note", "present", self._present))
         self._after_protocol(events)
         who = f"{self.cfg.participant}, " if self.cfg.participant else ""
         self._note(t0, "info", f"{self.cfg.protocol.name} started: {who}condition {self.cfg.condition}")
@@ -432,6 +435,12 @@ class LiveLoop:
 
     def advance_stage(self, origin: str = "") -> None:
         self._submit(self._do_advance, origin)
+
+    def audit(self, what: str, present: str) -> None:
+        """Who is at the console (from the console): ``what`` happened (a browser admitted or gone,
+        control taken), and ``present`` is who is there now. Recorded as a note when a session is
+        open; each session also begins with who is present."""
+        self._submit(self._do_audit, self.clock(), what, present)
 
     def refuse(self, what: str, why: str, origin: str = "") -> None:
         """Say that an action was refused (by the console: a wizard not in control, a bad gate):
@@ -857,6 +866,11 @@ class LiveLoop:
     def _do_gate_entry(self, on: bool, origin: str = "") -> None:
         self._gate_entry = on
         self._record(ProtocolEvent(self.clock(), "note", f"gate_entry_cues={on}", origin or "wizard"))
+
+    def _do_audit(self, t: int, what: str, present: str) -> None:
+        self._present = present
+        self._record(ProtocolEvent(t, "note", what, f"present: {present}" if present else "present: nobody"))
+        self._note(t, "info", what)
 
     def _do_cancel_armed(self, t: int, origin: str) -> None:
         if self._armed is None:

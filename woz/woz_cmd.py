@@ -324,9 +324,9 @@ def _serve(args: argparse.Namespace, loop: Any, access: Any) -> int:
         if args.host in ("0.0.0.0", "::", ""):  # every interface: others use this machine's name
             print(f"  from other machines: {console_url(socket.gethostname(), port, access.token)}")
         if access.required:
-            print(
-                f"  access token: {access.token}" + ("  (observers: --observer-token)" if access.observer_token else "")
-            )
+            print(f"  access token: {access.token}")
+        if access.observer_token:
+            print(f"  observers (read only): {console_url(args.host, port, access.observer_token)}")
         print(f"  {cfg.protocol.name}, condition {cfg.condition} ({cfg.assignment})")
         print(f"  sensor {loop.source.label}, robot {loop.robot.name}, Looking from {loop.perception.status}")
         if loop.session_path:
