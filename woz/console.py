@@ -483,7 +483,7 @@ class Console:
             if self.controller != cid and not any_wizard:
                 holder = self._admitted.get(self.controller) if self.controller is not None else None
                 why = f"not in control ({holder.name} is): take control first" if holder else "not in control"
-                event.client.add_notification("Not in control", why, color="yellow", auto_close_seconds=2.5)
+                event.client.add_notification("Not in control", why, color="yellow", auto_close_seconds=4.0)
                 try:
                     self.loop.refuse(str(getattr(event.target, "label", "an action")).strip(), why, a.origin)
                 except RuntimeError:  # the console is stopping
