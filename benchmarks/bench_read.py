@@ -60,8 +60,11 @@ def speed(models: Models, seconds: float = 40.0, frames: list[tuple] | None = No
     return float(np.median(t_step) * 1e3), float(np.median(t_step) / np.median(t_dep)), len(t_step), fine / len(t_step)
 
 
-def evaluate(models: Models, scenario: str, seconds: float, seed: int) -> list[tuple]:
-    """(truth, estimated θ, p_looking, std, camera, track) for every matched person-frame."""
+def evaluate(
+    models: Models, scenario: str, seconds: float, seed: int, unknown: list[tuple] | None = None
+) -> list[tuple]:
+    """(truth, estimated θ, p_looking, std, camera, track) for every matched person-frame; the matched
+    ones the pipeline left unknown (a head not seen whole) go to ``unknown`` as (truth, why)."""
     sim = Simulation(SimConfig(scenario, seconds=seconds, seed=seed, population="test"))
     states: dict[str, State] = {}
     out = []
@@ -69,11 +72,15 @@ def evaluate(models: Models, scenario: str, seconds: float, seed: int) -> list[t
         states[depth.camera], est = step(models, states.get(depth.camera, State()), depth, pose)
         for e in est:
             here = [t for t in truths if t.in_view and t.role == "participant"]
-            if e.yaw_rad is None or not here:
+            if (e.yaw_rad is None and not e.head_status) or not here:
                 continue
             t = min(here, key=lambda t: np.hypot(t.x_m - e.x_m, t.y_m - e.y_m))
-            if np.hypot(t.x_m - e.x_m, t.y_m - e.y_m) < 0.35:
+            if np.hypot(t.x_m - e.x_m, t.y_m - e.y_m) >= 0.35:
+                continue
+            if e.yaw_rad is not None:
                 out.append((t, e.yaw_rad, e.p_looking, e.yaw_std_rad, depth.camera, e.person))
+            elif unknown is not None:
+                unknown.append((t, e.head_status))
     return out
 
 
@@ -215,7 +222,8 @@ def looking(models: Models, seconds: float) -> None:
     Two truths: the thesis' Looking (the head's θ inside ±10°, what coders and any head-yaw
     estimator see) and where the simulated eyes are (the robot or not), which head yaw cannot
     see for people who move their eyes more than their head."""
-    look = evaluate(models, "elevator-foyer", seconds, seed=12)
+    unknown: list[tuple] = []
+    look = evaluate(models, "elevator-foyer", seconds, seed=12, unknown=unknown)
     lt = np.array([[r[0].x_m, r[0].looking, r[2], abs(np.degrees(r[0].yaw_rad)) <= 10] for r in look])
     zone = (lt[:, 0] >= 1.2) & (lt[:, 0] <= 3.0)
     said = lt[:, 2] >= 0.5
@@ -225,6 +233,11 @@ def looking(models: Models, seconds: float) -> None:
         f"\nLooking accuracy, elevator-foyer, x 1.2-3 m, {zone.sum()} frames: {head:.1%} against the head's θ in "
         f"±10° (true in {lt[zone, 3].mean():.0%}); {eyes:.1%} against the eyes on the robot (true in "
         f"{lt[zone, 1].mean():.0%})"
+    )
+    cut = [why for t, why in unknown if 1.2 <= t.x_m <= 3.0]
+    print(
+        f"unknown (head not seen whole: no Looking decision) in x 1.2-3 m: {len(cut)} frames"
+        + "".join(f"; {why}: {cut.count(why)}" for why in sorted(set(cut)))
     )
 
 

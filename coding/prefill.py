@@ -1,9 +1,11 @@
 """Prefilled codes from the Read pipeline: the session's depth run through ``pipelines.pipeline``.
 
-The participant in each depth frame is the person nearest the robot with a head-yaw estimate.
-Their P(Looking) gives the looking group's proposal; their gaze target (when the session's scene
-is known, as for the synthetic world's recordings) says which Not Looking code. Everyone seen is
-kept for the page's 3D view (head-yaw arrow, uncertainty wedge, Looking).
+The participant in each depth frame is the person nearest the robot. Their P(Looking) gives the
+looking group's proposal; their gaze target (when the session's scene is known, as for the
+synthetic world's recordings) says which Not Looking code. A participant whose head the camera
+does not see whole (cut by the image's edge, too few points) gets no proposal for that frame: it
+stays uncoded, not Not Looking. Everyone seen is kept for the page's 3D view (head-yaw arrow,
+uncertainty wedge, Looking).
 """
 
 from __future__ import annotations
@@ -44,12 +46,12 @@ def compute_prefill(
         m = dataclasses.replace(models, landmarks_m=landmarks(layout, T) if layout.objects else {})
         state, estimates = step(m, state, depth, T)
         views[depth.t_ns] = perceive(estimates, T, depth.t_ns, state.frame).people
-        seen = [e for e in estimates if e.p_looking is not None]
-        if not seen:
+        if not estimates:
             continue
-        e = min(seen, key=lambda e: np.hypot(e.x_m, e.y_m))
+        e = min(estimates, key=lambda e: np.hypot(e.x_m, e.y_m))
         t.append(depth.t_ns)
-        p.append(e.p_looking)
+        # unknown (NaN) rather than left out: a neighbouring frame's estimate must not stand in for it
+        p.append(np.nan if e.p_looking is None else e.p_looking)
         target.append(e.target)
         yaw.append(np.degrees(e.yaw_rad) if e.yaw_rad is not None else np.nan)
     pf = prefill_codes(scheme, tl.t_ns, np.array(t, np.int64), np.array(p, float), target, np.array(yaw, float))

@@ -14,7 +14,7 @@ import numpy as np
 from .messages import DepthFrame, Transform
 from .s1_points import Background, learn_background, pose_key, static_pixels, to_sensor
 from .s2_people import SegmentConfig, Tracks, find_people, track
-from .s3_head import head
+from .s3_head import head, sensor_field, unseen
 from .s4_fine import FineConfig, FineForest, FineResult, fine_yaw
 from .s5_fusion import HyeFusion, YawTrack, features, filter_yaw
 from .s6_look import LookConfig, gaze_target, p_looking
@@ -69,6 +69,10 @@ class Estimate:
     hss: tuple[float, ...] | None
     fine_status: str = ""
     """Why θ_fine is missing ("" when it operated or no fine estimator is loaded)."""
+    head_status: str = ""
+    """Why the head is not seen whole ("" when it is): it or its shoulders cut by the edge of the
+    image, or too few points. Such a head is unknown: no θ, no Looking decision, no target (its
+    features are kept)."""
     top_z_m: float = 0.0
     person_cloud: np.ndarray | None = None  # (N, 3) sensor frame
     person_pixel: np.ndarray | None = None  # (N,) flat pixel index of each point
@@ -90,16 +94,18 @@ def step(
         else None
     )
     yaw_tracks = {tid: yt for tid, yt in state.yaw_tracks.items() if tid in tracks.positions}
+    field = sensor_field(depth.depth_mm, models.stride) if people else None
     out = []
     for p in people:
         h = head(p)
+        why = unseen(p, h, depth.intrinsics, models.stride, field)
         yaw = std = pl = None
         looking = None
         target = ""
         fine = FineResult(None, None, 0)
         if h is not None and models.fine is not None:
             fine = fine_yaw(models.fine, depth, p.cloud, p.pixel, p.top_z_m, h.centre_m, models.fine_cfg)
-        if h is not None and models.fusion is not None:
+        if h is not None and not why and models.fusion is not None:
             g = features(fine.yaw_rad, h.fpye_rad, p.x_m, p.y_m, h.hss)[None, :]
             mean, sd = models.fusion.predict(g, return_std=True)
             yaw, std = float(mean[0]), float(sd[0])
@@ -128,6 +134,7 @@ def step(
                 tuple(float(v) for v in h.centre_m) if h else None,
                 tuple(float(v) for v in h.hss) if h else None,
                 fine.reason,
+                why,
                 p.top_z_m,
                 p.cloud,
                 p.pixel,

@@ -12,6 +12,11 @@
   extent of the top 12 cm across the line of sight). For each slice its width across the line
   of sight and its depth along it, both divided by the head width, so that the signature does
   not depend on the person's size or distance. Empty slices (occlusion, the image's edge) give 0.
+- **Seen whole or not** (``unseen``): a head that reaches the edge of what the sensor sees (or
+  whose shoulders do, down to where the HSS reaches), or that shows less surface than any whole
+  head does, is partly out of view. Its features describe the part that is seen (a head cut at the
+  image's side has its face plane turned towards the cut), so no yaw and no Looking decision are
+  made from it: the pipeline reports it as unknown.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .angles import wrap_rad
+from .messages import CameraIntrinsics
 from .s1_points import column_means
 from .s2_people import HEAD_SPAN_M, Person, extent
 
@@ -29,6 +35,18 @@ HSS_SLICES = 10
 HEAD_RADIUS_M = 0.18
 """Horizontal reach of the head crop from its median axis. The farthest point of a clean head was
 0.14 m from it (the evaluation walk, 2.3-3 m, where the sensor's noise is largest)."""
+MIN_HEAD_POINTS = 40
+EDGE_MARGIN_PX = 4
+"""A head with a pixel this close to the edge of the sensor's field (full-resolution pixels) is cut by it."""
+SIGNATURE_SPAN_M = 0.5
+"""How far below the top the features reach: the HSS's 10 slices of a third of a head's width (~15 cm).
+The person's points there cut by the image's side distort the signature: a participant facing the robot,
+whose shoulder the image's side cut, was given θ = -23° and -20° (two of 560 views, panned 0-31°)."""
+MIN_HEAD_AREA_M2 = 0.015
+"""Least surface a head crop shows when the head is seen whole: half of the 0.03 m² that a whole head
+shows at any range (median of the simulated test people; the fewest of the evaluation walk's was 0.023).
+Below it the head is hidden in part (a passer-by in front) or cut off: in the elevator foyer (90 s, test
+people) the 111 participant frames below it had a mean θ error of 37°, the 1,699 above it 15°."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,6 +57,7 @@ class Head:
     centre_m: NDArray[np.float64]  # (3,)
     fpye_rad: float
     hss: NDArray[np.float64]  # (20,)
+    pixel: NDArray[np.int32] | None = None  # (N,) flat pixel index of each point
 
     @property
     def fpye_prime_rad(self) -> float:
@@ -46,12 +65,18 @@ class Head:
 
 
 def head_points(person: Person) -> NDArray[np.float32]:
-    pts = np.compress(person.cloud[:, 2] > person.top_z_m - HEAD_SPAN_M, person.cloud, axis=0)
-    if len(pts) == 0:
-        return pts
+    return person.cloud[head_index(person)]
+
+
+def head_index(person: Person) -> NDArray[np.intp]:
+    """Which of the person's points are the head crop (indices into ``person.cloud``)."""
+    top = np.flatnonzero(person.cloud[:, 2] > person.top_z_m - HEAD_SPAN_M)
+    if len(top) == 0:
+        return top
+    pts = np.take(person.cloud, top, axis=0)
     # the median axis: a strip of wall in the cluster is a minority of the points at head height
     dx, dy = (pts[:, k] - np.median(pts[:, k]) for k in (0, 1))
-    return np.compress(dx * dx + dy * dy <= HEAD_RADIUS_M**2, pts, axis=0)
+    return top[dx * dx + dy * dy <= HEAD_RADIUS_M**2]
 
 
 def face_plane(head: NDArray[np.float32]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -107,8 +132,63 @@ def hss(person: Person, centre: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def head(person: Person) -> Head | None:
     """The head and its coarse features, or None when too little of it was seen."""
-    pts = head_points(person)
-    if len(pts) < 40:
+    idx = head_index(person)
+    if len(idx) < MIN_HEAD_POINTS:
         return None
+    pts = np.take(person.cloud, idx, axis=0)
     centre, axes = face_plane(pts)  # its centre is the head's: computed once
-    return Head(pts, centre, _plane_yaw(centre, axes), hss(person, centre))
+    return Head(pts, centre, _plane_yaw(centre, axes), hss(person, centre), np.take(person.pixel, idx))
+
+
+def sensor_field(depth_mm: NDArray[np.uint16], stride: int = 1) -> tuple[int, int, int] | None:
+    """(first column, last column, last row) of the image that return any depth, in full-resolution
+    pixels (None: nothing returned). A Kinect v1 returns none in bands along its right and bottom
+    edges (29 columns and 18 rows in the recordings of ../shared/data), so a head cut there ends
+    short of the image's edge. The top rows are left out: above people there is often nothing in
+    range, which says nothing about the sensor's field."""
+    d = depth_mm[::stride, ::stride] > 0
+    cols, rows = np.flatnonzero(d.any(axis=0)), np.flatnonzero(d.any(axis=1))
+    if len(cols) == 0:
+        return None
+    return int(cols[0]) * stride, int(cols[-1]) * stride, int(rows[-1]) * stride
+
+
+def visible_area_m2(h: Head, k: CameraIntrinsics, stride: int) -> float:
+    """The surface the head crop shows, about: each point stands for stride² pixels of (range / f)² m²."""
+    r2 = float(h.centre_m @ h.centre_m)
+    return len(h.cloud) * stride * stride * r2 / (k.fx * k.fy)
+
+
+def unseen(
+    person: Person,
+    h: Head | None,
+    k: CameraIntrinsics,
+    stride: int,
+    field: tuple[int, int, int] | None,
+    margin_px: int = EDGE_MARGIN_PX,
+) -> str:
+    """Why the head is not seen whole ("" when it is): too few points, or the head or the shoulders
+    below it (the signature's span) cut by the edge of the sensor's field (``sensor_field``; the
+    image's top row at the top)."""
+    if h is None or visible_area_m2(h, k, stride) < MIN_HEAD_AREA_M2:
+        return "too few head points"
+    if h.pixel is None or field is None:
+        return ""
+    u_lo, u_hi, v_hi = field
+
+    def cut(pix: NDArray[np.int32], top: bool) -> str:
+        u, v = pix % k.width, pix // k.width
+        edges = (
+            ("top", top and int(v.min()) <= margin_px),
+            ("left", int(u.min()) <= u_lo + margin_px),
+            ("right", int(u.max()) >= u_hi - margin_px),
+            ("bottom", int(v.max()) >= v_hi - margin_px),
+        )
+        return " and ".join(name for name, hit in edges if hit)
+
+    if edge := cut(h.pixel, top=True):
+        return f"head cut by the image's {edge} edge"
+    # the body below it, as far down as the signature reaches (the head is above it: no top edge)
+    if edge := cut(person.pixel[person.cloud[:, 2] > person.top_z_m - SIGNATURE_SPAN_M], top=False):
+        return f"shoulders cut by the image's {edge} edge"
+    return ""

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -91,4 +93,46 @@ def make_session(
         w.write(CueCommand(t, "c1", "ja_left", "operator", "when_looking", "left_object"), block=True)
         w.write(CueEvent(t, "c1", "ja_left", "completed", 120_000_000, True), block=True)
         w.write(CodeLabel(t, 33_000_000, "coder_a", "looking", "L"), block=True)
+    return path
+
+
+@functools.cache
+def _world() -> Any:
+    from pipelines.sim.camera import SensorModel
+    from pipelines.sim.people import population
+    from pipelines.sim.scenarios import _M, MATERIALS
+    from pipelines.sim.world import World, box
+
+    static = [
+        box(_M, "floor", (4.0, 0.0, -0.05), (8.0, 8.0, 0.05)),
+        box(_M, "wall", (4.55, 0.0, 1.4), (0.05, 3.0, 1.4)),
+    ]
+    return World(MATERIALS, static, population("test"), SensorModel())
+
+
+def person_in_view(
+    x_m: float = 2.0, pan_deg: float = 0.0, body: int = 0, t_ns: int = T0_NS
+) -> tuple[DepthFrame, np.ndarray]:
+    """A Kinect-like depth frame of one simulated test person standing ``x_m`` ahead of the robot and
+    facing its head camera (θ = 0: Looking), and the camera's pose. ``pan_deg`` turns the robot's head
+    away from them: at ±28° their head is cut by the image's side; at x_m = 1.2 a tall person's head
+    by the image's top."""
+    from pipelines.sim.camera import NoisePool
+    from pipelines.sim.people import PersonPose
+    from pipelines.sim.world import CameraRig
+
+    rig = CameraRig()
+    T = rig.T_base_camera(np.radians(pan_deg), 0.0)
+    f = _world().render(rig, T, {body: PersonPose(x_m, 0.0, np.pi)}, NoisePool(np.random.default_rng(body)))
+    return DepthFrame(t_ns, f.depth_mm, rig.intrinsics), T
+
+
+def person_session(path: Path, views: list[tuple[float, float, int]]) -> Path:
+    """A session of ``person_in_view`` frames at 30 Hz, one per (x_m, pan_deg, body), with the camera's pose."""
+    meta = SessionMetadata(participant_id="P01", protocol="box-choice", start_time_ns=T0_NS)
+    with SessionWriter(path, meta, jpeg_quality=0) as w:
+        for t, (x_m, pan_deg, body) in zip(frame_times(len(views)), views, strict=True):
+            depth, T = person_in_view(x_m, pan_deg, body, t)
+            w.write(Transform(t, "base_link", depth.frame_id, T), block=True)
+            w.write(depth, block=True)
     return path

@@ -16,7 +16,8 @@ from .conftest import ROOT
 from .synthetic import make_session
 
 COLUMNS = (
-    "t_ns,frame,person,x_m,y_m,yaw_deg,yaw_std_deg,looking,p_looking,target,fine_deg,fpye_deg,fpye_prime_deg"
+    "t_ns,frame,person,x_m,y_m,yaw_deg,yaw_std_deg,looking,p_looking,target,fine_deg,fpye_deg,fpye_prime_deg,"
+    "head_status"
 ).split(",")
 
 
@@ -109,13 +110,57 @@ def test_estimate_a_simulated_session(model: Path, tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     rows = _rows(tmp_path / "e.csv")
     assert len(rows) > 30
+    decided = [row for row in rows if not row["head_status"]]  # the others: a head the camera cuts
+    assert len(decided) > 30
     for row in rows:
-        assert row["looking"] in ("0", "1") and 0.0 <= float(row["p_looking"]) <= 1.0
-        assert row["target"] in ("robot", "other")
         assert row["fine_deg"] == "" or -180 <= float(row["fine_deg"]) <= 180
         assert float(row["fpye_prime_deg"]) == pytest.approx(-float(row["fpye_deg"]), abs=0.02)
+        if row["head_status"]:
+            assert row["looking"] == row["p_looking"] == row["yaw_deg"] == row["target"] == ""
+            continue
+        assert row["looking"] in ("0", "1") and 0.0 <= float(row["p_looking"]) <= 1.0
+        assert row["target"] in ("robot", "other")
         assert float(row["yaw_std_deg"]) > 0
     assert 0.3 < sum(float(r["y_m"]) for r in rows) / len(rows) < 0.7  # sensor2 sits 0.5 m to the side
+
+
+# The participant faces the robot throughout (Looking); for the middle six frames the robot's head is
+# turned 28° away and their head is cut by the image's left edge.
+HEAD_LEAVES = [(2.0, 0.0, 0)] * 6 + [(2.0, -28.0, 0)] * 6 + [(2.0, 0.0, 0)] * 6
+
+
+def test_estimate_leaves_looking_empty_where_the_head_leaves_the_image(tmp_path: Path) -> None:
+    from .synthetic import person_session
+
+    s = person_session(tmp_path / "s.mcap", HEAD_LEAVES)
+    r = gazewoz("hye", "estimate", str(s), "--out", str(tmp_path / "e.csv"))
+    assert r.returncode == 0, r.stderr
+    rows = _rows(tmp_path / "e.csv")
+    assert [int(row["frame"]) for row in rows] == list(range(18))  # one person in every frame
+    for row in rows[:6] + rows[12:]:
+        assert row["head_status"] == "" and row["looking"] == "1" and float(row["p_looking"]) > 0.8
+    for row in rows[6:12]:  # unknown, not Not Looking (the estimator said !L, p 0.00, here before)
+        assert row["head_status"] == "head cut by the image's left edge"
+        assert row["looking"] == row["p_looking"] == row["yaw_deg"] == row["yaw_std_deg"] == ""
+        assert row["fpye_deg"] != ""  # the head was found, and its features are still given
+
+
+def test_prefill_proposes_nothing_where_the_head_leaves_the_image(tmp_path: Path) -> None:
+    from coding.prefill import compute_prefill
+    from pipelines.codes import UNCODED, load_scheme
+    from pipelines.session import Session
+    from pipelines.session.timeline import open_timeline
+
+    from .synthetic import person_session
+
+    scheme = load_scheme()
+    robot = scheme.looking_group.names.index("robot")  # type: ignore[union-attr]
+    with Session.open(person_session(tmp_path / "s.mcap", HEAD_LEAVES)) as s:
+        pf, people = compute_prefill(s, open_timeline(s), scheme)
+    assert list(pf.code) == [robot] * 6 + [UNCODED] * 6 + [robot] * 6
+    assert np.isnan(pf.confidence[6:12]).all() and (pf.confidence[:6] > 0.8).all()
+    cut = [v for views in people.values() for v in views if v.head_status]  # the page's 3D view says why
+    assert len(cut) == 6 and all(v.looking is None and v.p_looking is None for v in cut)
 
 
 def test_estimate_a_real_ros1_bag_with_the_shipped_model(shared_data: Path, tmp_path: Path) -> None:

@@ -469,3 +469,67 @@ def test_mirrored_twins_answer_a_mirrored_head_with_the_opposite_yaw() -> None:
         np.testing.assert_allclose(gp.predict(qm[:, cols]), -gp.predict(q[:, cols]), atol=1e-6)
         plain = getattr(fits[False], name)  # trained on one side only: no such symmetry
         assert np.abs(plain.predict(qm[:, cols]) + plain.predict(q[:, cols])).max() > np.radians(1)
+
+
+@pytest.mark.parametrize(
+    ("x_m", "pan_deg", "body", "cut"),
+    [
+        (2.0, -28.0, 0, "head cut by the image's left edge"),
+        (2.0, 28.0, 2, "head cut by the image's right edge"),
+        (1.2, 0.0, 0, "head cut by the image's top edge"),  # a tall person close to the robot
+        (2.0, -25.0, 2, "shoulders cut by the image's left edge"),
+    ],
+)
+def test_a_head_the_camera_does_not_see_whole_is_unknown_not_not_looking(
+    shipped: tuple, x_m: float, pan_deg: float, body: int, cut: str
+) -> None:
+    """The participant faces the robot (θ = 0: Looking). With the robot's head turned away, part of
+    them leaves the image, and the features of what is left can put θ 20-30° off: a confident !L. A head
+    not seen whole is unknown instead: no θ, no Looking decision, no target; seen whole, it is decided."""
+    from .synthetic import person_in_view
+
+    fusion, fine, _card = shipped
+    models = Models(fusion=fusion, fine=fine, landmarks_m={"robot": (0.0, 0.0, 0.0)})
+    _, (e,) = step(models, State(), *person_in_view(x_m, pan_deg, body))
+    assert e.head_status == cut
+    assert (e.looking, e.p_looking, e.yaw_rad, e.yaw_std_rad, e.target) == (None, None, None, None, "")
+    assert e.fpye_rad is not None and e.hss is not None and e.head_cloud is not None  # seen, features kept
+    _, (e,) = step(models, State(), *person_in_view(2.0, 0.0, body))  # the same person, all of them in view
+    assert e.head_status == "" and e.looking is True and e.p_looking > 0.8 and e.target == "robot"
+
+
+def test_turning_the_camera_away_never_makes_a_looking_participant_not_looking(shipped: tuple) -> None:
+    """Panning the robot's head 0-31° either way from a participant who keeps facing it: every view
+    is Looking or unknown, never Not Looking, and the views with the whole person well inside are decided."""
+    from .synthetic import person_in_view
+
+    fusion, fine, _card = shipped
+    models = Models(fusion=fusion, fine=fine)
+    seen: dict[str, list[float]] = {"L": [], "!L": [], "unknown": []}
+    for body in (0, 2, 6):
+        for pan in range(-31, 32, 2):
+            _, est = step(models, State(), *person_in_view(2.0, float(pan), body))
+            for e in est:
+                seen["unknown" if e.looking is None else "L" if e.looking else "!L"].append(abs(pan))
+    assert seen["!L"] == [], seen["!L"]
+    assert len(seen["unknown"]) >= 6 and min(seen["unknown"]) >= 20  # only near the image's edge
+    assert len(seen["L"]) >= 3 * 20 and max(seen["L"]) >= 20
+
+
+def test_too_few_head_points_for_its_range_is_unknown() -> None:
+    """A head seen as a sliver (a passer-by in front, a cut): less surface than any whole head shows."""
+    from pipelines.s3_head import MIN_HEAD_AREA_M2, unseen, visible_area_m2
+
+    rng = np.random.default_rng(4)
+    pts = _frontal_person(rng)
+    (p,) = _people(pts)
+    h = head(p)
+    k = CameraIntrinsics.kinect_v1()
+    assert h is not None and visible_area_m2(h, k, 2) > MIN_HEAD_AREA_M2
+    assert unseen(p, h, k, 2, None) == ""
+    few = pts[(pts[:, 2] < 0.3) | (rng.uniform(size=len(pts)) < 0.05)]  # 5 % of the head's points
+    (p,) = _people(few)
+    h = head(p)
+    assert h is not None and visible_area_m2(h, k, 2) < MIN_HEAD_AREA_M2
+    assert unseen(p, h, k, 2, None) == "too few head points"
+    assert unseen(p, None, k, 2, None) == "too few head points"

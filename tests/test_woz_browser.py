@@ -405,3 +405,30 @@ def test_the_session_records_who_was_there_who_had_control_and_who_gave_each_com
     (cmd,) = [m for m in msgs if isinstance(m, CueCommand) and m.cue == "mutual_gaze"]
     first = next(e for e in msgs if isinstance(e, CueEvent) and e.cue_id == cmd.cue_id)
     assert first.detail.endswith(b), first.detail
+
+
+def test_a_head_out_of_view_shows_as_unknown_and_the_gate_says_so(browser: Any, tmp_path: Path) -> None:
+    """The participant's head cut by the image's edge: the page shows Looking as unknown (never "not
+    looking 0.00"), and an armed gate says what it waits on."""
+    from pipelines.cues import GateConfig
+    from viewer.access import Access
+    from viewer.scene import stop_server
+
+    from .test_woz_live import PipelineParticipant, pipeline_view
+
+    cut = pipeline_view(-28.0)
+    perception = PipelineParticipant(lambda s: cut)
+    perception.start()
+    with live_loop(tmp_path, free_protocol(tmp_path), perception=perception, rate_hz=5.0, cloud_stride=8) as loop:
+        console, server, port = _console(loop, Access("127.0.0.1"))
+        try:
+            page, _ = _open(browser, f"http://127.0.0.1:{port}/")
+            page.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+            page.get_by_text("Looking ? (head cut by the image's left edge)").first.wait_for(timeout=UI_TIMEOUT_MS)
+            loop.trigger("ja_left", gated=True, gate=GateConfig("looking", 0.8, 300.0, 60.0, "cancel"))
+            page.get_by_text("Looking unknown: head cut by the image's left edge").first.wait_for(timeout=UI_TIMEOUT_MS)
+            assert page.get_by_text("not looking").count() == 0
+            page.close()
+        finally:
+            console.stop()
+            stop_server(server)

@@ -25,7 +25,7 @@ from pipelines.messages import (
     RobotState,
 )
 from pipelines.session import Session
-from viewer.frame import SceneFrame
+from viewer.frame import PersonView, SceneFrame
 from woz.perception import Perceived, Presence, TruthPerception, aim, perceive
 from woz.sources import SensorFrame
 
@@ -656,3 +656,88 @@ def test_every_refusal_is_in_the_status_for_its_wizard_in_the_log_and_in_the_ses
         ("refused: cancel armed cue", f"no cue is armed; {w2}"),
         ("refused: JA left", f"not in control (W1 is); {w2}"),
     ]
+
+
+def pipeline_view(pan_deg: float) -> PersonView:
+    """The participant as the Read pipeline (shipped model) reports them, facing the robot (Looking),
+    with the robot's head turned ``pan_deg`` away: at -28° their head is cut by the image's left edge
+    (the estimator made that a confident !L, p 0.00, θ off by 28°)."""
+    from pipelines.pipeline import Models, State, step
+    from woz.perception import load_models
+
+    from .synthetic import person_in_view
+
+    fusion, fine, _status = load_models()
+    depth, T = person_in_view(2.0, pan_deg, 0)
+    _, est = step(Models(fusion=fusion, fine=fine), State(), depth, T)
+    (view,) = perceive(est, T, depth.t_ns, 0).people
+    return view
+
+
+@pytest.fixture(scope="module")
+def pipeline_views() -> dict[str, PersonView]:
+    """``pipeline_view``: "whole" with all of the participant in view, "cut" with their head cut."""
+    return {"whole": pipeline_view(0.0), "cut": pipeline_view(-28.0)}
+
+
+class PipelineParticipant(ScriptedLooking):
+    """The simulator's people, with the participant's Looking as the pipeline saw ``script(s)`` (a view)."""
+
+    def __init__(self, script: Callable[[float], PersonView]) -> None:
+        super().__init__(lambda s: (None, None))
+        self.view = script
+
+    def __call__(self, f: SensorFrame) -> tuple[Perceived, list] | None:
+        out = TruthPerception.__call__(self, f)
+        if out is None or self.t0 is None:
+            return out
+        p, records = out
+        v = self.view((f.t_ns - self.t0) / 1e9)
+        where = {"person_id", "x_m", "y_m", "head_m", "zone", "participant"}
+        people = tuple(
+            dataclasses.replace(v, **{k: getattr(q, k) for k in where}) if q.participant else q for q in p.people
+        )
+        return dataclasses.replace(p, people=people), records
+
+
+def _gated_on(tmp_path: Path, perception: PipelineParticipant, gate: GateConfig) -> tuple[list, list, str]:
+    """A gated JA left with the participant as ``perception`` has them; (messages, the cue's gate records,
+    what the console said of the gate and of the people while it waited, at 0.5 s)."""
+    from woz.console import people_markdown
+
+    with live_loop(tmp_path, free_protocol(tmp_path), perception=perception) as loop:
+        wait_until(lambda: _tracked(loop), 10, "the participant to be tracked")
+        perception.start()
+        cid = loop.trigger("ja_left", gated=True, gate=gate)
+        wait_until(lambda: loop.status().armed and time.time_ns() - perception.t0 > 0.5e9, 10, "the gate to wait")
+        status = loop.status()
+        waiting = f"{status.armed}\n{people_markdown(status)}"
+        wait_until(lambda: _done(loop, cid), 20, "the gated cue to be decided")
+        path = loop.session_path
+    msgs = read(path)
+    return msgs, [m for m in msgs if isinstance(m, CueGate) and m.cue_id == cid], waiting
+
+
+def test_a_gate_waits_while_the_head_is_not_in_view_and_fires_once_it_is(tmp_path: Path, pipeline_views) -> None:
+    cut, whole = pipeline_views["cut"], pipeline_views["whole"]
+    assert cut.looking is None and whole.looking is True  # unknown, not Not Looking
+    perception = PipelineParticipant(lambda s: cut if s < 1.5 else whole)
+    gate = GateConfig("looking", 0.8, 300.0, 8.0, "cancel")
+    _msgs, gates, waiting = _gated_on(tmp_path, perception, gate)
+    assert "Looking unknown: head cut by the image's left edge" in waiting, waiting  # the gate's line
+    assert "Looking ? (head cut by the image's left edge)" in waiting and "not looking" not in waiting  # people
+    assert [g.status for g in gates] == ["armed", "fire"]
+    assert 1.5 <= gates[1].waited_s and gates[1].looking is True and gates[1].p_looking > 0.8
+
+
+def test_a_gate_that_times_out_on_a_head_not_in_view_records_looking_as_unknown(tmp_path: Path, pipeline_views) -> None:
+    perception = PipelineParticipant(lambda s: pipeline_views["cut"])
+    msgs, gates, waiting = _gated_on(tmp_path, perception, GateConfig("looking", 0.8, 300.0, 2.0, "cancel"))
+    assert "Looking unknown" in waiting and "P(Looking) 0" not in waiting
+    assert [g.status for g in gates] == ["armed", "timeout"]
+    assert gates[1].looking is None and gates[1].p_looking is None and gates[1].waited_s >= 2.0  # not !L
+    suppressed = [
+        m for m in msgs if isinstance(m, CueEvent) and m.cue_id == gates[1].cue_id and m.phase == "suppressed"
+    ]
+    assert len(suppressed) == 1 and suppressed[0].looking is None
+    assert "Looking unknown: head cut by the image's left edge" in suppressed[0].detail

@@ -37,6 +37,8 @@ class PersonView:
     """"near" / "far" interaction zone, or None."""
     participant: bool = False
     """The person the console treats as the participant (cues look at them, the gate watches them)."""
+    head_status: str = ""
+    """Why Looking is unknown although the person is seen ("head cut by the image's left edge"; "": it is not)."""
 
 
 @dataclass(frozen=True)

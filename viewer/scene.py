@@ -204,6 +204,8 @@ class _PersonSlot:
         text = f"P{v.person_id}" + (" (participant)" if v.participant else "")
         if v.p_looking is not None:
             text += f"  {'L' if v.looking else '!L'} {v.p_looking:.2f}"
+        elif v.head_status:
+            text += "  L? head not in view"  # unknown (grey ball), never !L
         if v.zone:
             text += f"  {v.zone} zone"
         if text != self._text:

@@ -318,7 +318,7 @@ TASKS: dict[str, TaskKind] = {
 
         Each SESSION.mcap gives SESSION.estimates.csv, with the columns of `gazewoz hye
         estimate` (t_ns, frame, person, x_m, y_m, yaw_deg, yaw_std_deg, looking, p_looking,
-        target, fine_deg, fpye_deg, fpye_prime_deg), next to the session or under --out.""",
+        target, fine_deg, fpye_deg, fpye_prime_deg, head_status), next to the session or under --out.""",
         _estimate,
         _estimate_args,
         _estimate_params,

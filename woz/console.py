@@ -122,7 +122,11 @@ def people_markdown(s: LiveStatus) -> str:
     for p in s.people:
         who = "**participant**" if p.participant else "other"
         look = (
-            "no estimate" if p.p_looking is None else f"{'Looking' if p.looking else 'not looking'} {p.p_looking:.2f}"
+            f"Looking ? ({p.head_status})"  # unknown, not Not Looking: the estimator does not see the whole head
+            if p.head_status
+            else "no estimate"
+            if p.p_looking is None
+            else f"{'Looking' if p.looking else 'not looking'} {p.p_looking:.2f}"
         )
         yaw = ""
         if p.sigma_rad is not None and p.facing_rad is not None:

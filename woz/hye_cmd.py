@@ -29,6 +29,7 @@ CSV_COLUMNS = [
     "fine_deg",
     "fpye_deg",
     "fpye_prime_deg",
+    "head_status",
 ]
 
 
@@ -594,6 +595,7 @@ def write_estimates(f: Any, frames: Any, models: Any) -> int:
                 _cell(None if e.fine_rad is None else deg(e.fine_rad), ".2f"),
                 _cell(None if e.fpye_rad is None else deg(e.fpye_rad), ".2f"),
                 _cell(None if e.fpye_prime_rad is None else deg(e.fpye_prime_rad), ".2f"),
+                e.head_status,
             ]
         )
         rows += 1
@@ -605,9 +607,10 @@ def estimate(args: argparse.Namespace) -> int:
 
     Columns: t_ns, frame, person, x_m, y_m, yaw_deg, yaw_std_deg, looking (1/0), p_looking,
     target (robot / left_object / right_object / other; empty without --landmarks), fine_deg,
-    fpye_deg, fpye_prime_deg. An empty cell means not available (fine_deg where the fine
-    estimator does not operate: beyond its range or too few head pixels). A frame with nobody in
-    it gives no row.
+    fpye_deg, fpye_prime_deg, head_status. An empty cell means not available (fine_deg where the
+    fine estimator does not operate: beyond its range or too few head pixels). A head the camera
+    does not see whole (cut by the image's edge, or too few points) is unknown: yaw, looking,
+    p_looking and target are empty and head_status says why. A frame with nobody in it gives no row.
     """
     from tqdm import tqdm
 

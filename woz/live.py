@@ -1056,7 +1056,8 @@ class LiveLoop:
         assert a is not None
         if t < (a.state.last_ns if a.state.last_ns is not None else a.state.started_ns):
             return  # a frame from before the cue was armed
-        p_look = None if q is None else q.p_looking
+        # a head the camera does not see whole is unknown: no Looking sample, the gate waits on
+        p_look = None if q is None or q.head_status else q.p_looking
         a.state, d = gate_step(a.cfg, a.state, t, p_look, q is not None and q.zone is not None)
         a.last = d
         if d.status == "waiting":
@@ -1100,6 +1101,8 @@ class LiveLoop:
             self._perform(oc, d)
             return
         why = f"gate timed out after {d.waited_s:.1f} s"
+        if q is not None and q.head_status:
+            why += f" (Looking unknown: {q.head_status})"
         self._cue_event(t, oc, "suppressed", f"{why}; fallback {issue}" if issue else why, d.looking)
         if issue:
             self._do_trigger(self._new_id(), issue, "gate", False, None, t)
@@ -1148,6 +1151,9 @@ class LiveLoop:
             held = d.held_ms if d else 0.0
             waited = (t - a.state.started_ns) / 1e9
             seen = "nobody seen" if d is None or d.p_looking is None else f"P(Looking) {d.p_looking:.2f}"
+            q = self._perceived.participant if self._perceived is not None else None
+            if d is not None and d.p_looking is None and q is not None and q.head_status:
+                seen = f"Looking unknown: {q.head_status}"
             if a.cfg.condition == "in_zone":
                 seen = "in the zone" if d and d.in_zone else "not in the zone"
             armed = (

@@ -56,7 +56,18 @@ def perceive(estimates: list[Any], T_base_optical: np.ndarray | None, t_ns: int,
             facing = math.atan2(-hy, -hx) + e.yaw_rad + psi  # θ = 0 faces the sensor
         x, y = float(base[0]), float(base[1])
         people.append(
-            PersonView(int(e.person), x, y, head, facing, e.yaw_std_rad, e.p_looking, e.looking, interaction_zone(x, y))
+            PersonView(
+                int(e.person),
+                x,
+                y,
+                head,
+                facing,
+                e.yaw_std_rad,
+                e.p_looking,
+                e.looking,
+                interaction_zone(x, y),
+                head_status=getattr(e, "head_status", ""),  # a head cut by the image's edge: Looking unknown
+            )
         )
     if people:
         nearest = min(people, key=lambda p: (math.hypot(p.x_m, p.y_m), p.person_id))
