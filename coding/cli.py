@@ -55,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=("native", "headless", "web", "none"),
         default=None,
         help="the Rerun viewer, following the frame being coded: native (default with a display), headless, "
-        "web (a page on 127.0.0.1:--rerun-port+1), none",
+        "web (a page on --rerun-port+1: on 127.0.0.1, or off loopback on --host behind the token), none",
     )
     p.add_argument("--rerun-port", type=int, default=9876, help="Rerun gRPC port, on 127.0.0.1 (default 9876)")
     p.add_argument("--rrd", type=Path, default=None, help="also write everything sent to Rerun to this .rrd file")
@@ -88,7 +88,7 @@ def open_(args: argparse.Namespace) -> int:
     """
     from pipelines.codes import load_scheme
     from pipelines.session import SessionError
-    from viewer.access import Access, is_loopback
+    from viewer.access import Access
     from viewer.scene import console_url, start_server, stop_server
 
     from .app import CodingApp
@@ -121,7 +121,9 @@ def open_(args: argparse.Namespace) -> int:
             from viewer.rerun_log import CodingReplay
 
             try:
-                replay = CodingReplay(ws, mode, args.rrd, port=args.rerun_port)
+                # the web page shares the coding page's token: with one, it is served on --host behind it
+                token = access.token if access.required else None
+                replay = CodingReplay(ws, mode, args.rrd, port=args.rerun_port, host=args.host, token=token)
             except Exception as e:  # no viewer binary, no graphics: say so, and code without Rerun
                 raise UserError(f"cannot start the Rerun viewer ({mode}): {str(e).splitlines()[0]}") from None
             replay.start()
@@ -139,10 +141,6 @@ def open_(args: argparse.Namespace) -> int:
         print(f"  {args.session.name}: {tl.n_frames} frames of {tl.ref.frame_topic}, coder {ws.coder}")
         print(f"  codes: {ws.sidecar}")
         print(f"  Rerun: {replay.url if replay and replay.url else 'not started (--rerun native|web)'}")
-        if replay is not None and replay.page is not None and not is_loopback(args.host):
-            # Rerun has no token of its own: it stays on loopback, and a remote coder tunnels to it
-            tunnel = " ".join(f"-L {p}:127.0.0.1:{p}" for p in replay.ports)
-            print(f"  Rerun listens on 127.0.0.1 only: from another machine, ssh -N {tunnel} USER@THIS_HOST")
         if args.rrd:
             print(f"  Rerun recording: {args.rrd}")
         print("  Ctrl-C stops" + (f" (or after {args.seconds:g} s)" if args.seconds else ""), flush=True)

@@ -3,7 +3,8 @@
 Participants' images must not be open to the network: ``gazewoz code`` runs as a subprocess and,
 while it serves, every listening socket of it and of the processes it started (the Rerun viewer,
 the web viewer's file server) is read from the system; with ``--host 127.0.0.1`` each must be on
-127.0.0.1 or ::1, and off loopback only the coding page (behind its token) may be elsewhere.
+127.0.0.1 or ::1, and off loopback only the coding page and the Rerun page may be elsewhere, both
+behind the one token (and the Rerun page the viewer's only way to its data).
 
 And with ``--rerun web`` the viewer in the browser (Rerun's wasm viewer, in headless chromium
 through SwiftShader) shows the frame being coded: its own time cursor, read from the viewer's
@@ -17,6 +18,8 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.error
+import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -112,23 +115,64 @@ def test_nothing_listens_beyond_loopback(session: Path, mode: str) -> None:
     assert not wide, f"listening beyond loopback: {wide}"
 
 
-def test_off_loopback_only_the_page_with_its_token(session: Path) -> None:
+TOKEN = "a-token-for-the-tests-0123456789"
+GRPC_CALL = "/rerun.sdk_comms.v1alpha1.MessageProxyService/ReadMessages"  # what the web viewer asks for
+
+
+def _get(url: str, cookie: str | None = None, post: bytes | None = None) -> tuple[int, dict[str, str], bytes]:
+    """Status, headers and body of one request (an error status is an answer too)."""
+    req = urllib.request.Request(url, data=post, headers={"Cookie": cookie} if cookie else {})
+    if post is not None:
+        req.add_header("Content-Type", "application/grpc-web+proto")
+    try:
+        with urllib.request.urlopen(req, timeout=30) as r:
+            return r.status, dict(r.headers.items()), r.read()
+    except urllib.error.HTTPError as e:
+        return e.code, dict(e.headers.items()), e.read()
+
+
+def test_off_loopback_rerun_only_through_the_page_with_its_token(session: Path) -> None:
     port = _free_port_pair()
     proc, lines = _start(
-        session, "--host", "0.0.0.0", "--rerun", "web", "--rerun-port", str(port), "--seconds", "120"
+        session, "--host", "0.0.0.0", "--token", TOKEN, "--rerun", "web", "--rerun-port", str(port),
+        "--seconds", "120",
     )  # fmt: skip
     try:
         time.sleep(1.0)
         sockets = _listening(proc.pid)
+        web = f"http://127.0.0.1:{port + 1}"
+        asked = {
+            what: _get(web + path, post=b"" if what == "gRPC" else None)[0]
+            for what, path in [
+                ("page", "/"),
+                ("page, wrong token", "/?token=" + "x" * len(TOKEN)),
+                ("viewer js", "/re_viewer.js"),
+                ("viewer wasm", "/re_viewer_bg.wasm"),
+                ("cursor", "/cursor?after=0"),
+                ("gRPC", GRPC_CALL),
+            ]
+        }
+        status, headers, body = _get(f"{web}/?token={TOKEN}")
+        cookie = headers.get("Set-Cookie", "")
+        with_cookie = _get(web + "/cursor?after=0", cookie=cookie.split(";")[0])[0]
+        wrong_cookie = _get(web + "/cursor?after=0", cookie=cookie.split("=")[0] + "=forged")[0]
     finally:
         stop(proc, 2, timeout_s=90)
     url = url_in(lines, "gazewoz coding: ")
     page_port = int(url.split(":")[2].split("/")[0])
     assert any(x.startswith("  access token: ") for x in lines)  # the page off loopback needs its token
-    assert {port, port + 1} <= {p for _, p in sockets}
     wide = {k for k in sockets if not _loopback(k[0])}
-    assert wide == {("0.0.0.0", page_port)}, sockets  # Rerun stays on loopback
-    assert any(f"-L {port}:127.0.0.1:{port} -L {port + 1}:127.0.0.1:{port + 1}" in x for x in lines), lines
+    assert wide == {("0.0.0.0", page_port), ("0.0.0.0", port + 1)}, sockets  # the two pages, nothing else
+    assert ("127.0.0.1", port) in sockets, sockets  # the recording's gRPC server: loopback only
+    assert any(pid != proc.pid for pid in sockets.values()), sockets  # rerun --serve-web, on loopback too
+    # without the token or its cookie, nothing: not the page, the viewer, the cursor nor the data
+    assert asked == dict.fromkeys(asked, 403), asked
+    # the Rerun page's address carries the token, as the coding page's does
+    assert url_in(lines, "  Rerun: ") == f"http://127.0.0.1:{port + 1}/?token={TOKEN}", lines
+    assert status == 200 and b"re_viewer.js" in body
+    assert "HttpOnly" in cookie and "SameSite=Strict" in cookie, cookie
+    assert TOKEN not in cookie  # the cookie is a secret of its own
+    assert (with_cookie, wrong_cookie) == (200, 403)
 
 
 def _viewer_time(page: Any) -> int | None:
@@ -137,15 +181,19 @@ def _viewer_time(page: Any) -> int | None:
     return None if t is None else int(t)
 
 
-def test_web_viewer_follows_the_coder(browser: Any, session: Path) -> None:  # noqa: F811
+@pytest.mark.parametrize("where", ["loopback", "off loopback"])
+def test_web_viewer_follows_the_coder(browser: Any, session: Path, where: str) -> None:  # noqa: F811
     port = _free_port_pair()
-    proc, lines = _start(session, "--rerun", "web", "--rerun-port", str(port), "--seconds", "600")
+    wide = ["--host", "0.0.0.0", "--token", TOKEN] if where == "off loopback" else []
+    proc, lines = _start(session, *wide, "--rerun", "web", "--rerun-port", str(port), "--seconds", "600")
     try:
         rerun_url = url_in(lines, "  Rerun: ")
         assert rerun_url.startswith(f"http://127.0.0.1:{port + 1}/"), lines
         coding, _ = _open(browser, url_in(lines, "gazewoz coding: "))
         coding.get_by_text("frame 1 / 90").wait_for(timeout=UI_TIMEOUT_MS)
         viewer = browser.new_page(viewport={"width": 900, "height": 600})
+        grpc_calls: list[str] = []  # where the viewer asked for its data
+        viewer.on("request", lambda r: grpc_calls.append(r.url) if "/rerun." in r.url else None)
         viewer.goto(rerun_url)
         # opens on the coder's frame (frame 1 is index 0), paused: not on the newest data
         wait_until(lambda: _viewer_time(viewer) == 0, 180, "the web viewer on frame 1")
@@ -162,6 +210,9 @@ def test_web_viewer_follows_the_coder(browser: Any, session: Path) -> None:  # n
         wait_until(lambda: _viewer_time(viewer) == JA_FRAME - 1, 60, "the web viewer one frame back")
         time.sleep(1.0)
         assert _viewer_time(viewer) == JA_FRAME - 1  # it stays there (paused, not playing on)
+        # off loopback the data came through the Rerun page (its token's cookie), not from the gRPC port
+        origin = f"http://127.0.0.1:{port + (1 if wide else 0)}/"
+        assert grpc_calls and all(u.startswith(origin) for u in grpc_calls), grpc_calls
         viewer.close()
         coding.close()
     finally:

@@ -170,20 +170,29 @@ class CodingReplay:
     - ``none``: only ``rrd`` (when given): everything sent is also written to that ``.rrd`` file.
 
     Everything it starts listens on 127.0.0.1 only (gRPC on ``port``, the web page on ``port`` + 1):
-    Rerun has no access control of its own, so it never listens where the coding page's token
-    would be needed (docs/coding.md: a coder on another machine reaches it through ssh).
+    Rerun has no access control of its own. The one exception is the web page given a ``token``
+    (the coding page's, off loopback): it listens on ``host`` behind that token, and is the only
+    way to the gRPC server from there (``viewer.rerun_web``, docs/coding.md).
     """
 
     AHEAD, BEHIND = 45, 15  # frames logged around the cursor
 
-    def __init__(self, ws: Any, viewer: str = "native", rrd: Path | None = None, port: int = 9876) -> None:
+    def __init__(
+        self,
+        ws: Any,
+        viewer: str = "native",
+        rrd: Path | None = None,
+        port: int = 9876,
+        host: str = LOOPBACK,
+        token: str | None = None,
+    ) -> None:
         self.ws = ws
         tl = ws.timeline
         self.rec = rr.RecordingStream("gazewoz_coding", recording_id=f"{tl.ref.session_id}:{ws.coder}")
         self.client: Any = None
         self.page: Any = None
         self.url = ""
-        self.ports: list[int] = []  # what it listens on, all on 127.0.0.1
+        self.ports: list[int] = []  # what it listens on
         sinks: list[Any] = [rr.FileSink(str(rrd))] if rrd is not None else []
         if viewer in ("native", "headless"):
             self.client = _spawn_viewer(port, headless=viewer == "headless")
@@ -195,7 +204,8 @@ class CodingReplay:
 
             grpc = rr.GrpcServerSink(bind_ip=LOOPBACK, port=port)  # rr.serve_grpc would listen on 0.0.0.0
             sinks.append(grpc)
-            self.page = WebViewerPage(grpc.uri, port + 1)
+            # with a token, the page alone listens on ``host``, and the viewer reaches gRPC through it
+            self.page = WebViewerPage(grpc.uri, port + 1, host=host, token=token)
             self.url = self.page.url
             self.ports = [port, self.page.port]
         elif viewer != "none":

@@ -9,6 +9,15 @@ the coder's frame from ``/cursor`` (a long poll) and hands the viewer the same e
 ``ViewerControlRequest`` (``set_time_cursor``, paused) that ``ViewerClient.set_time`` sends a native
 viewer, through ``WebHandle.viewer_control`` — the wasm viewer's end of the Viewer Control API.
 
+With an access token (the coding page's, off loopback) the page listens on the coding page's
+address instead, and the token is its only way in: the page itself is served for ``?token=``
+and sets a cookie (HttpOnly, SameSite=Strict); every other request (the viewer's files,
+``/cursor``, and the viewer's gRPC-web calls, passed through to the recording's gRPC server on
+127.0.0.1) needs that cookie, else 403. The viewer then connects to ``rerun+http://<the page's
+own host and port>/proxy``: Rerun's web viewer sends its gRPC-web requests to that origin
+(``POST /rerun.…Service/Method``), so they come here, and their streamed answers are forwarded
+chunk by chunk as they arrive.
+
 The field numbers below are those of ``rerun/v1alpha1/viewer_control.proto`` in rerun-sdk 0.41
 (read from the descriptor built into ``rerun_bindings``): ``ViewerControlRequest.set_time_cursor``
 = 6; ``SetTimeCursorRequest``: ``timeline`` = 2 (``Timeline.name`` = 1), ``time`` = 3
@@ -19,10 +28,13 @@ The field numbers below are those of ``rerun/v1alpha1/viewer_control.proto`` in 
 from __future__ import annotations
 
 import contextlib
+import hmac
 import http.client
+import http.cookies
 import http.server
 import json
 import os
+import secrets
 import shutil
 import socket
 import subprocess
@@ -34,6 +46,9 @@ from pathlib import Path
 
 LOOPBACK = "127.0.0.1"
 ASSETS = ("/re_viewer.js", "/re_viewer_bg.wasm", "/favicon.ico")
+# not passed on to the gRPC server, or back: the connection's own headers, and what is ours
+HOP_BY_HOP = {"connection", "keep-alive", "proxy-connection", "transfer-encoding", "te", "trailer", "upgrade"}
+NOT_FORWARDED = HOP_BY_HOP | {"host", "cookie", "origin", "referer", "content-length"}
 
 PAGE = """<!doctype html>
 <html><head><meta charset="utf-8"><title>gazewoz coding: Rerun</title>
@@ -44,7 +59,8 @@ canvas{position:absolute;top:0;left:0;width:100%;height:100%}
 <script src="re_viewer.js"></script>
 <script>
 "use strict";
-const GRPC = __GRPC__, TIMELINE = __TIMELINE__;
+// null: through this page's own origin (the token-gated pass-through to the gRPC server)
+const GRPC = __GRPC__ || `rerun+http://${location.host}/proxy`, TIMELINE = __TIMELINE__;
 const status = document.getElementById("status");
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 const utf8 = new TextEncoder();
@@ -135,11 +151,18 @@ def _free_loopback_port() -> int:
 
 
 class WebViewerPage:
-    """Serves the page on ``127.0.0.1:port`` (never another address: see docs/coding.md for a
-    coder on another machine); ``set_frame`` moves every open page's viewer to that frame."""
+    """Serves the page on ``127.0.0.1:port``, or with a ``token`` on ``host``:``port`` behind that
+    token (see the module's docstring); ``set_frame`` moves every open page's viewer to that frame.
+    The gRPC server (``grpc_url``) and the viewer's file server stay on 127.0.0.1 either way."""
 
-    def __init__(self, grpc_url: str, port: int, timeline: str = "frame") -> None:
-        self.grpc_url, self.timeline = grpc_url, timeline
+    def __init__(
+        self, grpc_url: str, port: int, timeline: str = "frame", host: str = LOOPBACK, token: str | None = None
+    ) -> None:
+        self.grpc_url, self.timeline, self.token = grpc_url, timeline, token
+        grpc = urllib.parse.urlsplit(grpc_url.replace("rerun+http://", "http://", 1))
+        self.grpc_port = int(grpc.port or 9876)
+        self.cookie_name = ""  # set below, once the port is known
+        self._cookie = secrets.token_urlsafe(24)  # what the page's cookie holds: not the token itself
         self._cond = threading.Condition()
         self._frame, self._seq = 0, 0
         self._stopping = False
@@ -156,13 +179,19 @@ class WebViewerPage:
         )
         page = self
         try:
-            self._server = http.server.ThreadingHTTPServer((LOOPBACK, port), _handler(page))
+            self._server = _server_for(host if token is not None else LOOPBACK, port, _handler(page))
         except OSError:
             self.assets.terminate()
             raise
         self._server.daemon_threads = True
         self.port = int(self._server.server_address[1])
-        self.url = f"http://{LOOPBACK}:{self.port}/"
+        self.cookie_name = f"gazewoz_rerun_{self.port}"  # cookies are per host, not per port
+        if token is None:
+            self.url = f"http://{LOOPBACK}:{self.port}/"
+        else:
+            shown = LOOPBACK if host in ("", "0.0.0.0", "::") else host
+            netloc = f"[{shown}]:{self.port}" if ":" in shown else f"{shown}:{self.port}"
+            self.url = f"http://{netloc}/?token={urllib.parse.quote(token, safe='')}"
         self._thread = threading.Thread(target=self._server.serve_forever, name="rerun-web-page", daemon=True)
         self._thread.start()
 
@@ -179,8 +208,24 @@ class WebViewerPage:
             return self._seq, self._frame
 
     def page(self) -> bytes:
-        html = PAGE.replace("__GRPC__", json.dumps(self.grpc_url)).replace("__TIMELINE__", json.dumps(self.timeline))
+        grpc = None if self.token is not None else self.grpc_url  # with a token: through this page only
+        html = PAGE.replace("__GRPC__", json.dumps(grpc)).replace("__TIMELINE__", json.dumps(self.timeline))
         return html.encode()
+
+    def token_ok(self, given: str | None) -> bool:
+        return self.token is not None and given is not None and hmac.compare_digest(given.encode(), self.token.encode())
+
+    def cookie_ok(self, header: str | None) -> bool:
+        if self.token is None:
+            return True  # loopback, no token: nothing to check
+        jar = http.cookies.SimpleCookie()
+        with contextlib.suppress(http.cookies.CookieError):
+            jar.load(header or "")
+        got = jar.get(self.cookie_name)
+        return got is not None and hmac.compare_digest(got.value.encode(), self._cookie.encode())
+
+    def set_cookie(self) -> str:
+        return f"{self.cookie_name}={self._cookie}; Path=/; HttpOnly; SameSite=Strict"
 
     def close(self) -> None:
         with self._cond:
@@ -196,6 +241,15 @@ class WebViewerPage:
             self.assets.wait(5.0)
 
 
+def _server_for(
+    host: str, port: int, handler: type[http.server.BaseHTTPRequestHandler]
+) -> http.server.ThreadingHTTPServer:
+    class Server(http.server.ThreadingHTTPServer):
+        address_family = socket.AF_INET6 if ":" in host else socket.AF_INET
+
+    return Server((host, port), handler)
+
+
 def _handler(page: WebViewerPage) -> type[http.server.BaseHTTPRequestHandler]:
     class Handler(http.server.BaseHTTPRequestHandler):
         protocol_version = "HTTP/1.1"
@@ -203,19 +257,33 @@ def _handler(page: WebViewerPage) -> type[http.server.BaseHTTPRequestHandler]:
         def log_message(self, format: str, *args: object) -> None:
             pass  # quiet: the coder's terminal is for the coding tool
 
-        def _send(self, code: int, body: bytes, ctype: str) -> None:
+        def _send(self, code: int, body: bytes, ctype: str, cookie: str | None = None) -> None:
             with contextlib.suppress(ConnectionError):  # the page was closed meanwhile
                 self.send_response(code)
                 self.send_header("Content-Type", ctype)
                 self.send_header("Content-Length", str(len(body)))
                 self.send_header("Cache-Control", "no-store")
+                if cookie is not None:
+                    self.send_header("Set-Cookie", cookie)
                 self.end_headers()
                 self.wfile.write(body)
 
+        def _refused(self) -> None:
+            self._send(403, b"this page needs its access token", "text/plain")
+
         def do_GET(self) -> None:
             url = urllib.parse.urlsplit(self.path)
+            admitted = page.cookie_ok(self.headers.get("Cookie"))
             if url.path in ("/", "/index.html"):
-                self._send(200, page.page(), "text/html; charset=utf-8")
+                given = urllib.parse.parse_qs(url.query).get("token", [None])[0]
+                if page.token_ok(given):
+                    self._send(200, page.page(), "text/html; charset=utf-8", cookie=page.set_cookie())
+                elif admitted and (given is None or page.token is None):  # a wrong token is refused
+                    self._send(200, page.page(), "text/html; charset=utf-8")
+                else:
+                    self._refused()
+            elif not admitted:
+                self._refused()
             elif url.path == "/cursor":
                 after = urllib.parse.parse_qs(url.query).get("after", ["0"])[0]
                 seq, frame = page.cursor(int(after) if after.isdigit() else 0)
@@ -226,6 +294,47 @@ def _handler(page: WebViewerPage) -> type[http.server.BaseHTTPRequestHandler]:
                 self._pass_through(url.path)
             else:
                 self._send(404, b"not found", "text/plain")
+
+        def do_POST(self) -> None:
+            """The viewer's gRPC-web calls (``POST /rerun.…/Method``), to the gRPC server and back."""
+            if page.token is None:
+                self._send(404, b"not found", "text/plain")  # without a token the viewer goes there itself
+            elif not page.cookie_ok(self.headers.get("Cookie")):
+                self._refused()
+            else:
+                self._grpc_pass_through()
+
+        def _grpc_pass_through(self) -> None:
+            length = self.headers.get("Content-Length", "")
+            if not length.isdigit():  # fetch sends a whole body; no streamed uploads here
+                self._send(411, b"a Content-Length is needed", "text/plain")
+                return
+            body = self.rfile.read(int(length))
+            headers = {k: v for k, v in self.headers.items() if k.lower() not in NOT_FORWARDED}
+            conn = http.client.HTTPConnection(LOOPBACK, page.grpc_port, timeout=10)
+            try:
+                conn.request("POST", self.path, body=body, headers=headers)
+                if conn.sock is not None:
+                    conn.sock.settimeout(None)  # a stream may be quiet for as long as the coder is
+                r = conn.getresponse()
+            except (OSError, http.client.HTTPException):
+                conn.close()
+                self._send(502, b"the Rerun gRPC server is not available", "text/plain")
+                return
+            # the answer is a stream (the recording, for as long as the page is open): each piece
+            # goes on as it arrives, re-chunked, so the viewer sees the data without waiting for an end
+            self.close_connection = True  # until the stream has ended well: a broken one ends the connection
+            with contextlib.closing(conn), contextlib.suppress(OSError, http.client.HTTPException):
+                self.send_response(r.status)
+                for k, v in r.getheaders():
+                    if k.lower() not in HOP_BY_HOP | {"content-length", "date", "server"}:
+                        self.send_header(k, v)
+                self.send_header("Transfer-Encoding", "chunked")
+                self.end_headers()
+                while chunk := r.read1(65536):
+                    self.wfile.write(b"%x\r\n%s\r\n" % (len(chunk), chunk))
+                self.wfile.write(b"0\r\n\r\n")
+                self.close_connection = r.will_close
 
         def _pass_through(self, path: str) -> None:
             deadline = time.monotonic() + 20.0  # the asset server may still be starting
