@@ -218,3 +218,19 @@ def test_web_viewer_follows_the_coder(browser: Any, session: Path, where: str) -
     finally:
         stop(proc, 2, timeout_s=90)
     assert proc.returncode == 0
+
+
+def test_the_web_viewers_file_server_ends_with_the_command_even_when_killed(session: Path) -> None:
+    """``--rerun web`` starts Rerun's file server as a child: it must end when the command ends, by
+    Ctrl-C or by SIGKILL, and give its port back (a leftover would hold a port, and serve, forever)."""
+    for sig in (2, 9):
+        proc, _ = _start(session, "--rerun", "web", "--rerun-port", str(_free_port_pair()), "--seconds", "120")
+        try:
+            me = psutil.Process(proc.pid)
+            wait_until(lambda: me.children(recursive=True), 30, "the file server to start")  # noqa: B023
+            children = me.children(recursive=True)
+            assert any("--serve-web" in " ".join(c.cmdline()) for c in children), [c.cmdline() for c in children]
+        finally:
+            stop(proc, sig, timeout_s=90)
+        _, alive = psutil.wait_procs(children, timeout=10)
+        assert not alive, f"signal {sig}: left running: {[c.cmdline() for c in alive]}"

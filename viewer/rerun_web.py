@@ -28,14 +28,17 @@ The field numbers below are those of ``rerun/v1alpha1/viewer_control.proto`` in 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import hmac
 import http.client
 import http.cookies
 import http.server
+import importlib.util
 import json
 import os
 import secrets
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -168,20 +171,21 @@ class WebViewerPage:
         self._stopping = False
         self.files: dict[str, tuple[int, bytes, str]] = {}  # the viewer's files, once fetched
         self.asset_port = _free_loopback_port()
-        exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
         # the viewer's wasm and js, as Rerun serves them; this server passes them through
         self.assets = subprocess.Popen(
-            [exe, "--serve-web", "--bind", LOOPBACK, "--web-viewer-port", str(self.asset_port), grpc_url],
+            [rerun_binary(), "--serve-web", "--bind", LOOPBACK, "--web-viewer-port", str(self.asset_port), grpc_url],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
             env={**os.environ, "RERUN_APP_ONLY": "true"},  # as rr.spawn does: no analytics prompt
+            start_new_session=True,  # its own process group: closed as a whole
+            preexec_fn=_die_with_parent,
         )
         page = self
         try:
             self._server = _server_for(host if token is not None else LOOPBACK, port, _handler(page))
         except OSError:
-            self.assets.terminate()
+            _stop_group(self.assets)
             raise
         self._server.daemon_threads = True
         self.port = int(self._server.server_address[1])
@@ -233,12 +237,36 @@ class WebViewerPage:
             self._cond.notify_all()
         self._server.shutdown()
         self._server.server_close()
-        self.assets.terminate()  # a static file server: SIGTERM, then kill
+        _stop_group(self.assets)
+
+
+def rerun_binary() -> str:
+    """The Rerun binary itself: the ``rerun`` on the PATH is a Python wrapper that runs it as a child
+    of its own, which would outlive the wrapper's end (the binary would keep its port)."""
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin is not None:
+        exe = Path(spec.origin).with_name("rerun.exe" if sys.platform.startswith("win") else "rerun")
+        if exe.exists():
+            return str(exe)
+    return shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM it when gazewoz dies, even by SIGKILL (Linux only)."""
+    with contextlib.suppress(Exception):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+def _stop_group(proc: subprocess.Popen[bytes]) -> None:
+    """SIGTERM the child's process group, then SIGKILL it if it is still there after 5 s."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, sig)
         try:
-            self.assets.wait(5.0)
+            proc.wait(5.0)
+            return
         except subprocess.TimeoutExpired:
-            self.assets.kill()
-            self.assets.wait(5.0)
+            continue
 
 
 def _server_for(
