@@ -48,11 +48,11 @@ Every stage must be reachable, every target must exist, conditions, choices and 
 declared, and every cue must be in the cue library.
 
 The state machine: ``start``, then ``tick`` (timers), ``advance`` (operator), ``on_event``,
-``record_choice``, and ``pause`` / ``resume`` (the run holds its stage and its timer); each returns the new (frozen) ``ProtocolRun`` and the ``ProtocolEvent`` messages
-to record. Stage changes are stamped with the moment they happened: a timer's stage ends exactly at
-its deadline, whatever the tick rate, and every call first catches up on the timers due by its
-time, so the stage an event or a choice lands in is the one that was running then, and the
-events come out in time order.
+``record_choice``, and ``pause`` / ``resume`` (the run holds its stage and its timer); each returns
+the new (frozen) ``ProtocolRun`` and the ``ProtocolEvent`` messages to record. Stage changes are
+stamped with the moment they happened: a timer's stage ends exactly at its deadline, whatever the
+tick rate, and every call first catches up on the timers due by its time, so the stage an event or
+a choice lands in is the one that was running then, and the events come out in time order.
 """
 
 from __future__ import annotations

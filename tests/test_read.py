@@ -340,8 +340,9 @@ def test_bayesian_fusion_is_the_map_of_prior_and_measurement() -> None:
     assert np.isfinite(mixed[:, 0]).any() and np.isnan(mixed[:, 0]).any()
     for method in ("gp", "bayes"):
         alone = m.set_params(method=method).predict(mixed, return_std=True)
-        for a, b in zip(alone, m.predict_methods(mixed)[method], strict=True):
-            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)  # fewer rows per product: last-bit rounding
+        (mu, sd), (mu_all, sd_all) = alone, m.predict_methods(mixed)[method]
+        np.testing.assert_allclose(mu, mu_all, rtol=0, atol=1e-12)  # fewer rows per product: last-bit rounding
+        np.testing.assert_allclose(sd, sd_all, rtol=1e-5)  # σ is solved in float32: within 1e-5 of itself
     m.set_params(method="gp")
     q = X[:50].copy()
     q[:, 0] = np.nan
