@@ -15,8 +15,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import queue
-import shutil
-import sys
 import threading
 from collections.abc import Iterable
 from pathlib import Path
@@ -138,7 +136,9 @@ def _spawn_viewer(port: int, headless: bool) -> Any:
     import rerun_bindings
     from rerun.experimental import ViewerClient
 
-    exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    from viewer.rerun_web import rerun_binary
+
+    exe = rerun_binary()  # the binary itself, not the PATH's Python wrapper: the pid killed on exit is the viewer
     pid = rerun_bindings.spawn(
         port=port,
         hide_welcome_screen=True,
