@@ -23,8 +23,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python benchmarks/bench_agreement.py`
 
 from benchmarks._common import Row
-from pipelines.agreement import agreement_report, cohen_kappa, concat, concat_strata
-from pipelines.codes import CoderCodes, Track, load_scheme
+from pipelines.annotation.agreement import agreement_report, cohen_kappa, concat, concat_strata
+from pipelines.annotation.codes import CoderCodes, Track, load_scheme
 
 
 def kappa_vs_sklearn(coders: Sequence[CoderCodes], group: str) -> tuple[int, float, float, float, float]:

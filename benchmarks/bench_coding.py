@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 from benchmarks._common import Row  # noqa: E402
 from coding.app import CodingApp  # noqa: E402
 from coding.workstation import Workstation  # noqa: E402
-from pipelines.codes import load_scheme  # noqa: E402
+from pipelines.annotation.codes import load_scheme  # noqa: E402
 from pipelines.messages import CameraIntrinsics, ColorFrame, DepthFrame  # noqa: E402
 from pipelines.session import SessionMetadata, SessionWriter  # noqa: E402
 from viewer.access import Access  # noqa: E402

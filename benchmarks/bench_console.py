@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._common import Row  # noqa: E402
-from pipelines.protocol import load_protocol, protocol_cues  # noqa: E402
+from pipelines.study.protocol import load_protocol, protocol_cues  # noqa: E402
 from viewer.access import Access  # noqa: E402
 from viewer.scene import NO_GPU_DPR, start_server, stop_server  # noqa: E402
 from woz.console import Console  # noqa: E402

@@ -1,8 +1,8 @@
 """Fusion benchmark: GPFusion's prediction written out on alpha_ / L_ vs scikit-learn's own.
 
-    .venv/bin/python benchmarks/bench_fusion.py [--model pipelines/models/hye.joblib] [--queries 300]
+    .venv/bin/python benchmarks/bench_fusion.py [--model pipelines/read/models/hye.joblib] [--queries 300]
 
-``GPFusion.predict(X, return_std=True)`` (pipelines/s5_fusion.py) computes the posterior mean
+``GPFusion.predict(X, return_std=True)`` (pipelines/read/s5_fusion.py) computes the posterior mean
 and standard deviation itself from the fitted ``GaussianProcessRegressor``'s ``alpha_`` and
 ``L_``, instead of calling that regressor's ``predict(return_std=True)``. Here both run on the
 same model (the 24-D and the 25-D GP of the shipped model) and the same inputs, and both end

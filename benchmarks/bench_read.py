@@ -1,6 +1,6 @@
 """Read pipeline benchmark: speed per frame, and accuracy on held-out synthetic people.
 
-    .venv/bin/python benchmarks/bench_read.py [--model pipelines/models/hye.joblib] [--seconds 90]
+    .venv/bin/python benchmarks/bench_read.py [--model pipelines/read/models/hye.joblib] [--seconds 90]
 
 Speed (issue #4 target: <= 10 ms median on one core for a 640x480 frame with one person),
 also as a ratio to the bare cost of deprojecting the same frame to points, in the same run:
@@ -27,9 +27,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python benchmar
 
 from benchmarks._common import Row, one_core
 from pipelines.angles import circular_error_rad
-from pipelines.pipeline import Models, State, step
-from pipelines.s1_points import deproject
-from pipelines.s5_fusion import YawTrack, filter_yaw
+from pipelines.read.pipeline import Models, State, step
+from pipelines.read.s1_points import deproject
+from pipelines.read.s5_fusion import YawTrack, filter_yaw
 from pipelines.sim.run import SimConfig, Simulation
 from woz.hye_cmd import DEFAULT_MODEL, _load
 

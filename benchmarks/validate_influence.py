@@ -39,9 +39,9 @@ def main() -> None:
 
     from scipy.stats import binomtest
 
-    from pipelines.analysis import analyze
-    from pipelines.influence import GROUPS, group_rates
-    from pipelines.session.study import load_study_session
+    from pipelines.analysis.influence import GROUPS, group_rates
+    from pipelines.analysis.inputs import load_study_session
+    from pipelines.analysis.tables import analyze
     from pipelines.sim.scenarios import BoxChoice
 
     with tempfile.TemporaryDirectory() as d:

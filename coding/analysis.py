@@ -1,6 +1,6 @@
 """``gazewoz analyze``: sessions and codes in, the thesis' tables, figures and an HTML report out.
 
-The computation is ``pipelines.analysis``; this module reads the inputs (sessions, a Likert
+The computation is ``pipelines.analysis.tables``; this module reads the inputs (sessions, a Likert
 survey CSV), runs the Read pipeline for ``--source estimates``, and writes CSV, PNG (matplotlib)
 and one self-contained HTML file. See docs/analysis.md.
 """
@@ -31,8 +31,8 @@ FIGURES = {
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from pipelines.measures import MIN_DWELL_S
-    from pipelines.session.study import SOURCES, WINDOW_S
+    from pipelines.analysis.inputs import SOURCES, WINDOW_S
+    from pipelines.analysis.measures import MIN_DWELL_S
 
     p = add_command(sub, "analyze", analyze)
     p.add_argument("sessions", type=Path, nargs="+", metavar="SESSION", help="recorded sessions (.mcap)")
@@ -64,10 +64,10 @@ def analyze(args: argparse.Namespace) -> int:
     df, p), PNG figures (Figs. 5.5, 5.6, 4.8-4.10, 6.4, 7.4) and report.html with them embedded.
     --source codes uses the coders' consensus (one coder's codes when only one coded).
     """
-    from pipelines.analysis import analyze as run
+    from pipelines.analysis.inputs import load_study_session
+    from pipelines.analysis.tables import analyze as run
     from pipelines.session import SessionError
     from pipelines.session.sidecar import refuse_repeats, session_id
-    from pipelines.session.study import load_study_session
 
     if args.min_dwell < 0 or args.window < 0:
         raise UserError("--min-dwell and --window must not be negative")
@@ -128,8 +128,8 @@ def tidy_results(res: Any) -> list[tuple[Any, ...]]:
 
 def analyze_one(path: Path, out: Path, source: str, min_dwell_s: float, window_s: float, model: Path | None) -> int:
     """One session's analysis as a tidy CSV at ``out`` (``gazewoz batch analyze``); rows written."""
-    from pipelines.analysis import analyze as run
-    from pipelines.session.study import load_study_session
+    from pipelines.analysis.inputs import load_study_session
+    from pipelines.analysis.tables import analyze as run
 
     codes = _estimates(path, model, None) if source == "estimates" else None
     res = run([load_study_session(path, source, frame_codes=codes)], min_dwell_s=min_dwell_s, window_s=window_s)
@@ -140,7 +140,7 @@ def analyze_one(path: Path, out: Path, source: str, min_dwell_s: float, window_s
 
 def _estimates(path: Path, model: Path | None, camera: str | None) -> np.ndarray:
     """Per-frame gaze codes proposed by the Read pipeline (as the coding workstation's prefill)."""
-    from pipelines.codes import UNCODED, load_scheme
+    from pipelines.annotation.codes import UNCODED, load_scheme
     from pipelines.session import Session
     from pipelines.session.timeline import open_timeline
 
@@ -222,7 +222,7 @@ def _csv(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> No
 
 
 def write_all(out: Path, res: Any, source: str, sessions: Sequence[str]) -> None:
-    from pipelines.influence import GROUPS, group_rates
+    from pipelines.analysis.influence import GROUPS, group_rates
 
     _csv(
         out / "measures.csv",
@@ -269,7 +269,7 @@ def make_figures(out: Path, res: Any, rates: Sequence[Any]) -> list[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from pipelines.measures import POINTS, looking_over_time
+    from pipelines.analysis.measures import POINTS, looking_over_time
 
     made = []
 
@@ -370,7 +370,7 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 def _report(
     out: Path, res: Any, rates: Sequence[Any], figures: Sequence[str], source: str, sessions: Sequence[str]
 ) -> None:
-    from pipelines.measures import summarize_looks
+    from pipelines.analysis.measures import summarize_looks
     from pipelines.session.interchange import atomic_write
 
     parts = [

@@ -86,7 +86,7 @@ def open_(args: argparse.Namespace) -> int:
     cursor on the frame you code. Every label is saved at once to SESSION.codes.CODER.json.
     Ctrl-C (or --seconds) stops.
     """
-    from pipelines.codes import load_scheme
+    from pipelines.annotation.codes import load_scheme
     from pipelines.session import SessionError
     from viewer.access import Access
     from viewer.scene import console_url, start_server, stop_server
@@ -191,7 +191,7 @@ def _timeline(path: Path) -> Any:
 
 
 def _import(args: argparse.Namespace, read: Any) -> int:
-    from pipelines.codes import load_scheme
+    from pipelines.annotation.codes import load_scheme
     from pipelines.session.sidecar import save_codes, sidecar_path
 
     tl = _timeline(args.session)
@@ -264,7 +264,7 @@ def export(args: argparse.Namespace) -> int:
     group. BORIS: its tabular events export (state events as START/STOP pairs). --consensus adds
     the majority vote of the coders as coder "consensus".
     """
-    from pipelines.agreement import consensus_codes
+    from pipelines.annotation.agreement import consensus_codes
     from pipelines.session.interchange import write_boris, write_csv, write_eaf
 
     tl, coders = _coders(args.session, args.coder)
@@ -298,7 +298,7 @@ def agreement(args: argparse.Namespace) -> int:
     confusion matrices. Several sessions pool their frames. --json prints one object whose
     `pairwise` list has {coders, group, scope, kappa, percent_agreement, n_frames, confusion}.
     """
-    from pipelines.agreement import agreement_report
+    from pipelines.annotation.agreement import agreement_report
     from pipelines.session.sidecar import refuse_repeats, session_id
 
     for path in args.sessions:

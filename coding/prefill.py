@@ -1,4 +1,4 @@
-"""Prefilled codes from the Read pipeline: the session's depth run through ``pipelines.pipeline``.
+"""Prefilled codes from the Read pipeline: the session's depth run through ``pipelines.read.pipeline``.
 
 The participant in each depth frame is the person nearest the robot. Their P(Looking) gives the
 looking group's proposal; their gaze target (when the session's scene is known, as for the
@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from pipelines.codes import Prefill, Scheme, prefill_codes
-from pipelines.pipeline import Models, State, step
+from pipelines.annotation.codes import Prefill, Scheme, prefill_codes
+from pipelines.read.pipeline import Models, State, step
 from pipelines.session import Session
 from pipelines.session.timeline import Timeline
 from viewer.frame import PersonView

@@ -29,7 +29,7 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from pipelines.codes import SOURCES, UNCODED, CoderCodes, Prefill, Scheme, Track, WindowDecision
+from pipelines.annotation.codes import SOURCES, UNCODED, CoderCodes, Prefill, Scheme, Track, WindowDecision
 from pipelines.messages import ColorFrame, DepthFrame, Transform
 from pipelines.session import Session
 from pipelines.session.errors import SessionError

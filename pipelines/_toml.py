@@ -37,7 +37,7 @@ def read_toml(path: Path) -> dict[str, Any]:
 
 def builtin_files(folder: str) -> dict[str, Path]:
     """The package's built-in ``pipelines/<folder>/*.toml`` files by name (the file's stem)."""
-    d = resources.files("pipelines") / folder
+    d = resources.files("pipelines").joinpath(*folder.split("/"))
     files = sorted((p for p in d.iterdir() if p.name.endswith(".toml")), key=lambda p: p.name.removesuffix(".toml"))
     return {p.name.removesuffix(".toml"): Path(str(p)) for p in files}
 

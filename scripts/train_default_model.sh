@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Reproduce the head-yaw model that ships with gazewoz (pipelines/models/hye.joblib), on the
+# Reproduce the head-yaw model that ships with gazewoz (pipelines/read/models/hye.joblib), on the
 # train identities only (the test identities stay unseen for `hye evaluate`):
 #  1. depth patches of the thesis' training acquisition (hye-training) -> the fine forest;
 #  2. with that forest, the 25-D features of standing and walking people -> the fusion.
@@ -16,4 +16,4 @@ $G hye collect --simulate hye-training-standing --seconds 150 --seeds 4 5 --popu
   --fine out/hye-fine.joblib --out out/hye-train-standing.npz
 $G hye collect --simulate hye-eval-walk --seconds 60 --seeds 5 --population train --fine out/hye-fine.joblib \
   --out out/hye-train-walk.npz
-$G hye train out/hye-train-standing.npz out/hye-train-walk.npz --max-samples 2000 --out pipelines/models/hye.joblib
+$G hye train out/hye-train-standing.npz out/hye-train-walk.npz --max-samples 2000 --out pipelines/read/models/hye.joblib

@@ -15,7 +15,7 @@ from hypothesis.extra.numpy import arrays
 from sklearn.metrics import cohen_kappa_score
 from sklearn.metrics import confusion_matrix as sk_confusion
 
-from pipelines.agreement import (
+from pipelines.annotation.agreement import (
     LOOKING_CODES,
     agreement_report,
     cohen_kappa,
@@ -30,7 +30,7 @@ from pipelines.agreement import (
     krippendorff_alpha_nominal,
     percent_agreement,
 )
-from pipelines.codes import CoderCodes, Track, load_scheme
+from pipelines.annotation.codes import CoderCodes, Track, load_scheme
 
 SCHEME = load_scheme("thesis")
 
@@ -362,7 +362,7 @@ def test_two_coders_have_no_multi_rows_and_no_looking_without_a_looking_group() 
     for g in data["groups"]:
         for c in g["codes"]:
             c.pop("looking", None)
-    from pipelines.codes import parse_scheme
+    from pipelines.annotation.codes import parse_scheme
 
     plain = parse_scheme(data, "test")
     recoded = [CoderCodes(c.coder, plain, c.n_frames, c.tracks) for c in coders]

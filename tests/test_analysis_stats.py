@@ -1,4 +1,4 @@
-"""pipelines.stats against scipy, pingouin and statsmodels on hand-made tables."""
+"""pipelines.analysis.stats against scipy, pingouin and statsmodels on hand-made tables."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from scipy import stats as sps
 from statsmodels.stats.anova import AnovaRM
 
-from pipelines import stats
+from pipelines.analysis import stats
 
 # 8 subjects x 3 stage groups (pre, cue-issuing, post), percentages: the shape of thesis §4.3.7.
 RM = np.array(

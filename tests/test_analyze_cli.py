@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from pipelines.analysis import analyze, gaze_record
-from pipelines.codes import CoderCodes, Track, load_scheme
-from pipelines.measures import GazeRecord, gaze_measures, look_stats
+from pipelines.analysis.inputs import load_study_session
+from pipelines.analysis.measures import GazeRecord, gaze_measures, look_stats
+from pipelines.analysis.tables import analyze, gaze_record
+from pipelines.annotation.codes import CoderCodes, Track, load_scheme
 from pipelines.session import Session
 from pipelines.session.sidecar import save_codes, sidecar_path
-from pipelines.session.study import load_study_session
 from pipelines.session.timeline import open_timeline
 from pipelines.sim.run import Simulation
 

@@ -271,7 +271,7 @@ def test_bad_arguments_one_line_exit_2(sessions: list[Path], tmp_path: Path) -> 
 
 def test_analyze_per_session_on_both_engines_and_redone_on_a_new_code(tmp_path: Path, dask_client: Any) -> None:
     from coding.workstation import Workstation
-    from pipelines.codes import load_scheme
+    from pipelines.annotation.codes import load_scheme
     from woz.batch_cmd import execute
 
     from .coding_helpers import coding_session

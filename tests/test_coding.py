@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from coding.app import codes_markdown, info_markdown
 from coding.workstation import Workstation
-from pipelines.codes import (
+from pipelines.annotation.codes import (
     SOURCES,
     UNCODED,
     CoderCodes,
@@ -329,7 +329,7 @@ CODER_LOOP = """
 import sys
 from pathlib import Path
 from coding.workstation import Workstation
-from pipelines.codes import load_scheme
+from pipelines.annotation.codes import load_scheme
 ws = Workstation(Path(sys.argv[1]), "kim", load_scheme())
 keys = "sadf"
 for i in range(10_000):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from coding.workstation import Workstation
-from pipelines.codes import load_scheme
+from pipelines.annotation.codes import load_scheme
 from pipelines.session.sidecar import find_sidecars, load_codes, sidecar_path
 from woz.cli import main
 

@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipelines.cues import (
+from pipelines.sim.robot import PAN_LIMITS_RAD, TILT_LIMITS_RAD
+from pipelines.study.cues import (
     KINDS,
     MAX_HEAD_SPEED_RAD_S,
     Cue,
@@ -22,8 +23,7 @@ from pipelines.cues import (
     load_cues,
     plan_cue,
 )
-from pipelines.sim.robot import PAN_LIMITS_RAD, TILT_LIMITS_RAD
-from pipelines.zones import (
+from pipelines.study.zones import (
     FAR_INTERACTION_ZONE,
     NEAR_INTERACTION_ZONE,
     in_interaction_zone,

@@ -61,7 +61,7 @@ def test_model_card_describes_the_model(model: Path) -> None:
 
 def test_train_defaults_are_the_estimators() -> None:
     # the CLI spells HyeFusion's defaults out (it must not import scikit-learn just to print --help)
-    from pipelines.s5_fusion import HyeFusion
+    from pipelines.read.s5_fusion import HyeFusion
     from woz.cli import build_parser
 
     args = build_parser().parse_args(["hye", "train", "ds.npz", "--out", "m.joblib"])
@@ -147,7 +147,7 @@ def test_estimate_leaves_looking_empty_where_the_head_leaves_the_image(tmp_path:
 
 def test_prefill_proposes_nothing_where_the_head_leaves_the_image(tmp_path: Path) -> None:
     from coding.prefill import compute_prefill
-    from pipelines.codes import UNCODED, load_scheme
+    from pipelines.annotation.codes import UNCODED, load_scheme
     from pipelines.session import Session
     from pipelines.session.timeline import open_timeline
 

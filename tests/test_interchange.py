@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pipelines.codes import SOURCES, CoderCodes, Track, load_scheme, runs
+from pipelines.annotation.codes import SOURCES, CoderCodes, Track, load_scheme, runs
 from pipelines.session import SessionError
 from pipelines.session.interchange import (
     BORIS_COLUMNS,

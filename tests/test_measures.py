@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from pipelines import influence, measures
-from pipelines.measures import GazeRecord, fixations, frame_durations, gaze_measures, look_stats
+from pipelines.analysis import influence, measures
+from pipelines.analysis.measures import GazeRecord, fixations, frame_durations, gaze_measures, look_stats
 
 LO, RO, RB, OT = "left_object", "right_object", "robot", "other"
 

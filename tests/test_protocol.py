@@ -13,9 +13,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipelines.cues import load_cues, parse_cues
 from pipelines.messages import ProtocolEvent
-from pipelines.protocol import (
+from pipelines.study.cues import load_cues, parse_cues
+from pipelines.study.protocol import (
     EVENTS,
     advance,
     allowed_cues,
@@ -552,7 +552,7 @@ def test_only_a_stages_own_cue_may_end_it() -> None:
 
 
 def test_a_paused_run_holds_its_stage_and_its_timer(mini) -> None:
-    from pipelines.protocol import pause, resume
+    from pipelines.study.protocol import pause, resume
 
     run, _ = start(mini, "A", T0)
     run, ev = pause(run, T0 + S // 2)  # half of stage one's 1 s timer gone

@@ -10,12 +10,12 @@ from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from pipelines.angles import circular_error_rad
 from pipelines.messages import CameraIntrinsics, DepthFrame, PersonTruth, Transform
-from pipelines.pipeline import Models, State, run, step
-from pipelines.s1_points import to_sensor
-from pipelines.s2_people import Person, Tracks, find_people, track
-from pipelines.s3_head import fpye_rad, head, hss
-from pipelines.s5_fusion import GPFusion
-from pipelines.s6_look import gaze_target, p_looking
+from pipelines.read.pipeline import Models, State, run, step
+from pipelines.read.s1_points import to_sensor
+from pipelines.read.s2_people import Person, Tracks, find_people, track
+from pipelines.read.s3_head import fpye_rad, head, hss
+from pipelines.read.s5_fusion import GPFusion
+from pipelines.read.s6_look import gaze_target, p_looking
 from pipelines.session import Session
 from pipelines.session.ros_import import import_recording
 from pipelines.sim.run import SimConfig, Simulation
@@ -96,7 +96,7 @@ def _frontal_person(rng: np.random.Generator) -> np.ndarray:
 
 
 def _people(xyz: np.ndarray) -> list:
-    from pipelines.s1_points import Cloud
+    from pipelines.read.s1_points import Cloud
 
     return find_people(Cloud(xyz, np.arange(len(xyz), dtype=np.int32), 1.25, False))
 
@@ -237,7 +237,7 @@ def test_nobody_and_empty_frames_give_nothing() -> None:
 
 
 def test_temporal_filter_lowers_error_without_lag() -> None:
-    from pipelines.s5_fusion import filter_yaw
+    from pipelines.read.s5_fusion import filter_yaw
 
     rng = np.random.default_rng(0)
     t_ns = np.arange(300) * 33_333_333
@@ -264,7 +264,7 @@ def _plane_depth(z_of_u: object = None) -> DepthFrame:
 
 
 def test_patch_features_are_rectangle_depth_differences() -> None:
-    from pipelines.s4_fine import N_FEATURES, RECTS, patch_features
+    from pipelines.read.s4_fine import N_FEATURES, RECTS, patch_features
 
     pix = np.array([240 * 640 + 320, 200 * 640 + 300], np.int32)
     flat = patch_features(_plane_depth(), pix)
@@ -290,7 +290,7 @@ def shipped() -> tuple:
 
 
 def test_fine_estimator_operates_near_and_says_not_operating_far(shipped: tuple) -> None:
-    from pipelines.s4_fine import FineConfig, fine_yaw
+    from pipelines.read.s4_fine import FineConfig, fine_yaw
 
     _fusion, forest, _card = shipped
     errs, far = [], []
@@ -310,7 +310,7 @@ def test_fine_estimator_operates_near_and_says_not_operating_far(shipped: tuple)
 
 
 def test_fine_forest_regresses_only_the_head_patches_asked_for(shipped: tuple) -> None:
-    from pipelines.s4_fine import FineConfig, candidates, patch_features
+    from pipelines.read.s4_fine import FineConfig, candidates, patch_features
 
     _fusion, forest, _card = shipped
     depth, pose, _truths = _sim_frames("hye-eval-walk", 1.0, seed=4, population="test")[-1]
@@ -324,7 +324,7 @@ def test_fine_forest_regresses_only_the_head_patches_asked_for(shipped: tuple) -
 
 
 def test_bayesian_fusion_is_the_map_of_prior_and_measurement() -> None:
-    from pipelines.s5_fusion import FEATURES_25, HyeFusion
+    from pipelines.read.s5_fusion import FEATURES_25, HyeFusion
 
     rng = np.random.default_rng(1)
     n = 400
@@ -362,7 +362,7 @@ def test_bayesian_fusion_is_the_map_of_prior_and_measurement() -> None:
 
 
 def test_background_learns_the_static_scene_but_never_the_people() -> None:
-    from pipelines.s1_points import STABLE_FRAMES, learn_background, static_pixels
+    from pipelines.read.s1_points import STABLE_FRAMES, learn_background, static_pixels
 
     k = CameraIntrinsics.kinect_v1()
     wall = np.full((k.height, k.width), 3000, np.uint16)
@@ -418,7 +418,7 @@ def test_gp_with_a_base_estimate_falls_back_on_it_far_from_the_data() -> None:
 
 
 def test_near_frontal_twins_answer_inside_the_gate_only() -> None:
-    from pipelines.s5_fusion import FEATURES_25, HyeFusion
+    from pipelines.read.s5_fusion import FEATURES_25, HyeFusion
 
     rng = np.random.default_rng(2)
     n = 500
@@ -446,7 +446,7 @@ def test_near_frontal_twins_answer_inside_the_gate_only() -> None:
 def test_mirrored_twins_answer_a_mirrored_head_with_the_opposite_yaw() -> None:
     """The world is mirror-symmetric (y -> -y): the twins, trained on their samples and their mirror
     images, give a mirrored query minus the yaw; a person's own bias cannot survive as a correction."""
-    from pipelines.s5_fusion import FEATURES_25, MIRROR_COLUMNS, HyeFusion, mirrored
+    from pipelines.read.s5_fusion import FEATURES_25, MIRROR_COLUMNS, HyeFusion, mirrored
 
     rng = np.random.default_rng(3)
     n = 300
@@ -519,7 +519,7 @@ def test_turning_the_camera_away_never_makes_a_looking_participant_not_looking(s
 
 def test_too_few_head_points_for_its_range_is_unknown() -> None:
     """A head seen as a sliver (a passer-by in front, a cut): less surface than any whole head shows."""
-    from pipelines.s3_head import MIN_HEAD_AREA_M2, unseen, visible_area_m2
+    from pipelines.read.s3_head import MIN_HEAD_AREA_M2, unseen, visible_area_m2
 
     rng = np.random.default_rng(4)
     pts = _frontal_person(rng)

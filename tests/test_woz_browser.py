@@ -410,7 +410,7 @@ def test_the_session_records_who_was_there_who_had_control_and_who_gave_each_com
 def test_a_head_out_of_view_shows_as_unknown_and_the_gate_says_so(browser: Any, tmp_path: Path) -> None:
     """The participant's head cut by the image's edge: the page shows Looking as unknown (never "not
     looking 0.00"), and an armed gate says what it waits on."""
-    from pipelines.cues import GateConfig
+    from pipelines.study.cues import GateConfig
     from viewer.access import Access
     from viewer.scene import stop_server
 

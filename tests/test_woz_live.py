@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipelines.cues import GateConfig
 from pipelines.messages import (
     CueCommand,
     CueEvent,
@@ -25,6 +24,7 @@ from pipelines.messages import (
     RobotState,
 )
 from pipelines.session import Session
+from pipelines.study.cues import GateConfig
 from viewer.frame import PersonView, SceneFrame
 from woz.perception import Perceived, Presence, TruthPerception, aim, perceive
 from woz.sources import SensorFrame
@@ -185,8 +185,8 @@ def test_protocol_runs_its_stages_and_entry_cues_and_refuses_cues_of_other_stage
 
 
 def test_a_recorded_session_replays_as_if_live(tmp_path: Path) -> None:
-    from pipelines.protocol import load_protocol, protocol_cues
     from pipelines.sim.run import SimConfig, record
+    from pipelines.study.protocol import load_protocol, protocol_cues
     from woz.live import LiveConfig, LiveLoop
     from woz.robot import SimulatedRobot
     from woz.sources import ReplaySource
@@ -459,7 +459,7 @@ def test_the_timing_table_always_shows_the_newest_cue_past_its_length(tmp_path: 
 
 def _short_gate_protocol(tmp_path: Path, timeout_s: float = 1.5) -> Path:
     """GATED_PROTOCOL with the default cues, but a gate that gives up after ``timeout_s``."""
-    from pipelines.cues import builtin_cue_libraries
+    from pipelines.study.cues import builtin_cue_libraries
 
     cues = builtin_cue_libraries()["default"].read_text().replace("timeout_s = 10", f"timeout_s = {timeout_s}")
     (tmp_path / "cues.toml").write_text(cues)
@@ -662,7 +662,7 @@ def pipeline_view(pan_deg: float) -> PersonView:
     """The participant as the Read pipeline (shipped model) reports them, facing the robot (Looking),
     with the robot's head turned ``pan_deg`` away: at -28° their head is cut by the image's left edge
     (the estimator made that a confident !L, p 0.00, θ off by 28°)."""
-    from pipelines.pipeline import Models, State, step
+    from pipelines.read.pipeline import Models, State, step
     from woz.perception import load_models
 
     from .synthetic import person_in_view

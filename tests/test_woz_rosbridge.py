@@ -23,10 +23,10 @@ import pytest
 
 pytest.importorskip("roslibpy")
 
-from pipelines.cues import MAX_HEAD_SPEED_RAD_S, CuePlan, HeadGoal, load_cues, plan_cue
 from pipelines.messages import CueCommand, DepthFrame, RobotState
 from pipelines.session import Session
 from pipelines.sim.robot import PAN_LIMITS_RAD, TILT_LIMITS_RAD
+from pipelines.study.cues import MAX_HEAD_SPEED_RAD_S, CuePlan, HeadGoal, load_cues, plan_cue
 from woz.robot import RobotEvent, RobotHealth, RobotUnavailableError, Speech
 from woz.rosbridge import (
     RosbridgeRobot,
@@ -83,7 +83,7 @@ def robot(bridge: FakeRosbridge) -> Iterator[RosbridgeRobot]:
 def test_ja_left_moves_the_fake_robots_head_as_prescribed_and_its_timing_comes_back_in_order(
     tmp_path: Path, bridge: FakeRosbridge
 ) -> None:
-    from pipelines.protocol import load_protocol, protocol_cues
+    from pipelines.study.protocol import load_protocol, protocol_cues
     from woz.live import LiveConfig, LiveLoop
     from woz.perception import TruthPerception, aim
     from woz.sources import SimSource

@@ -12,8 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from pipelines.messages import CueCommand, CueEvent, RobotState
-from pipelines.protocol import Protocol, load_protocol, protocol_cues
 from pipelines.session import Session
+from pipelines.study.protocol import Protocol, load_protocol, protocol_cues
 
 FREE_PROTOCOL = """
 name = "free"

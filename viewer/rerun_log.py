@@ -25,8 +25,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from pipelines.messages import ColorFrame, DepthFrame, PersonTruth
-from pipelines.pipeline import Estimate
-from pipelines.s3_head import face_plane
+from pipelines.read.pipeline import Estimate
+from pipelines.read.s3_head import face_plane
 
 PALETTE = np.array([(230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240)])
 ARROW_M = 0.5
@@ -272,7 +272,7 @@ class CodingReplay:
             names = " · ".join(f"{i}={c.name}" for i, c in enumerate(g.codes))
             rec.log(f"/codes/{ws.coder}/{g.name}", rr.SeriesLines(names=[f"{g.name} ({names})"]), static=True)
         if ws.others and not ws.blind:  # the other coders, and where anyone differs, as they were at the start
-            from pipelines.agreement import consensus_codes, disagreement_track
+            from pipelines.annotation.agreement import consensus_codes, disagreement_track
 
             for o in [*ws.others, consensus_codes([ws.snapshot(), *ws.others])]:  # and the majority vote
                 for g, t in o.tracks.items():

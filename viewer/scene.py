@@ -3,7 +3,7 @@
 ``start_server`` makes the server; ``LiveScene`` draws, into one browser's scene, the downsampled
 depth point cloud, every tracked person (id, a head-yaw arrow with a ±2σ uncertainty wedge, a
 Looking indicator), the proxemic zones and the near and far interaction zones on the floor
-(``pipelines.zones``), the study's objects, and the robot with its head's current pan and tilt
+(``pipelines.study.zones``), the study's objects, and the robot with its head's current pan and tilt
 (and the passenger-information arrows, lit or not). Everything is in the robot's base frame,
 from ``viewer.frame.SceneFrame`` data.
 
@@ -25,7 +25,7 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
-from pipelines.zones import INTERACTION_ZONES, PROXEMIC_ZONES
+from pipelines.study.zones import INTERACTION_ZONES, PROXEMIC_ZONES
 from viewer.frame import PersonView, SceneFrame, SceneLayout
 
 Server = viser.ViserServer

@@ -232,7 +232,7 @@ def _estimate_params(args: argparse.Namespace) -> Params:
 
 
 def _estimate(session: Path, out: Path, params: Mapping[str, Any]) -> int:
-    from pipelines.pipeline import Models
+    from pipelines.read.pipeline import Models
     from pipelines.session import Session
 
     from .hye_cmd import write_estimates
@@ -258,7 +258,7 @@ def _debug_params(args: argparse.Namespace) -> Params:
 
 
 def _debug(session: Path, out: Path, params: Mapping[str, Any]) -> int:
-    from pipelines.pipeline import Models
+    from pipelines.read.pipeline import Models
     from pipelines.session import Session
     from viewer.rerun_log import log_debug
 
@@ -272,8 +272,8 @@ def _debug(session: Path, out: Path, params: Mapping[str, Any]) -> int:
 
 
 def _analyze_args(p: argparse.ArgumentParser) -> None:
-    from pipelines.measures import MIN_DWELL_S
-    from pipelines.session.study import SOURCES, WINDOW_S
+    from pipelines.analysis.inputs import SOURCES, WINDOW_S
+    from pipelines.analysis.measures import MIN_DWELL_S
 
     p.add_argument("--source", choices=SOURCES, default="codes", help="gaze per frame (as `gazewoz analyze`)")
     p.add_argument("--min-dwell", type=float, default=MIN_DWELL_S, help=f"fixation minimum (s, default {MIN_DWELL_S})")

@@ -20,7 +20,7 @@ from .cli import UserError, add_command, add_group
 
 ENGINES = ("local", "dask")
 # What a worker process needs, imported once in the fork server rather than once per worker.
-_PRELOAD = ["woz.batch", "woz.hye_cmd", "pipelines.pipeline", "pipelines.session", "sklearn.gaussian_process"]
+_PRELOAD = ["woz.batch", "woz.hye_cmd", "pipelines.read.pipeline", "pipelines.session", "sklearn.gaussian_process"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.cues import GateConfig
+from pipelines.study.cues import GateConfig
 from viewer.access import Access, Role, TokenGate
 from viewer.callbacks import InOrder
 from viewer.frame import SceneFrame

@@ -14,7 +14,7 @@ from typing import Any
 
 from .cli import UserError, add_command, add_group, add_population
 
-DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "pipelines" / "models" / "hye.joblib"
+DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "pipelines" / "read" / "models" / "hye.joblib"
 CSV_COLUMNS = [
     "t_ns",
     "frame",
@@ -134,8 +134,8 @@ def _input_args(p: argparse.ArgumentParser) -> None:
 
 def _load(path: Path | None) -> tuple[Any, Any, dict[str, Any]]:
     """(fusion, fine forest, card) of a model file; either estimator may be None."""
-    from pipelines.s4_fine import FEATURE_BANK
-    from pipelines.s5_fusion import FEATURES_25
+    from pipelines.read.s4_fine import FEATURE_BANK
+    from pipelines.read.s5_fusion import FEATURES_25
     from pipelines.session.model_io import load_model
 
     path = path or DEFAULT_MODEL
@@ -184,11 +184,11 @@ def collect(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
+    from pipelines.read.training import Dataset, session_frames
+    from pipelines.read.training import collect as collect_frames
     from pipelines.session import Session
     from pipelines.session.model_io import save_dataset
     from pipelines.sim.run import SimConfig, Simulation
-    from pipelines.training import Dataset, session_frames
-    from pipelines.training import collect as collect_frames
 
     if bool(args.simulate) == bool(args.inputs):
         raise UserError("give sessions or --simulate SCENARIO (one of the two)")
@@ -232,9 +232,9 @@ def train_fine(args: argparse.Namespace) -> int:
     """
     import numpy as np
 
-    from pipelines.s4_fine import FEATURE_BANK, FineConfig
+    from pipelines.read.s4_fine import FEATURE_BANK, FineConfig
+    from pipelines.read.training import Dataset, fit_fine
     from pipelines.session.model_io import load_dataset, save_model
-    from pipelines.training import Dataset, fit_fine
 
     names = " ".join(map(str, args.datasets))
     try:
@@ -268,10 +268,10 @@ def train(args: argparse.Namespace) -> int:
     """
     import numpy as np
 
-    from pipelines.s4_fine import FEATURE_BANK
-    from pipelines.s5_fusion import FEATURES_25
+    from pipelines.read.s4_fine import FEATURE_BANK
+    from pipelines.read.s5_fusion import FEATURES_25
+    from pipelines.read.training import Dataset, fit_fusion
     from pipelines.session.model_io import load_dataset, save_model
-    from pipelines.training import Dataset, fit_fusion
 
     try:
         data = Dataset.concat([load_dataset(Dataset, p) for p in args.datasets])
@@ -324,8 +324,8 @@ def train(args: argparse.Namespace) -> int:
 def _simulated(scenario: str, seconds: float, seed: int, population: str, fine: Any = None) -> Any:
     from tqdm import tqdm
 
+    from pipelines.read.training import collect as collect_frames
     from pipelines.sim.run import SimConfig, Simulation
-    from pipelines.training import collect as collect_frames
 
     sim = Simulation(SimConfig(scenario, seconds, seed, population))  # type: ignore[arg-type]
     frames = tqdm(
@@ -398,9 +398,9 @@ def evaluate(args: argparse.Namespace) -> int:
     import numpy as np
 
     from pipelines.angles import circular_error_rad
-    from pipelines.evaluation import band_table, cv_rms, heatmap
+    from pipelines.read.evaluation import band_table, cv_rms, heatmap
+    from pipelines.read.training import Dataset
     from pipelines.session.model_io import load_dataset
-    from pipelines.training import Dataset
 
     model, fine, card = _load(args.model)
     if model is None:
@@ -518,9 +518,9 @@ def _camera(args: argparse.Namespace, session: Any) -> str:
 
 def debug_frames(session: Any, camera: str, models: Any, max_frames: int | None = None) -> Iterator[Any]:
     """(depth, scene points, estimates, truths) per frame, for ``log_debug`` (``hye debug``, ``batch debug``)."""
-    from pipelines.pipeline import State, step
-    from pipelines.s1_points import to_sensor
-    from pipelines.training import session_frames
+    from pipelines.read.pipeline import State, step
+    from pipelines.read.s1_points import to_sensor
+    from pipelines.read.training import session_frames
 
     state = State()
     for i, (depth, pose, truths) in enumerate(session_frames(session, [camera])):
@@ -539,7 +539,7 @@ def debug(args: argparse.Namespace) -> int:
     """
     from tqdm import tqdm
 
-    from pipelines.pipeline import Models
+    from pipelines.read.pipeline import Models
     from viewer.rerun_log import log_debug
 
     with _session(args) as s:
@@ -573,7 +573,7 @@ def write_estimates(f: Any, frames: Any, models: Any) -> int:
     """
     import numpy as np
 
-    from pipelines.pipeline import run
+    from pipelines.read.pipeline import run
 
     deg = np.degrees
     w = csv.writer(f)
@@ -614,7 +614,7 @@ def estimate(args: argparse.Namespace) -> int:
     """
     from tqdm import tqdm
 
-    from pipelines.pipeline import Models
+    from pipelines.read.pipeline import Models
 
     landmarks = read_landmarks(args.landmarks)
     tmp = args.out.with_name(f".{args.out.name}.partial")

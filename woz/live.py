@@ -36,8 +36,6 @@ from typing import Any, Literal
 
 import numpy as np
 
-from pipelines.cues import Cue, CueError, CueLibrary, GateConfig, GateDecision, GateState, gate_start, gate_step
-from pipelines.cues import plan_cue as _plan_cue
 from pipelines.messages import (
     CueCommand,
     CueEvent,
@@ -45,7 +43,10 @@ from pipelines.messages import (
     Message,
     ProtocolEvent,
 )
-from pipelines.protocol import (
+from pipelines.session import SessionError, SessionMetadata, SessionWriter
+from pipelines.study.cues import Cue, CueError, CueLibrary, GateConfig, GateDecision, GateState, gate_start, gate_step
+from pipelines.study.cues import plan_cue as _plan_cue
+from pipelines.study.protocol import (
     Protocol,
     ProtocolRun,
     advance,
@@ -60,7 +61,6 @@ from pipelines.protocol import (
     start,
     tick,
 )
-from pipelines.session import SessionError, SessionMetadata, SessionWriter
 from viewer.frame import PersonView, SceneFrame, view_cloud
 
 from .perception import Perceived, Perception, Presence, ReadPipeline, aim

@@ -1,6 +1,6 @@
 """Perception for the live console: who is where, facing where, and Looking, in the robot's base frame.
 
-``ReadPipeline`` runs the Read pipeline (``pipelines.pipeline.step``) with the shipped head-yaw
+``ReadPipeline`` runs the Read pipeline (``pipelines.read.pipeline.step``) with the shipped head-yaw
 model; ``TruthPerception`` reads the simulator's ground truth instead. ``perceive`` puts either's
 people into the base frame and picks the participant; ``Presence`` turns that into the protocol's
 ``entered`` / ``in_zone`` / ``left`` events.
@@ -20,7 +20,7 @@ import numpy as np
 
 from pipelines.messages import HeadYawEstimate, Message, PersonTruth
 from pipelines.sim.run import sensor_frame
-from pipelines.zones import interaction_zone
+from pipelines.study.zones import interaction_zone
 from viewer.frame import LEVEL_SENSOR, PersonView, SceneLayout
 
 from .sources import SensorFrame
@@ -138,11 +138,11 @@ class Perception(ABC):
 
 
 class ReadPipeline(Perception):
-    """The Read pipeline (``pipelines.pipeline.step``), one frame at a time, with the shipped
+    """The Read pipeline (``pipelines.read.pipeline.step``), one frame at a time, with the shipped
     head-yaw model; without a model it still tracks people, and retries loading it every 10 s."""
 
     def __init__(self, layout: SceneLayout, model: Path | None = None) -> None:
-        from pipelines.pipeline import Models, State
+        from pipelines.read.pipeline import Models, State
 
         self.layout, self.model = layout, model
         fusion, fine, self.status = load_models(model)
@@ -151,7 +151,7 @@ class ReadPipeline(Perception):
         self._last_try = time.monotonic()
 
     def __call__(self, f: SensorFrame) -> tuple[Perceived, list[Message]] | None:
-        from pipelines.pipeline import Models, step
+        from pipelines.read.pipeline import Models, step
 
         if self._models.fusion is None and time.monotonic() - self._last_try > 10.0:  # the model may appear later
             self._last_try = time.monotonic()

@@ -12,8 +12,8 @@ from typing import TYPE_CHECKING
 from .cli import UserError, add_command, add_group
 
 if TYPE_CHECKING:
-    from pipelines.cues import CueLibrary, GateConfig
-    from pipelines.protocol import Protocol, Stage
+    from pipelines.study.cues import CueLibrary, GateConfig
+    from pipelines.study.protocol import Protocol, Stage
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -40,8 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def list_(args: argparse.Namespace) -> int:
     """List the built-in protocols and cue libraries, one line each."""
-    from pipelines.cues import builtin_cue_libraries, load_cues
-    from pipelines.protocol import builtin_protocols, load_protocol
+    from pipelines.study.cues import builtin_cue_libraries, load_cues
+    from pipelines.study.protocol import builtin_protocols, load_protocol
 
     print("protocols:")
     for name in builtin_protocols():
@@ -63,8 +63,8 @@ def show(args: argparse.Namespace) -> int:
     For a protocol, cues marked * are issued by the console on entering the stage; the lines
     the robot speaks in each stage follow the table.
     """
-    from pipelines.cues import builtin_cue_libraries
-    from pipelines.protocol import builtin_protocols, protocol_cues
+    from pipelines.study.cues import builtin_cue_libraries
+    from pipelines.study.protocol import builtin_protocols, protocol_cues
 
     target, protocols, libraries = args.target, builtin_protocols(), builtin_cue_libraries()
     if target not in protocols:
@@ -111,7 +111,7 @@ def assign(args: argparse.Namespace) -> int:
     seed and block size always give the same table. --out writes it as CSV (participant, block,
     condition; or condition_1..k for a Latin square).
     """
-    from pipelines.protocol import assign as assign_
+    from pipelines.study.protocol import assign as assign_
 
     if args.participants < 1:
         raise UserError("--participants must be at least 1")
@@ -157,7 +157,7 @@ def _kind(path: Path) -> str:
 
 
 def _protocol(target: str | Path, library: CueLibrary | None = None) -> Protocol:
-    from pipelines.protocol import load_protocol
+    from pipelines.study.protocol import load_protocol
 
     try:
         return load_protocol(target, library)
@@ -166,7 +166,7 @@ def _protocol(target: str | Path, library: CueLibrary | None = None) -> Protocol
 
 
 def _cues(target: str | Path) -> CueLibrary:
-    from pipelines.cues import load_cues
+    from pipelines.study.cues import load_cues
 
     try:
         return load_cues(target)

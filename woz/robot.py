@@ -1,7 +1,7 @@
 """The robot behind the console: one small interface, and the simulated robot that implements it.
 
 The console talks to every robot the same way: ``perform(cue_id, plan)`` with a ``CuePlan`` from
-``pipelines.cues.plan_cue`` (head goals, words, or a passenger-information display mode),
+``pipelines.study.cues.plan_cue`` (head goals, words, or a passenger-information display mode),
 ``stop()``, ``set_lights(colour)``, ``health()``, and ``poll()`` for what happened since: the
 robot's acknowledgements, motion/speech starts and ends (``RobotEvent``) and its joint states.
 Commands are asynchronous, as on a real robot: ``perform`` returns once the command is sent and
@@ -34,9 +34,9 @@ from typing import TYPE_CHECKING, Literal, TypeVar
 
 import numpy as np
 
-from pipelines.cues import MAX_HEAD_SPEED_RAD_S, CuePlan, HeadGoal
 from pipelines.messages import RobotState
 from pipelines.sim.robot import JOINTS, PAN_LIMITS_RAD, TILT_LIMITS_RAD, Move, SimRobot
+from pipelines.study.cues import MAX_HEAD_SPEED_RAD_S, CuePlan, HeadGoal
 
 if TYPE_CHECKING:
     from pipelines.sim.run import Simulation

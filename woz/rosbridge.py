@@ -57,8 +57,8 @@ from urllib.parse import urlsplit
 
 import numpy as np
 
-from pipelines.cues import MAX_HEAD_SPEED_RAD_S, CuePlan, HeadGoal
 from pipelines.messages import CameraIntrinsics, ColorFrame, DepthFrame, Message, RobotState
+from pipelines.study.cues import MAX_HEAD_SPEED_RAD_S, CuePlan, HeadGoal
 
 from .robot import (
     JOINTS,

@@ -123,9 +123,9 @@ def woz(args: argparse.Namespace) -> int:
     (--token, else one is generated and printed); --observer-token adds read-only observers.
     Ctrl-C (or --seconds) stops cleanly, leaving a complete session file in --record-dir.
     """
-    from pipelines.cues import load_cues
-    from pipelines.protocol import assign, load_protocol, protocol_cues
     from pipelines.session import SessionError
+    from pipelines.study.cues import load_cues
+    from pipelines.study.protocol import assign, load_protocol, protocol_cues
     from viewer.access import Access
 
     from .live import LiveConfig, LiveLoop, participant_id

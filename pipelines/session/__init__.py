@@ -4,10 +4,10 @@ This package is the only place in ``pipelines`` that does file I/O; the stages r
 messages, never files.
 """
 
-from .errors import SessionError
-from .metadata import SessionMetadata, software_version
-from .reader import Session, Stream, StreamInfo
-from .writer import RecorderStats, SessionWriter, topic_of
+from pipelines.session.errors import SessionError
+from pipelines.session.metadata import SessionMetadata, software_version
+from pipelines.session.reader import Session, Stream, StreamInfo
+from pipelines.session.writer import RecorderStats, SessionWriter, topic_of
 
 __all__ = [
     "RecorderStats",

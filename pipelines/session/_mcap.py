@@ -32,7 +32,7 @@ from mcap.records import Attachment, Channel, Chunk, Header, Message, MessageInd
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 
-from .errors import SessionError
+from pipelines.session.errors import SessionError
 
 MAGIC = b"\x89MCAP0\r\n"
 COMPRESSIONS = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "none": CompressionType.NONE}

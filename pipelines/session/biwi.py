@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..angles import wrap_rad
-from ..messages import CameraIntrinsics, DepthFrame
-from .errors import SessionError
+from pipelines.angles import wrap_rad
+from pipelines.messages import CameraIntrinsics, DepthFrame
+from pipelines.session.errors import SessionError
 
 BIWI_INTRINSICS = CameraIntrinsics(640, 480, 575.816, 575.816, 320.0, 240.0)
 

@@ -19,7 +19,7 @@ import numpy as np
 from rosbags.typesys import Stores, get_typestore
 from scipy.spatial.transform import Rotation
 
-from ..messages import (
+from pipelines.messages import (
     JSON_MESSAGES,
     CameraIntrinsics,
     ColorFrame,

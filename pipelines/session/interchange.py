@@ -8,7 +8,7 @@ maps one to the other. Bad input raises ``InterchangeError`` (a ``ValueError`` a
 in the same folder, fsync, ``os.replace`` (a crash leaves the old file or the new one, never half).
 
 **Tidy CSV**: exactly the columns ``t_ns,frame,coder,group,code,source``, one row per coded frame
-per coder per frame group (``pipelines.codes.tidy_rows``), and ``session_id`` last where the
+per coder per frame group (``pipelines.annotation.codes.tidy_rows``), and ``session_id`` last where the
 session's id is given (gazewoz's exports always give it). Reading checks every row against the
 scheme and the session (``t_ns`` must be its frame's time, ``session_id`` where present must be
 the session's) and refuses a frame coded twice. A coder with no coded frame has no rows, so is not
@@ -56,8 +56,18 @@ from typing import IO, Any
 
 import numpy as np
 
-from ..codes import SOURCES, CodeGroup, CoderCodes, CodeRow, Scheme, Track, from_rows, runs, tidy_rows
-from .errors import SessionError
+from pipelines.annotation.codes import (
+    SOURCES,
+    CodeGroup,
+    CoderCodes,
+    CodeRow,
+    Scheme,
+    Track,
+    from_rows,
+    runs,
+    tidy_rows,
+)
+from pipelines.session.errors import SessionError
 
 CSV_COLUMNS = ("t_ns", "frame", "coder", "group", "code", "source")
 SESSION_COLUMN = "session_id"

@@ -12,8 +12,8 @@ from typing import Any
 import joblib
 import numpy as np
 
-from .errors import SessionError
-from .metadata import software_version
+from pipelines.session.errors import SessionError
+from pipelines.session.metadata import software_version
 
 MODEL_FORMAT = 1
 
@@ -85,9 +85,26 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+# Where the estimators' classes lived before the core was grouped by the data flow: models pickled
+# then name these modules, so they are looked up under their present names.
+_MOVED = {
+    "pipelines.s4_fine": "pipelines.read.s4_fine",
+    "pipelines.s5_fusion": "pipelines.read.s5_fusion",
+}
+
+
+def _alias_moved_modules() -> None:
+    import importlib
+    import sys
+
+    for old, new in _MOVED.items():
+        sys.modules.setdefault(old, importlib.import_module(new))
+
+
 def load_model(path: Path, feature_names: list[str] | None) -> tuple[Any, dict[str, Any]]:
     """Load a model, refusing one of another format or with other features (one clear line);
     ``feature_names`` None leaves the feature check to the caller."""
+    _alias_moved_modules()
     try:
         blob = joblib.load(path)
     except FileNotFoundError:

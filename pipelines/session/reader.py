@@ -22,11 +22,11 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..messages import CameraIntrinsics, ColorFrame, DepthFrame, Message, MessageError, Transform
-from . import codec
-from ._mcap import ChannelInfo, McapIn, RawMessage
-from .errors import SessionError
-from .metadata import SessionMetadata
+from pipelines.messages import CameraIntrinsics, ColorFrame, DepthFrame, Message, MessageError, Transform
+from pipelines.session import codec
+from pipelines.session._mcap import ChannelInfo, McapIn, RawMessage
+from pipelines.session.errors import SessionError
+from pipelines.session.metadata import SessionMetadata
 
 
 @dataclass(frozen=True)

@@ -5,10 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from ._mcap import Salvage, salvage, write_salvage
-from .codec import JOINT_STATES_TOPIC, TF_STATIC_TOPIC, parse_camera_topic, ros_schema
-from .errors import SessionError
-from .metadata import software_version
+from pipelines.session._mcap import Salvage, salvage, write_salvage
+from pipelines.session.codec import JOINT_STATES_TOPIC, TF_STATIC_TOPIC, parse_camera_topic, ros_schema
+from pipelines.session.errors import SessionError
+from pipelines.session.metadata import software_version
 
 
 @dataclass(frozen=True)

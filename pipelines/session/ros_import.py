@@ -16,11 +16,11 @@ from typing import Any
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from ..messages import CameraIntrinsics, ColorFrame, DepthFrame, MessageError, Transform
-from . import codec
-from .errors import SessionError
-from .metadata import SessionMetadata
-from .writer import SessionWriter
+from pipelines.messages import CameraIntrinsics, ColorFrame, DepthFrame, MessageError, Transform
+from pipelines.session import codec
+from pipelines.session.errors import SessionError
+from pipelines.session.metadata import SessionMetadata
+from pipelines.session.writer import SessionWriter
 
 DEPTH_ENCODINGS = {"16UC1", "32FC1", "MONO16"}
 COLOR_ENCODINGS = {"rgb8", "bgr8", "rgba8", "bgra8", "mono8"}

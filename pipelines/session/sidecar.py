@@ -27,10 +27,10 @@ from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from ..codes import SOURCES, CoderCodes, WindowDecision, from_runs, parse_scheme, runs
-from .errors import SessionError
-from .interchange import atomic_write
-from .reader import Session
+from pipelines.annotation.codes import SOURCES, CoderCodes, WindowDecision, from_runs, parse_scheme, runs
+from pipelines.session.errors import SessionError
+from pipelines.session.interchange import atomic_write
+from pipelines.session.reader import Session
 
 FORMAT = "gazewoz.codes"
 VERSION = 1

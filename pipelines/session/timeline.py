@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..messages import CueEvent, ProtocolEvent, RobotState
-from . import codec
-from .errors import SessionError
-from .reader import Session
-from .sidecar import SessionRef
+from pipelines.messages import CueEvent, ProtocolEvent, RobotState
+from pipelines.session import codec
+from pipelines.session.errors import SessionError
+from pipelines.session.reader import Session
+from pipelines.session.sidecar import SessionRef
 
 WINDOW_S = 1.5  # thesis §6.2.7: the 1.5 s before each JA cue decide Looking / Not Looking
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from ..messages import (
+from pipelines.messages import (
     CameraIntrinsics,
     ColorFrame,
     DepthFrame,
@@ -32,10 +32,10 @@ from ..messages import (
     RobotState,
     Transform,
 )
-from . import codec
-from ._mcap import McapOut
-from .errors import SessionError
-from .metadata import SessionMetadata, software_version
+from pipelines.session import codec
+from pipelines.session._mcap import McapOut
+from pipelines.session.errors import SessionError
+from pipelines.session.metadata import SessionMetadata, software_version
 
 log = logging.getLogger("gazewoz.session")
 

@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ..angles import wrap_rad
-from ..messages import GazeTarget
-from .people import BodyShape, PersonPose, Posture, anatomy
+from pipelines.angles import wrap_rad
+from pipelines.messages import GazeTarget
+from pipelines.sim.people import BodyShape, PersonPose, Posture, anatomy
 
 EYE_RANGE_YAW_RAD = np.radians(30)
 EYE_RANGE_PITCH_RAD = np.radians(22)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..messages import CameraIntrinsics
+from pipelines.messages import CameraIntrinsics
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..messages import CameraIntrinsics
+from pipelines.messages import CameraIntrinsics
 
 NEAR_M = 0.05
 

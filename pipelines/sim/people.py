@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from .geometry import Box, Ellipsoid, Primitive, rot_x, rot_y, rot_z
+from pipelines.sim.geometry import Box, Ellipsoid, Primitive, rot_x, rot_y, rot_z
 
 Split = Literal["train", "val", "test"]
 Posture = Literal["standing", "walking", "seated"]

@@ -16,8 +16,8 @@ from typing import Literal
 
 import numpy as np
 
-from ..angles import wrap_rad
-from ..messages import (
+from pipelines.angles import wrap_rad
+from pipelines.messages import (
     ColorFrame,
     CueCommand,
     CueEvent,
@@ -28,13 +28,13 @@ from ..messages import (
     RobotState,
     Transform,
 )
-from ..session import SessionMetadata, SessionWriter
-from .behaviour import Agent
-from .camera import NoisePool, SensorModel
-from .people import PersonPose, Split, anatomy, population
-from .robot import JOINTS, Move
-from .scenarios import MATERIALS, SCENARIOS, Scenario
-from .world import CameraRig, World
+from pipelines.session import SessionMetadata, SessionWriter
+from pipelines.sim.behaviour import Agent
+from pipelines.sim.camera import NoisePool, SensorModel
+from pipelines.sim.people import PersonPose, Split, anatomy, population
+from pipelines.sim.robot import JOINTS, Move
+from pipelines.sim.scenarios import MATERIALS, SCENARIOS, Scenario
+from pipelines.sim.world import CameraRig, World
 
 T0_NS = 1_767_225_600_000_000_000  # 2026-01-01 00:00 UTC: simulated sessions share one clock
 
@@ -192,7 +192,7 @@ class Simulation:
         return [*out, CueEvent(t_ns, cue_id, name, "started", 0, participant_looking)]
 
     def perform(self, name: str, moves: list[Move], *, cancel: bool = False, social: bool = False) -> bool:
-        """Start a cue of head moves now (a plan from ``pipelines.cues.plan_cue``); False if the
+        """Start a cue of head moves now (a plan from ``pipelines.study.cues.plan_cue``); False if the
         head is busy with another cue (and ``cancel`` is not set).
 
         ``social``: the cue is one the simulated participants react to (a joint-attention glance):

@@ -17,12 +17,12 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..messages import GazeTarget
-from .behaviour import Agent, Place, Target, alternate, schedule, stay, walk
-from .geometry import Primitive
-from .people import BodyShape, Posture
-from .robot import SimRobot
-from .world import CameraRig, Material, box
+from pipelines.messages import GazeTarget
+from pipelines.sim.behaviour import Agent, Place, Target, alternate, schedule, stay, walk
+from pipelines.sim.geometry import Primitive
+from pipelines.sim.people import BodyShape, Posture
+from pipelines.sim.robot import SimRobot
+from pipelines.sim.world import CameraRig, Material, box
 
 MATERIALS = [
     Material("floor", (112, 104, 96)),

@@ -12,10 +12,22 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ..messages import CameraIntrinsics
-from .camera import NoisePool, SensorModel, sense
-from .geometry import Box, Primitive, Raster, RayGrid, Surfaces, cast, rot_y, rot_z
-from .people import GLASSES, HAIR, HAT, N_PARTS, SHIRT, SHOES, SKIN, TROUSERS, BodyShape, PersonPose, primitives
+from pipelines.messages import CameraIntrinsics
+from pipelines.sim.camera import NoisePool, SensorModel, sense
+from pipelines.sim.geometry import Box, Primitive, Raster, RayGrid, Surfaces, cast, rot_y, rot_z
+from pipelines.sim.people import (
+    GLASSES,
+    HAIR,
+    HAT,
+    N_PARTS,
+    SHIRT,
+    SHOES,
+    SKIN,
+    TROUSERS,
+    BodyShape,
+    PersonPose,
+    primitives,
+)
 
 # optical frame (x right, y down, z ahead) expressed in REP-103 axes (x ahead, y left, z up)
 R_BASE_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])

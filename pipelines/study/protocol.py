@@ -1,6 +1,6 @@
 """Study protocols as TOML files, a pure state machine that runs one, and condition assignment.
 
-Protocol format (``pipelines/protocols/*.toml`` are the built-in ones; ``docs/protocols.md`` has a
+Protocol format (``pipelines/study/protocols/*.toml`` are the built-in ones; ``docs/protocols.md`` has a
 complete example). Unknown keys anywhere are refused::
 
     name = "ch6-box-choice"          # required: lower-case, digits, - and _
@@ -65,9 +65,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ._toml import IDENT_RE, NAME_RE, SLUG_RE, Table, builtin_files, read_toml, resolve
-from .cues import CueLibrary, load_cues
-from .messages import ProtocolEvent
+from pipelines._toml import IDENT_RE, NAME_RE, SLUG_RE, Table, builtin_files, read_toml, resolve
+from pipelines.messages import ProtocolEvent
+from pipelines.study.cues import CueLibrary, load_cues
 
 ADVANCE = ("timer", "manual", "event", "choice")
 SCHEMES = ("block", "latin_square")
@@ -398,8 +398,8 @@ def protocol_cues(protocol: Protocol) -> CueLibrary:
 
 
 def builtin_protocols() -> dict[str, Path]:
-    """Built-in protocols (``pipelines/protocols/*.toml``) by name."""
-    return builtin_files("protocols")
+    """Built-in protocols (``pipelines/study/protocols/*.toml``) by name."""
+    return builtin_files("study/protocols")
 
 
 def load_protocol(name_or_path: str | Path, cues: CueLibrary | None = None) -> Protocol:

@@ -1,6 +1,6 @@
 """Human codes: the coding scheme (a TOML file) and one coder's codes of one session.
 
-Scheme format (``pipelines/schemes/thesis.toml`` is the built-in default, the thesis' scheme)::
+Scheme format (``pipelines/annotation/schemes/thesis.toml`` is the built-in default, the thesis' scheme)::
 
     name = "thesis"                  # required
     description = "..."              # optional
@@ -32,7 +32,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ._toml import IDENT_RE, SLUG_RE, Table, builtin_files, read_toml, resolve
+from pipelines._toml import IDENT_RE, SLUG_RE, Table, builtin_files, read_toml, resolve
 
 SOURCES = ("manual", "prefill_confirmed", "prefill_changed")
 """Where a stored code came from: typed by the coder, or a pipeline prefill they confirmed or changed."""
@@ -181,7 +181,7 @@ def parse_scheme(data: Mapping[str, Any], source: str) -> Scheme:
 
 
 def builtin_schemes() -> dict[str, Path]:
-    return builtin_files("schemes")
+    return builtin_files("annotation/schemes")
 
 
 def load_scheme(name_or_path: str | Path = "thesis") -> Scheme:

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from .s1_points import Cloud, column_means
+from pipelines.read.s1_points import Cloud, column_means
 
 HEAD_SPAN_M = 0.2  # C_y of thesis §5.2.2
 

@@ -2,7 +2,7 @@
 
 Input is one participant's per-frame gaze location (a code name such as ``left_object``,
 ``right_object``, ``robot``, ``other``; None where not coded or not seen) with the frames' times and
-stages. Everything here is a pure function of those arrays; ``pipelines/session/study.py`` builds
+stages. Everything here is a pure function of those arrays; ``pipelines/analysis/inputs.py`` builds
 them from sessions and codes.
 
 **Time.** A frame lasts until the next frame (the last one as long as the median frame), so

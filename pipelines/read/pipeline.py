@@ -11,13 +11,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .messages import DepthFrame, Transform
-from .s1_points import Background, learn_background, pose_key, static_pixels, to_sensor
-from .s2_people import SegmentConfig, Tracks, find_people, track
-from .s3_head import head, sensor_field, unseen
-from .s4_fine import FineConfig, FineForest, FineResult, fine_yaw
-from .s5_fusion import HyeFusion, YawTrack, features, filter_yaw
-from .s6_look import LookConfig, gaze_target, p_looking
+from pipelines.messages import DepthFrame, Transform
+from pipelines.read.s1_points import Background, learn_background, pose_key, static_pixels, to_sensor
+from pipelines.read.s2_people import SegmentConfig, Tracks, find_people, track
+from pipelines.read.s3_head import head, sensor_field, unseen
+from pipelines.read.s4_fine import FineConfig, FineForest, FineResult, fine_yaw
+from pipelines.read.s5_fusion import HyeFusion, YawTrack, features, filter_yaw
+from pipelines.read.s6_look import LookConfig, gaze_target, p_looking
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ Positive (!JA → JA), Reverse (JA → !JA), Ignore (!JA → !JA), Reinforce (JA
 
 **Groups**: Control (no JA cue), JA-L (Looking at the robot when the cue was issued), JA-!L.
 Looking comes from the 1.5 s window before the cue (the coders' window decision, else any
-Looking frame in the window; §6.2.7) or from the estimator; see ``pipelines/session/study.py``.
+Looking frame in the window; §6.2.7) or from the estimator; see ``pipelines/analysis/inputs.py``.
 
 **Normalisation** (§6.2.7: "normalised to control for systematic effects"): the Control group
 shows that Choice 1 is not 50/50 (~60 % chose the JA box first), so raw percentages of a group
@@ -27,7 +27,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-from .stats import TestResult, fisher_exact
+from pipelines.analysis.stats import TestResult, fisher_exact
 
 Outcome = Literal["Positive", "Reverse", "Ignore", "Reinforce"]
 Group = Literal["Control", "JA-L", "JA-!L"]

@@ -50,8 +50,8 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from .angles import circular_error_rad, wrap_rad
-from .s3_head import HSS_SLICES
+from pipelines.angles import circular_error_rad, wrap_rad
+from pipelines.read.s3_head import HSS_SLICES
 
 N_HSS = 2 * HSS_SLICES
 FEATURES_24 = ["fpye_rad", "fpye_prime_rad", "x_m", "y_m", *[f"hss{i}" for i in range(N_HSS)]]

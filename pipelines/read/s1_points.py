@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .messages import DepthFrame
+from pipelines.messages import DepthFrame
 
 # optical (x right, y down, z ahead) -> REP-103 (x ahead, y left, z up)
 R_SENSOR_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])

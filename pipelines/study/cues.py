@@ -1,6 +1,6 @@
 """The robot's cues as data (a TOML cue library), their motion plans, and the closed-loop cue gate.
 
-Cue library format (``pipelines/cues/default.toml`` is the built-in one; ``docs/protocols.md`` has
+Cue library format (``pipelines/study/cues/default.toml`` is the built-in one; ``docs/protocols.md`` has
 a complete example)::
 
     name = "default"                 # required
@@ -55,8 +55,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ._toml import IDENT_RE, SLUG_RE, Table, builtin_files, read_toml, resolve
-from .sim.robot import PAN_LIMITS_RAD, TILT_LIMITS_RAD, SimRobot
+from pipelines._toml import IDENT_RE, SLUG_RE, Table, builtin_files, read_toml, resolve
+from pipelines.sim.robot import PAN_LIMITS_RAD, TILT_LIMITS_RAD, SimRobot
 
 KINDS = ("mutual_gaze", "joint_attention", "neutral", "say", "passenger_info", "stop")
 HEAD_KINDS = ("mutual_gaze", "joint_attention", "neutral", "stop")
@@ -385,8 +385,8 @@ def parse_cues(data: Mapping[str, Any], source: str) -> CueLibrary:
 
 
 def builtin_cue_libraries() -> dict[str, Path]:
-    """Built-in cue libraries (``pipelines/cues/*.toml``) by name."""
-    return builtin_files("cues")
+    """Built-in cue libraries (``pipelines/study/cues/*.toml``) by name."""
+    return builtin_files("study/cues")
 
 
 def load_cues(name_or_path: str | Path) -> CueLibrary:

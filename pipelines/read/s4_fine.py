@@ -32,7 +32,7 @@ from sklearn.base import BaseEstimator
 from sklearn.ensemble import RandomForestClassifier, RandomForestRegressor
 from sklearn.utils.validation import check_is_fitted
 
-from .messages import DepthFrame
+from pipelines.messages import DepthFrame
 
 N_FEATURES = 128
 EMPTY_BEHIND_M = 0.5

@@ -33,13 +33,13 @@ from typing import Literal
 
 import numpy as np
 
-from ..agreement import consensus_codes
-from ..codes import CoderCodes
-from ..messages import PersonTruth, ProtocolEvent
-from .errors import SessionError
-from .reader import Session
-from .sidecar import find_sidecars, load_codes
-from .timeline import WINDOW_S, CueMark, Timeline, open_timeline
+from pipelines.annotation.agreement import consensus_codes
+from pipelines.annotation.codes import CoderCodes
+from pipelines.messages import PersonTruth, ProtocolEvent
+from pipelines.session.errors import SessionError
+from pipelines.session.reader import Session
+from pipelines.session.sidecar import find_sidecars, load_codes
+from pipelines.session.timeline import WINDOW_S, CueMark, Timeline, open_timeline
 
 Source = Literal["codes", "truth", "estimates"]
 SOURCES: tuple[Source, ...] = ("codes", "truth", "estimates")

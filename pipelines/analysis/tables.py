@@ -1,6 +1,6 @@
 """A study's results from its sessions: the tables ``gazewoz analyze`` writes (docs/analysis.md).
 
-``analyze`` turns loaded sessions (``pipelines.session.study``) into tidy rows:
+``analyze`` turns loaded sessions (``pipelines.analysis.inputs``) into tidy rows:
 
 - ``measures``: §4.2 gaze measures per participant, stage and stage group;
 - ``looks``: §5.1 look statistics per participant;
@@ -18,9 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import stats
-from .influence import GROUPS, InfluenceRow, influence_row, influence_tests
-from .measures import (
+from pipelines.analysis import stats
+from pipelines.analysis.influence import GROUPS, InfluenceRow, influence_row, influence_tests
+from pipelines.analysis.inputs import WINDOW_S, StudySession, Unit
+from pipelines.analysis.measures import (
     GROUP_CONTRAST,
     MIN_DWELL_S,
     STAGE_GROUPS,
@@ -31,8 +32,7 @@ from .measures import (
     gaze_measures,
     look_stats,
 )
-from .session.study import WINDOW_S, StudySession, Unit
-from .stats import TestResult
+from pipelines.analysis.stats import TestResult
 
 CONTROL_CONDITIONS = ("C", "Control", "control")
 DEFAULT_JA_OBJECT = "left_object"

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .messages import DepthFrame, PersonTruth
-from .pipeline import Models, State, step
-from .s4_fine import N_FEATURES, FineForest, training_patches
-from .s5_fusion import FEATURES_25, HyeFusion, features
-from .session import Session
+from pipelines.messages import DepthFrame, PersonTruth
+from pipelines.read.pipeline import Models, State, step
+from pipelines.read.s4_fine import N_FEATURES, FineForest, training_patches
+from pipelines.read.s5_fusion import FEATURES_25, HyeFusion, features
+from pipelines.session import Session
 
 MATCH_GATE_M = 0.35
 PATCHES_PER_PERSON_FRAME = 24

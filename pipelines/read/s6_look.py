@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .angles import circular_error_rad
+from pipelines.angles import circular_error_rad
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,8 @@ import numpy as np
 from numpy.typing import NDArray
 from sklearn.model_selection import GroupKFold
 
-from .angles import circular_error_rad
-from .s5_fusion import NOISE_FLOOR, GPFusion
+from pipelines.angles import circular_error_rad
+from pipelines.read.s5_fusion import NOISE_FLOOR, GPFusion
 
 OFFSETS_M = (0.0, 0.5, 1.0)
 BANDS_DEG = {"θ=0": (-2.5, 2.5), "-10..0": (-10.0, 0.0), "0..10": (0.0, 10.0), "-10..10": (-10.0, 10.0)}

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from .codes import UNCODED, CoderCodes, Scheme, Track
+from pipelines.annotation.codes import UNCODED, CoderCodes, Scheme, Track
 
 LOOKING_GROUP = "looking"
 LOOKING_CODES = ("not_looking", "looking")  # index 0 = !L, 1 = L, as CoderCodes.looking() gives

@@ -26,10 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .angles import wrap_rad
-from .messages import CameraIntrinsics
-from .s1_points import column_means
-from .s2_people import HEAD_SPAN_M, Person, extent
+from pipelines.angles import wrap_rad
+from pipelines.messages import CameraIntrinsics
+from pipelines.read.s1_points import column_means
+from pipelines.read.s2_people import HEAD_SPAN_M, Person, extent
 
 HSS_SLICES = 10
 HEAD_RADIUS_M = 0.18

@@ -1,0 +1,1 @@
+"""Measures: the thesis' gaze measures, choice and influence, statistics and a study's tables."""

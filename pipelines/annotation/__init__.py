@@ -1,0 +1,1 @@
+"""Human codes: coding schemes, coders' tracks and agreement between coders."""

@@ -1,0 +1,1 @@
+"""Elicit: study protocols, the robot's cues, interaction zones and the cue gate."""
