@@ -226,7 +226,7 @@ def test_sim_record_writes_a_normal_session(tmp_path: Path) -> None:
         [
             sys.executable,
             "-m",
-            "woz.cli",
+            "gazewoz",
             "sim",
             "record",
             "hye-eval-walk",
@@ -257,7 +257,7 @@ def test_sim_record_writes_a_normal_session(tmp_path: Path) -> None:
         frame = s.depth("sensor1")[10]
         assert frame.frame_id == "sensor1_depth_optical_frame" and (frame.depth_mm > 0).mean() > 0.2
     info = subprocess.run(
-        [sys.executable, "-m", "woz.cli", "session", "info", str(out)], cwd=ROOT, capture_output=True, text=True
+        [sys.executable, "-m", "gazewoz", "session", "info", str(out)], cwd=ROOT, capture_output=True, text=True
     )
     assert info.returncode == 0 and "/gazewoz/sim/truth" in info.stdout and "session id  " in info.stdout
 
@@ -265,7 +265,7 @@ def test_sim_record_writes_a_normal_session(tmp_path: Path) -> None:
 def test_sim_record_bad_arguments(tmp_path: Path) -> None:
     for args in (["nope"], ["box-choice", "--condition", "XX"], ["box-choice", "--seconds", "-1"]):
         r = subprocess.run(
-            [sys.executable, "-m", "woz.cli", "sim", "record", *args, "--out", str(tmp_path / "x.mcap")],
+            [sys.executable, "-m", "gazewoz", "sim", "record", *args, "--out", str(tmp_path / "x.mcap")],
             cwd=ROOT,
             capture_output=True,
             text=True,
@@ -300,3 +300,36 @@ def test_recorded_sessions_are_identical_for_the_same_seed(tmp_path: Path) -> No
 
     a, b, c = (content(p) for p in paths)
     assert a == b and a != c
+
+
+@pytest.mark.parametrize("scenario", ["box-choice", "pi-corridor"])
+def test_a_recording_holds_its_landmarks_and_older_ones_are_rebuilt_from_their_config(
+    tmp_path: Path, scenario: str
+) -> None:
+    from dataclasses import replace
+
+    from pipelines.session import SessionWriter
+    from pipelines.session.metadata import SceneLayout
+    from pipelines.sim.run import record
+    from viewer.frame import session_layout
+
+    cfg = SimConfig(scenario, seconds=0.2, seed=5)
+    record(cfg, tmp_path / "new.mcap")
+    with Session.open(tmp_path / "new.mcap") as s:
+        meta, config = s.metadata, s.config
+        assert meta.landmarks == Simulation(cfg).scenario.layout()
+        assert (meta.landmarks.objects != {}) == (scenario == "box-choice")
+        assert (meta.landmarks.device_m is None) == (scenario == "box-choice")
+        assert session_layout(s) == (meta.landmarks, meta.condition)
+    # read from the session, not rebuilt: landmarks other than the scenario's are what the viewer shows
+    moved = SceneLayout({"left_object": (1.0, 2.0, 0.5)}, (0.1, 0.0, 1.3), False, (3.0, 0.0, 1.0))
+    with SessionWriter(tmp_path / "moved.mcap", replace(meta, landmarks=moved), config=config):
+        pass
+    with Session.open(tmp_path / "moved.mcap") as s:
+        assert session_layout(s) == (moved, meta.condition)
+    # a file recorded before sessions held their landmarks: rebuilt from its configuration
+    with SessionWriter(tmp_path / "old.mcap", replace(meta, landmarks=None), config=config):
+        pass
+    with Session.open(tmp_path / "old.mcap") as s:
+        assert s.metadata.landmarks is None and "landmarks" not in s.metadata.extra
+        assert session_layout(s) == (meta.landmarks, meta.condition)

@@ -6,14 +6,18 @@ Everything is in the robot's base frame (REP-103: x ahead, y left, z up, floor a
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from pipelines.session.metadata import SceneLayout
+
 if TYPE_CHECKING:
     from pipelines.messages import DepthFrame
+
+__all__ = ["LEVEL_SENSOR", "PersonView", "SceneFrame", "SceneLayout", "layout_of", "session_layout", "view_cloud"]
 
 LEVEL_SENSOR = np.eye(4)
 LEVEL_SENSOR[2, 3] = 1.25
@@ -39,19 +43,6 @@ class PersonView:
     """The person the console treats as the participant (cues look at them, the gate watches them)."""
     head_status: str = ""
     """Why Looking is unknown although the person is seen ("head cut by the image's left edge"; "": it is not)."""
-
-
-@dataclass(frozen=True)
-class SceneLayout:
-    """The fixed part of the scene."""
-
-    objects: dict[str, tuple[float, float, float]] = field(default_factory=dict)
-    """The objects of the study (``left_object``, ``right_object``), base frame."""
-    robot_head_m: tuple[float, float, float] = (0.0, 0.0, 1.25)
-    robot_body: bool = True
-    """Draw the robot's body (False for a sensor on a pole, as in ch.7)."""
-    device_m: tuple[float, float, float] | None = None
-    """Where the passenger-information arrows are (None: on the robot)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,21 +79,24 @@ def view_cloud(depth: DepthFrame, T_base_optical: np.ndarray | None, stride: int
 
 def layout_of(scn: Any) -> SceneLayout:
     """The objects and robot of a scenario of the synthetic world (``pipelines.sim.scenarios``)."""
-    from pipelines.sim.scenarios import ROBOT_HEAD_M
-
-    objects = {
-        k: tuple(map(float, scn.targets[k].position_m)) for k in ("left_object", "right_object") if k in scn.targets
-    }
-    device = None if scn.robot_mounted else tuple(map(float, scn.targets["robot"].position_m))
-    return SceneLayout(objects, ROBOT_HEAD_M, scn.robot_mounted, device)  # type: ignore[arg-type]
+    return scn.layout()
 
 
 def session_layout(session: Any) -> tuple[SceneLayout, str | None]:
-    """The scene (objects, robot) and condition of a recorded simulation, from its config; an
-    empty layout for other recordings (their objects are not known)."""
+    """The scene (objects, robot) and condition of a recording: its ``landmarks`` where the session
+    holds them; an empty layout for other recordings (their objects are not known)."""
     cfg = (session.config or {}).get("sim")
-    if not isinstance(cfg, dict) or "scenario" not in cfg:
+    sim = cfg if isinstance(cfg, dict) and "scenario" in cfg else None
+    if session.metadata.landmarks is not None:
+        return session.metadata.landmarks, None if sim is None else sim.get("condition")
+    if sim is None:
         return SceneLayout(), None
+    return _rebuilt_sim_layout(sim)
+
+
+def _rebuilt_sim_layout(cfg: dict[str, Any]) -> tuple[SceneLayout, str | None]:
+    """Fallback for simulated sessions recorded before sessions held their landmarks: rebuild the
+    scenario from the recorded configuration (same scenario, seed and people: same places)."""
     from pipelines.sim.people import population
     from pipelines.sim.scenarios import SCENARIOS
 
@@ -111,4 +105,4 @@ def session_layout(session: Any) -> tuple[SceneLayout, str | None]:
         scn = cls(population(cfg.get("population", "test")), int(cfg.get("seed", 0)), 1.0, cfg.get("people"))
     except (KeyError, ValueError, TypeError):
         return SceneLayout(), None
-    return layout_of(scn), cfg.get("condition")
+    return scn.layout(), cfg.get("condition")

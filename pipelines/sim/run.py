@@ -288,6 +288,7 @@ def record(cfg: SimConfig, out: str | Path, progress: Progress | None = None, pa
         seed=cfg.seed,
         source=f"sim:{cfg.scenario}",
         start_time_ns=T0_NS,
+        landmarks=scn.layout(),
         extra={"population": cfg.population, "cameras": ",".join(r.name for r in scn.rigs)},
     )
     config = {"sim": {**asdict(cfg), "condition": scn.condition, "people": scn.people}}

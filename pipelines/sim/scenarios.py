@@ -18,6 +18,7 @@ from typing import ClassVar
 import numpy as np
 
 from pipelines.messages import GazeTarget
+from pipelines.session.metadata import SceneLayout
 from pipelines.sim.behaviour import Agent, Place, Target, alternate, schedule, stay, walk
 from pipelines.sim.geometry import Primitive
 from pipelines.sim.people import BodyShape, Posture
@@ -131,6 +132,13 @@ class Scenario:
         a = Agent(len(self.agents) + 1, body, i, place, gaze, enter_s, exit_s, role, head_share)
         self.agents.append(a)
         return a
+
+    def layout(self) -> SceneLayout:
+        """The objects and robot of this scene, as a session records them (``SessionMetadata.landmarks``)."""
+        sides = [k for k in ("left_object", "right_object") if k in self.targets]
+        objects = {k: tuple(map(float, self.targets[k].position_m)) for k in sides}
+        device = None if self.robot_mounted else tuple(map(float, self.targets["robot"].position_m))
+        return SceneLayout(objects, ROBOT_HEAD_M, self.robot_mounted, device)  # type: ignore[arg-type]
 
     def target(self, name: str, xyz: tuple[float, float, float], category: GazeTarget = "other") -> str:
         self.targets[name] = Target(xyz, category)
