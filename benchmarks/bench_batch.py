@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def record(folder: Path, n: int, seconds: float) -> list[Path]:
     """``n`` box-choice sessions of different seeds, recorded side by side."""
     paths = [folder / f"box-choice-{seed}.mcap" for seed in range(n)]
-    cmd = [sys.executable, "-m", "woz", "sim", "record", "box-choice", "--seconds", f"{seconds:g}"]
+    cmd = [sys.executable, "-m", "gazewoz", "sim", "record", "box-choice", "--seconds", f"{seconds:g}"]
     procs = [
         subprocess.Popen(
             [*cmd, "--seed", str(seed), "--out", str(p)],

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from woz.cli import UserError, add_command
+from pipelines.cli import UserError, add_command
 
 FIGURES = {
     "fig5_5_looking.png": "Fig. 5.5: Looking (white), Not Looking (black) per participant; grey: not interacting",

@@ -11,13 +11,21 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from woz.cli import UserError, add_command, add_group
+from pipelines.cli import UserError, add_command, add_group
 
 DEFAULT_PORT = 8081
 COMMANDS = ("open", "import-csv", "import-eaf", "export", "agreement")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """The coding workstation's commands: ``gazewoz code ...`` and ``gazewoz analyze``."""
+    from coding import analysis
+
+    _register_code(sub)
+    analysis.register(sub)
+
+
+def _register_code(sub: argparse._SubParsersAction) -> None:
     group = add_group(
         sub,
         "code",

@@ -29,7 +29,7 @@ RATE_HZ = 1000.0  # the planted plans are sampled at 1 kHz: continuous time, nex
 
 
 def _gazewoz(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "woz.cli", *args], cwd=ROOT, capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "gazewoz", *args], cwd=ROOT, capture_output=True, text=True)
 
 
 def _read(path: Path) -> list[dict[str, str]]:

@@ -88,7 +88,7 @@ def test_recovery_of_fuzzed_sessions_is_clean(tmp_path: Path) -> None:
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "woz.cli", *args], cwd=ROOT, capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "gazewoz", *args], cwd=ROOT, capture_output=True, text=True)
 
 
 def assert_one_line_error(r: subprocess.CompletedProcess[str], *needles: str) -> None:

@@ -24,7 +24,7 @@ SESSIONS = (("box-choice", "1"), ("box-choice", "2"), ("ja-drinks", "3"))
 
 
 def gazewoz(*args: str | Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "woz", *map(str, args)], cwd=ROOT, capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "gazewoz", *map(str, args)], cwd=ROOT, capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +34,7 @@ def sessions(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     paths = [d / f"{name}-{seed}.mcap" for name, seed in SESSIONS]
     procs = [
         subprocess.Popen(
-            [sys.executable, "-m", "woz", "sim", "record", name, "--seconds", "2", "--seed", seed, "--out", str(p)],
+            [sys.executable, "-m", "gazewoz", "sim", "record", name, "--seconds", "2", "--seed", seed, "--out", str(p)],
             cwd=ROOT,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
@@ -236,7 +236,7 @@ def test_a_new_task_kind_is_one_registry_entry(
     r = run_task(Task("frames", s, t.output, {"word": "fail"}))
     assert r.status == "failed" and r.error == "RuntimeError: broke half way"
     assert t.output.read_text() == "60 hello\n" and len(list((tmp_path / "out").iterdir())) == 2
-    from woz.cli import build_parser
+    from gazewoz import build_parser
 
     assert build_parser().parse_args(["batch", "frames", str(s), "--workers", "1"]).func.__doc__ == "Count frames."
 

@@ -292,7 +292,7 @@ def test_blind_is_given_nothing_derived_from_the_answer(session: Path, capsys: p
     ws.close()
     with pytest.raises(ValueError, match="--blind and --prefill"):
         Workstation(session, "cy", SCHEME, blind=True, prefill=_proposals(session, 0.2))
-    from woz.cli import main
+    from gazewoz import main
 
     assert main(["code", str(session), "--coder", "cy", "--blind", "--prefill", "--rerun", "none"]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -36,7 +36,7 @@ def _free_port() -> int:
 
 def _start(session: Path, *args: str) -> tuple[subprocess.Popen[str], str]:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "woz.cli", "code", str(session), "--port", "0", "--seconds", "600", *args],
+        [sys.executable, "-m", "gazewoz", "code", str(session), "--port", "0", "--seconds", "600", *args],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

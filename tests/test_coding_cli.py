@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from coding.workstation import Workstation
+from gazewoz import main
 from pipelines.annotation.codes import load_scheme
 from pipelines.session.sidecar import find_sidecars, load_codes, sidecar_path
-from woz.cli import main
 
 from .coding_helpers import coding_session
 

@@ -49,7 +49,7 @@ def _free_port_pair() -> int:
 
 def _start(session: Path, *args: str) -> tuple[subprocess.Popen[str], list[str]]:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "woz.cli", "code", str(session), "--coder", "c1", "--port", "0", *args],
+        [sys.executable, "-m", "gazewoz", "code", str(session), "--coder", "c1", "--port", "0", *args],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

@@ -22,7 +22,7 @@ COLUMNS = (
 
 
 def gazewoz(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "woz", *args], cwd=ROOT, capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "gazewoz", *args], cwd=ROOT, capture_output=True, text=True)
 
 
 def _collect(out: Path, seed: str, *fine: str) -> None:
@@ -61,8 +61,8 @@ def test_model_card_describes_the_model(model: Path) -> None:
 
 def test_train_defaults_are_the_estimators() -> None:
     # the CLI spells HyeFusion's defaults out (it must not import scikit-learn just to print --help)
+    from gazewoz import build_parser
     from pipelines.read.s5_fusion import HyeFusion
-    from woz.cli import build_parser
 
     args = build_parser().parse_args(["hye", "train", "ds.npz", "--out", "m.joblib"])
     ours = HyeFusion().get_params()

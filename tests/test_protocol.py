@@ -13,6 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from gazewoz import main
 from pipelines.messages import ProtocolEvent
 from pipelines.study.cues import load_cues, parse_cues
 from pipelines.study.protocol import (
@@ -33,7 +34,6 @@ from pipelines.study.protocol import (
     start,
     tick,
 )
-from woz.cli import main
 
 from .conftest import ROOT
 

@@ -78,7 +78,7 @@ def test_ja_left_by_button_and_by_hotkey_end_to_end(browser: Any, tmp_path: Path
         [
             sys.executable,
             "-m",
-            "woz.cli",
+            "gazewoz",
             "woz",
             "--protocol",
             str(free_protocol(tmp_path)),
@@ -275,7 +275,7 @@ def test_in_token_mode_nothing_runs_or_is_recorded_until_an_admitted_wizard_pres
     rec = tmp_path / "sessions"
     token = "start-test-token-0123456789"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "woz.cli", "woz", "--port", "0", "--record-dir", str(rec), "--token", token, *FAST],
+        [sys.executable, "-m", "gazewoz", "woz", "--port", "0", "--record-dir", str(rec), "--token", token, *FAST],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

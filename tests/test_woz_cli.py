@@ -22,7 +22,7 @@ from .woz_helpers import banner, free_protocol, stop
 
 def _gazewoz(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "woz.cli", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout
+        [sys.executable, "-m", "gazewoz", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout
     )
 
 
@@ -83,7 +83,7 @@ def test_ctrl_c_or_kill_leaves_a_complete_session(sig: int, inherited: Any, tmp_
         [
             sys.executable,
             "-m",
-            "woz.cli",
+            "gazewoz",
             "woz",
             "--protocol",
             str(protocol),

@@ -26,7 +26,7 @@ def _expected() -> str:
 def test_realsense_without_the_package_or_a_camera_is_refused_in_one_line(tmp_path: Path) -> None:
     expected = _expected()
     r = subprocess.run(
-        [sys.executable, "-m", "woz.cli", "woz", "--sensor", "realsense", "--port", "0", "--record-dir", str(tmp_path)],
+        [sys.executable, "-m", "gazewoz", "woz", "--sensor", "realsense", "--port", "0", "--record-dir", str(tmp_path)],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -39,7 +39,7 @@ def test_realsense_without_the_package_or_a_camera_is_refused_in_one_line(tmp_pa
 
 def test_without_pyrealsense2_the_refusal_says_how_to_install_it(tmp_path: Path) -> None:
     # as on a machine without the extra, even where it is installed: the import fails
-    code = "import sys; sys.modules['pyrealsense2'] = None; from woz.cli import main; sys.exit(main(sys.argv[1:]))"
+    code = "import sys; sys.modules['pyrealsense2'] = None; from gazewoz import main; sys.exit(main(sys.argv[1:]))"
     r = subprocess.run(
         [sys.executable, "-c", code, "woz", "--sensor", "realsense", "--port", "0", "--record-dir", str(tmp_path)],
         cwd=ROOT,
@@ -53,7 +53,7 @@ def test_without_pyrealsense2_the_refusal_says_how_to_install_it(tmp_path: Path)
 
 def test_realsense_and_ground_truth_do_not_go_together(tmp_path: Path) -> None:
     r = subprocess.run(
-        [sys.executable, "-m", "woz.cli", "woz", "--sensor", "realsense", "--looking", "truth", "--port", "0"],
+        [sys.executable, "-m", "gazewoz", "woz", "--sensor", "realsense", "--looking", "truth", "--port", "0"],
         cwd=ROOT,
         capture_output=True,
         text=True,

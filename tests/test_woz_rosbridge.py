@@ -333,7 +333,7 @@ def test_ros_config_files_are_read_strictly(tmp_path: Path) -> None:
 
 def _gazewoz(*args: str, timeout: float = 90) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "woz.cli", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout
+        [sys.executable, "-m", "gazewoz", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout
     )
 
 

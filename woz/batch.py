@@ -115,9 +115,8 @@ def _up_to_date(output: Path, key: Mapping[str, Any]) -> int | None:
 
 
 def _one_line(e: BaseException) -> str:
+    from pipelines.cli import UserError
     from pipelines.session import SessionError
-
-    from .cli import UserError
 
     text = (str(e).strip().splitlines() or [""])[0]
     # ours name the file and the problem already; anything else also says what kind of error it was
@@ -184,7 +183,7 @@ def warm(model: str, seconds: float = 0.0) -> None:
 
 
 def _camera(session: Any, path: Path, camera: str | None) -> str:
-    from .cli import UserError
+    from pipelines.cli import UserError
 
     cameras = session.cameras()
     if not cameras:
@@ -205,7 +204,7 @@ def _model_params(args: argparse.Namespace) -> Params:
     model = (args.model or DEFAULT_MODEL).resolve()
     fusion, _fine, _card = _load(model)  # refuse a bad model once, up front, not once per session
     if fusion is None:
-        from .cli import UserError
+        from pipelines.cli import UserError
 
         raise UserError(f"{model}: a fine forest alone; use a model from `gazewoz hye train`")
     return {"model": str(model), "camera": args.camera}
@@ -250,7 +249,7 @@ def _debug_args(p: argparse.ArgumentParser) -> None:
 
 
 def _debug_params(args: argparse.Namespace) -> Params:
-    from .cli import UserError
+    from pipelines.cli import UserError
 
     if args.max_frames is not None and args.max_frames < 1:
         raise UserError(f"--max-frames must be at least 1, not {args.max_frames}")
@@ -284,7 +283,7 @@ def _analyze_args(p: argparse.ArgumentParser) -> None:
 
 
 def _analyze_params(args: argparse.Namespace) -> Params:
-    from .cli import UserError
+    from pipelines.cli import UserError
 
     if args.min_dwell < 0 or args.window < 0:
         raise UserError("--min-dwell and --window must not be negative")

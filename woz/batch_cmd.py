@@ -15,8 +15,9 @@ from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from pipelines.cli import UserError, add_command, add_group
+
 from .batch import TASKS, Task, TaskKind, TaskResult, output_path, run_task
-from .cli import UserError, add_command, add_group
 
 ENGINES = ("local", "dask")
 # What a worker process needs, imported once in the fork server rather than once per worker.

@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from .cli import UserError, add_command, add_group, add_population
+from pipelines.cli import UserError, add_command, add_group, add_population
 
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "pipelines" / "read" / "models" / "hye.joblib"
 CSV_COLUMNS = [

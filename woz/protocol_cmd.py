@@ -9,7 +9,7 @@ from collections import Counter
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .cli import UserError, add_command, add_group
+from pipelines.cli import UserError, add_command, add_group
 
 if TYPE_CHECKING:
     from pipelines.study.cues import CueLibrary, GateConfig

@@ -9,7 +9,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from .cli import add_command, add_group
+from pipelines.cli import add_command, add_group
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -7,7 +7,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from .cli import UserError, add_command, add_group, add_population
+from pipelines.cli import UserError, add_command, add_group, add_population
 
 
 def register(sub: argparse._SubParsersAction) -> None:

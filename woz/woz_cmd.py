@@ -11,7 +11,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from .cli import UserError, add_command
+from pipelines.cli import UserError, add_command
 
 DEFAULT_PORT = 8080
 PROTOCOL_FOR_SCENARIO = {

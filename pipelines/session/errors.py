@@ -1,8 +1,5 @@
-"""The one error type of the session layer."""
+"""The one error type of the session layer (defined with the core's other errors)."""
 
+from pipelines.errors import SessionError
 
-class SessionError(Exception):
-    """A session file (or an input to import) cannot be read or written.
-
-    The message is one line that names the file and the problem, fit to show a user as is.
-    """
+__all__ = ["SessionError"]
