@@ -1,24 +1,6 @@
-"""The live loop of the WoZ console: sensor in, Read pipeline, protocol, cues, robot, recording.
+"""``LiveLoop``: the live loop's parts wired together, its three threads, and the wizard's commands.
 
-The sensor sources are in ``woz.sources``, the perception (Read pipeline or ground truth, in the
-robot's base frame) in ``woz.perception``, the robot in ``woz.robot``. Three threads, each owning
-its part, so that a slow stage never blocks a faster one:
-
-- **sensor**: frames from the source in real time (the synthetic world, stepped together with
-  the simulated robot, or a recorded session replayed as if live), stamped with the wall clock
-  and recorded;
-- **pipeline**: the Read pipeline's pure ``step`` on the newest frame (frames that arrive while
-  it works are skipped, so it runs at whatever rate the machine allows, up to ``pipeline_hz``);
-  each person's head-yaw estimate is recorded and goes to the control thread;
-- **control**: the protocol state machine, the wizard's commands, the cue gate and every cue's
-  timing. Everything the wizard does goes through a queue into this one thread, so concurrent
-  clicks (viser runs callbacks on a thread pool) are applied one at a time, in order.
-
-One session file records it all (``SessionWriter``): sensor frames, joint states, cues with
-their timing (key press -> sent -> acknowledged -> motion start -> motion end, ``CueCommand``
-and ``CueEvent``), the gate (``CueGate``), protocol events, the live estimates, notes and
-choices. ``stop()`` finishes the file; an error or a drop of the writer is in ``status()`` at
-once. Times are the wall clock (``time.time_ns``) throughout, the clock of the key presses.
+Every command is put on one queue and applied by the control thread, in order (see ``woz.live``).
 """
 
 from __future__ import annotations
@@ -40,14 +22,12 @@ from pipelines.messages import (
     CueCommand,
     CueEvent,
     CueGate,
-    Message,
     ProtocolEvent,
 )
-from pipelines.session import SessionError, SessionMetadata, SessionWriter
-from pipelines.study.cues import Cue, CueError, CueLibrary, GateConfig, GateDecision, GateState, gate_start, gate_step
+from pipelines.session import SessionError
+from pipelines.study.cues import Cue, CueError, GateConfig, GateDecision, GateState, gate_start, gate_step
 from pipelines.study.cues import plan_cue as _plan_cue
 from pipelines.study.protocol import (
-    Protocol,
     ProtocolRun,
     advance,
     allowed_cues,
@@ -63,57 +43,12 @@ from pipelines.study.protocol import (
 )
 from viewer.frame import PersonView, SceneFrame, view_cloud
 
-from .perception import Perceived, Perception, Presence, ReadPipeline, aim
-from .robot import Robot, RobotEvent, RobotHealth, RobotUnavailableError
-from .sources import SensorFrame, Source
-
-Clock = Callable[[], int]
-SIM_EVENTS_TOPIC = "/gazewoz/sim/events"
-"""A simulated participant's own scripted events (their stages and choices), kept apart from the
-wizard's protocol on ``/gazewoz/protocol``."""
-TIMINGS_SHOWN = 12
-"""How many cues the status keeps for the timing table (the newest always among them)."""
-TIMEOUT_CHOICES = ("retry", "fire", "skip")
-"""What the wizard may do with a gated cue that timed out: arm it again, fire it now (ungated), or
-go on without it (a stage waiting for it ends)."""
-SAFE_KINDS = ("stop", "neutral")
-"""Cues the operator may issue in any stage: Stop, and the neutral pose (looking away, §6.2.5)."""
-
-
-# --------------------------------------------------------------------------------------------
-# The live loop
-
-
-@dataclass(frozen=True)
-class LiveConfig:
-    """What a live run needs besides its source and robot."""
-
-    protocol: Protocol
-    cues: CueLibrary
-    condition: str
-    record_dir: Path | None = Path("sessions")
-    """None: record nothing (tests of the loop alone)."""
-    participant: str = ""
-    seed: int = 0
-    assignment: str = ""
-    """How the condition was assigned (``seed=.. participant=.. block=..``), for the record."""
-    participant_no: int = 1
-    """The participant's number; "next participant" counts on from it (ids ``participant_id(n)``)."""
-    assign: Callable[[int], tuple[str, str]] | None = None
-    """Participant number -> (condition, how it was assigned), for the next participant (None: the
-    same condition and assignment)."""
-    autostart: bool = True
-    """Start the protocol, and its session file, at ``start()``; False: when a wizard starts it
-    (``start_protocol``), as ``gazewoz woz`` does."""
-    pipeline_hz: float = 8.0
-    """The most the Read pipeline runs per second (it skips frames when slower)."""
-    gate_entry_cues: bool = False
-    """Hold the protocol's joint-attention entry cues behind the gate (closed loop)."""
-    model: Path | None = None
-    """The head-yaw model (default: the shipped one)."""
-    cloud_stride: int = 4
-    """The live view's point cloud: every n-th depth pixel in each direction (4: ~19k points)."""
-    extra_config: dict[str, Any] = field(default_factory=dict)
+from ..perception import Perceived, Perception, Presence, ReadPipeline, aim
+from ..robot import Robot, RobotEvent, RobotHealth, RobotUnavailableError
+from ..sources import SensorFrame, Source
+from .config import SAFE_KINDS, SIM_EVENTS_TOPIC, TIMEOUT_CHOICES, TIMINGS_SHOWN, Clock, LiveConfig, participant_id
+from .journal import Journal
+from .recorder import Recorder
 
 
 @dataclass(frozen=True)
@@ -262,17 +197,8 @@ class LiveLoop:
         self._commands: queue.Queue[tuple[Callable[..., None], tuple[Any, ...]]] = queue.Queue()
         self._perceptions: queue.Queue[Perceived] = queue.Queue(maxsize=8)
         self._threads: list[threading.Thread] = []
-        self._ids = 0
-        self._ids_lock = threading.Lock()
-        self._rec_lock = threading.Lock()
-        self._writer_lock = threading.Lock()  # a writer is swapped (next participant) between two writes
-        self._writer: SessionWriter | None = None
-        self._written = 0
-        self._record_error = ""
-        self._recording_sensors = not cfg.protocol.record_from
-        self._log: deque[tuple[int, str, str]] = deque(maxlen=40)
-        self._refusals: deque[tuple[int, str, str]] = deque(maxlen=20)
-        self._refused = 0
+        self.recorder = Recorder(source, robot, self._recording_failed, sensors=not cfg.protocol.record_from)
+        self.journal = Journal(clock, self.recorder)
         self._present = ""
         self._sim_events: deque[str] = deque(maxlen=12)
         self._timings: list[CueTiming] = []
@@ -287,11 +213,6 @@ class LiveLoop:
         self._sensor_rate, self._pipeline_rate = _Rate(), _Rate()
         self._cloud_cache: tuple[int, np.ndarray, np.ndarray, np.ndarray | None] | None = None
         self._status = LiveStatus()
-        self.session_path: Path | None = None
-        self.stats: Any = None
-        self.sessions: list[tuple[Path, Any, int]] = []
-        """Every session file finished: (path, the writer's stats, cues commanded)."""
-        self._cues_recorded = 0
         self._run: ProtocolRun | None = None
         self._started = False
 
@@ -308,7 +229,7 @@ class LiveLoop:
         if self.cfg.autostart:
             self._begin(t0, "autostart")
         else:
-            self._note(t0, "info", f"{self.cfg.protocol.name}: waiting for a wizard to press Start")
+            self.journal.note(t0, "info", f"{self.cfg.protocol.name}: waiting for a wizard to press Start")
         for name, target in (("control", self._control_loop), ("pipeline", self._pipeline_loop)):
             self._threads.append(threading.Thread(target=self._guard(target), name=f"live-{name}", daemon=True))
         self._threads.append(threading.Thread(target=self._guard(self._sensor_loop), name="live-sensor", daemon=True))
@@ -336,26 +257,39 @@ class LiveLoop:
     def running(self) -> bool:
         return self._started and not self._stop.is_set()
 
+    @property
+    def session_path(self) -> Path | None:
+        """The session file now (or last) recorded."""
+        return self.recorder.path
+
+    @property
+    def stats(self) -> Any:
+        """The last session file's writer stats (None when nothing was recorded)."""
+        return self.recorder.stats
+
+    @property
+    def sessions(self) -> list[tuple[Path, Any, int]]:
+        """Every session file finished: (path, the writer's stats, cues commanded)."""
+        return self.recorder.sessions
+
+    def _recording_failed(self, error: str) -> None:
+        self.journal.note(self.clock(), "error", f"recording: {error}")
+
     def _guard(self, fn: Callable[[], None]) -> Callable[[], None]:
         def run() -> None:
             try:
                 fn()
             except Exception as e:  # never die silently: the UI shows it
-                self._note(self.clock(), "error", f"{threading.current_thread().name} stopped: {type(e).__name__}: {e}")
+                self.journal.note(
+                    self.clock(), "error", f"{threading.current_thread().name} stopped: {type(e).__name__}: {e}"
+                )
                 raise
 
         return run
 
     def _begin(self, t0: int, origin: str) -> None:
         """One participant's session: its file opens, and the protocol runs from its first stage."""
-        self._recording_sensors = not self.cfg.protocol.record_from
-        self._cues_recorded = 0
-        with self._rec_lock:
-            self._written = 0
-        if self.cfg.record_dir is not None:
-            self._open_writer(t0)
-        for m in self.source.static(t0):
-            self._record(m, "/tf_static")
+        self.recorder.begin(t0, self.cfg)
         run, events = start(self.cfg.protocol, self.cfg.condition, t0, trial=self.cfg.participant)
         events = [
             dataclasses.replace(e, detail=f"{e.detail}; {self.cfg.assignment}")
@@ -364,12 +298,12 @@ class LiveLoop:
             for e in events
         ]
         self._run = run
-        self._record(ProtocolEvent(t0, "note", "protocol started", origin))
+        self.journal.record(ProtocolEvent(t0, "note", "protocol started", origin))
         if self._present:
-            self._record(ProtocolEvent(t0, "note", "present", self._present))
+            self.journal.record(ProtocolEvent(t0, "note", "present", self._present))
         self._after_protocol(events)
         who = f"{self.cfg.participant}, " if self.cfg.participant else ""
-        self._note(t0, "info", f"{self.cfg.protocol.name} started: {who}condition {self.cfg.condition}")
+        self.journal.note(t0, "info", f"{self.cfg.protocol.name} started: {who}condition {self.cfg.condition}")
 
     def _end_session(self, t: int, why: str) -> None:
         """Finish the participant's session: what is under way is cancelled, and the file closed
@@ -379,21 +313,9 @@ class LiveLoop:
         for c in list(self._open.values()):
             self._cue_event(t, c, "suppressed", "session ended")
         self._timed_out = None
-        self._record(ProtocolEvent(t, "note", "session ended", why))
+        self.journal.record(ProtocolEvent(t, "note", "session ended", why))
         self._run = None
-        with self._writer_lock:
-            w, self._writer = self._writer, None
-        if w is None:
-            return
-        try:
-            self.stats = w.close()
-        except SessionError as e:
-            with self._rec_lock:
-                self._record_error = str(e)
-            raise
-        finally:
-            assert self.session_path is not None
-            self.sessions.append((self.session_path, self.stats, self._cues_recorded))
+        self.recorder.close()
 
     # -- the wizard's commands (any thread) -----------------------------------------------------
 
@@ -412,14 +334,14 @@ class LiveLoop:
         ``origin``, here and in every command: who gave it (the console's name for the wizard's
         browser), recorded with what it caused, and the address of a refusal (``status().refusals``)."""
         t = self.clock() if t_press_ns is None else t_press_ns
-        cue_id = self._new_id()
+        cue_id = self.journal.new_id()
         self._submit(self._do_trigger, cue_id, cue, source, gated, gate, t, origin)
         return cue_id
 
     def stop_robot(self, t_press_ns: int | None = None, origin: str = "") -> str:
         """Stop: cancel everything and return the head to rest (always allowed)."""
         t = self.clock() if t_press_ns is None else t_press_ns
-        cue_id = self._new_id()
+        cue_id = self.journal.new_id()
         self._submit(self._do_stop, cue_id, t, origin)
         return cue_id
 
@@ -445,7 +367,7 @@ class LiveLoop:
     def refuse(self, what: str, why: str, origin: str = "") -> None:
         """Say that an action was refused (by the console: a wizard not in control, a bad gate):
         shown to ``origin``, logged, and recorded in the session."""
-        self._submit(self._refuse, self.clock(), what, why, origin)
+        self._submit(self.journal.refuse, self.clock(), what, why, origin)
 
     def start_protocol(self, origin: str = "") -> None:
         """Start the protocol, and the participant's session file (when ``cfg.autostart`` is off)."""
@@ -481,11 +403,6 @@ class LiveLoop:
         self._submit(done.set)
         if not done.wait(timeout):
             raise TimeoutError("the control thread did not answer")
-
-    def _new_id(self) -> str:
-        with self._ids_lock:
-            self._ids += 1
-            return f"cue-{self._ids}"
 
     def _submit(self, fn: Callable[..., None], *args: Any) -> None:
         if self._stop.is_set():
@@ -532,84 +449,15 @@ class LiveLoop:
         except ValueError:
             return 0.0, 0.0
 
-    # -- recording ------------------------------------------------------------------------------
-
-    def _open_writer(self, t0: int) -> None:
-        d = self.cfg.record_dir
-        assert d is not None
-        d.mkdir(parents=True, exist_ok=True)
-        stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(t0 / 1e9))
-        who = self.cfg.participant or "p"
-        path = d / f"{stamp}-{self.cfg.protocol.name}-{who}-{self.cfg.condition}.mcap"
-        k = 1
-        while path.exists():
-            k += 1
-            path = d / f"{stamp}-{self.cfg.protocol.name}-{who}-{self.cfg.condition}-{k}.mcap"
-        meta = SessionMetadata(
-            participant_id=self.cfg.participant,
-            protocol=self.cfg.protocol.name,
-            condition=self.cfg.condition,
-            seed=self.cfg.seed,
-            source=self.source.label,
-            start_time_ns=t0,
-            extra={
-                "robot": self.robot.name,
-                "cue_library": self.cfg.cues.name,
-                "assignment": self.cfg.assignment,
-                "console": "gazewoz woz",
-            },
-        )
-        config = {
-            "woz": {
-                "protocol": self.cfg.protocol.source or self.cfg.protocol.name,
-                "cue_library": self.cfg.cues.source or self.cfg.cues.name,
-                "condition": self.cfg.condition,
-                "assignment": self.cfg.assignment,
-                "pipeline_hz": self.cfg.pipeline_hz,
-                "gate_entry_cues": self.cfg.gate_entry_cues,
-                "robot": self.robot.name,
-                "sensor": self.source.label,
-                "sensor_hz": self.source.rate_hz,
-                **self.cfg.extra_config,
-            },
-            **self.source.config(),
-        }
-        writer = SessionWriter(path, meta, config=config, queue_size=1024)
-        with self._writer_lock:
-            self._writer = writer
-        self.session_path = path
-
-    def _record(self, msg: Message, topic: str | None = None, *, sensor: bool = False) -> None:
-        if sensor and not self._recording_sensors:
-            return
-        try:
-            with self._writer_lock:  # (a write is a queue put: never blocks)
-                w = self._writer
-                if w is None:
-                    return
-                ok = w.write(msg, topic)
-                if ok and isinstance(msg, CueCommand):
-                    self._cues_recorded += 1
-        except SessionError as e:
-            with self._rec_lock:
-                first = not self._record_error
-                self._record_error = str(e)
-            if first:
-                self._note(self.clock(), "error", f"recording: {e}")
-            return
-        if ok:
-            with self._rec_lock:
-                self._written += 1
-
     # -- sensor thread ------------------------------------------------------------------------
 
     def _sensor_loop(self) -> None:
         for f in self.source.frames(self._stop):
             self._sensor_rate.tick()
             for m, topic in f.record:
-                self._record(m, topic, sensor=True)
+                self.journal.record(m, topic, sensor=True)
             for e in f.sim_events:
-                self._record(e, SIM_EVENTS_TOPIC)
+                self.journal.record(e, SIM_EVENTS_TOPIC)
                 self._sim_events.appendleft(f"{e.kind} {e.value}" + (f" ({e.detail})" if e.detail else ""))
             with self._frame_cv:
                 self._frame = f
@@ -617,7 +465,7 @@ class LiveLoop:
             if self._stop.is_set():
                 break
         if self.source.finished:
-            self._note(self.clock(), "info", f"{self.source.label}: end of the recording")
+            self.journal.note(self.clock(), "info", f"{self.source.label}: end of the recording")
 
     # -- pipeline thread ----------------------------------------------------------------------
 
@@ -644,7 +492,7 @@ class LiveLoop:
             p, records = out
             self._pipeline_rate.tick()
             for m in records:
-                self._record(m, sensor=True)
+                self.journal.record(m, sensor=True)
             self._perceived = p
             try:
                 self._perceptions.put_nowait(p)
@@ -691,44 +539,32 @@ class LiveLoop:
             fn(*args)
         self._robot_news()
 
-    def _note(self, t_ns: int, level: str, text: str) -> None:
-        self._log.appendleft((t_ns, level, text))
-
-    def _refuse(self, t: int, what: str, why: str, origin: str = "", *, record: bool = True) -> None:
-        """A refused action: shown to the wizard who tried it, logged, and recorded (when a session is
-        open; a refused cue is recorded as its ``suppressed`` event instead: ``record=False``)."""
-        self._refused += 1
-        self._refusals.appendleft((self._refused, origin, f"{what}: {why}"))
-        self._note(t, "warn", f"refused: {what}: {why}" + (f" ({origin})" if origin else ""))
-        if record:
-            self._record(ProtocolEvent(t, "note", f"refused: {what}", f"{why}; {origin}" if origin else why))
-
     # protocol
 
     def _protocol_events(self, events: list[ProtocolEvent]) -> None:
         for e in events:
-            self._record(e)
+            self.journal.record(e)
 
     def _after_protocol(self, events: list[ProtocolEvent]) -> None:
         self._protocol_events(events)
         assert self._run is not None
         for e in events:
             if e.kind == "stage":
-                if e.value == self.cfg.protocol.record_from and not self._recording_sensors:
-                    self._recording_sensors = True
-                    self._note(e.t_ns, "info", f"recording sensors from stage {e.value}")
+                if e.value == self.cfg.protocol.record_from and not self.recorder.recording_sensors:
+                    self.recorder.recording_sensors = True
+                    self.journal.note(e.t_ns, "info", f"recording sensors from stage {e.value}")
                 title = self._run.stage.title if self._run.stage and self._run.stage_id == e.value else e.value
-                self._note(e.t_ns, "info", f"stage {title} ({e.detail})")
+                self.journal.note(e.t_ns, "info", f"stage {title} ({e.detail})")
             elif e.kind == "choice":
-                self._note(e.t_ns, "info", f"choice {e.value}")
+                self.journal.note(e.t_ns, "info", f"choice {e.value}")
         if any(e.kind == "stage" for e in events):
             if self._timed_out is not None:  # the stage it was about is over: nothing left to decide
-                self._note(self.clock(), "info", f"{self._timed_out.cue.label}: timed out; its stage has ended")
+                self.journal.note(self.clock(), "info", f"{self._timed_out.cue.label}: timed out; its stage has ended")
                 self._timed_out = None
             for name in entry_cues(self._run):
                 cue = self.cfg.cues.get(name)
                 gated = self._gate_entry and cue.kind == "joint_attention"
-                self._do_trigger(self._new_id(), name, "script", gated, None, self.clock())
+                self._do_trigger(self.journal.new_id(), name, "script", gated, None, self.clock())
 
     def _do_advance(self, origin: str = "") -> None:
         t = self.clock()
@@ -743,7 +579,7 @@ class LiveLoop:
             else ""
         )
         if why:
-            self._refuse(t, "next stage", why, origin)
+            self.journal.refuse(t, "next stage", why, origin)
             return
         assert run is not None
         self._run, events = advance(run, t)
@@ -752,46 +588,45 @@ class LiveLoop:
     def _do_start_protocol(self, t: int, origin: str) -> None:
         if self._run is not None:
             why = "it has ended: Next participant starts a new session" if self._run.finished else "it is running"
-            self._refuse(t, "start", why, origin)
+            self.journal.refuse(t, "start", why, origin)
             return
         try:
             self._begin(t, origin)
         except SessionError as e:
-            with self._rec_lock:
-                self._record_error = str(e)
-            self._note(t, "error", f"start: {e}")
+            self.recorder.fail(str(e))
+            self.journal.note(t, "error", f"start: {e}")
 
     def _do_pause(self, t: int, origin: str) -> None:
         run = self._run
         if run is None or run.finished or run.paused:
             why = "it has not started" if run is None else "it has ended" if run.finished else "it is paused already"
-            self._refuse(t, "pause", why, origin)
+            self.journal.refuse(t, "pause", why, origin)
             return
         self._run, events = pause(run, t)
         if self._armed is not None:  # an armed cue would fire by itself
             self._disarm(t, "protocol paused")
         self._after_protocol(_by(events, origin))
-        self._note(t, "info", "protocol paused: no timer runs, no cue of its own")
+        self.journal.note(t, "info", "protocol paused: no timer runs, no cue of its own")
 
     def _do_resume(self, t: int, origin: str) -> None:
         if self._run is None or not self._run.paused:
-            self._refuse(t, "resume", "the protocol is not paused", origin)
+            self.journal.refuse(t, "resume", "the protocol is not paused", origin)
             return
         self._run, events = resume(self._run, t)
         self._after_protocol(_by(events, origin))
-        self._note(t, "info", "protocol resumed")
+        self.journal.note(t, "info", "protocol resumed")
 
     def _do_next_participant(self, t: int, origin: str) -> None:
         run = self._run
         if run is not None and not (run.finished or run.paused):
             why = "the protocol is running (pause it to end this session early)"
-            self._refuse(t, "next participant", why, origin)
+            self.journal.refuse(t, "next participant", why, origin)
             return
         if run is not None:
             try:
                 self._end_session(t, "next participant" + (f"; {origin}" if origin else ""))
             except SessionError as e:
-                self._note(t, "error", f"recording: {e}")
+                self.journal.note(t, "error", f"recording: {e}")
         n = self.cfg.participant_no + 1
         condition, assignment = (
             self.cfg.assign(n) if self.cfg.assign is not None else (self.cfg.condition, self.cfg.assignment)
@@ -799,7 +634,9 @@ class LiveLoop:
         self.cfg = dataclasses.replace(
             self.cfg, participant=participant_id(n), participant_no=n, condition=condition, assignment=assignment
         )
-        self._note(t, "info", f"next participant {participant_id(n)}, condition {condition}: press Start when ready")
+        self.journal.note(
+            t, "info", f"next participant {participant_id(n)}, condition {condition}: press Start when ready"
+        )
 
     def _waits_for(self, cue: str) -> bool:
         """Whether the stage now running waits for ``cue`` to be done (said, or completed)."""
@@ -813,32 +650,32 @@ class LiveLoop:
     def _do_resolve(self, choice: str, t: int, origin: str = "") -> None:
         pending = self._timed_out
         if pending is None or self._run is None:
-            self._refuse(t, f"timed-out cue: {choice}", "no timed-out cue waits for a decision", origin)
+            self.journal.refuse(t, f"timed-out cue: {choice}", "no timed-out cue waits for a decision", origin)
             return
         self._timed_out = None
         name = pending.cue.name
         stage = self._run.stage_id or "end"
         by = f"; {origin}" if origin else ""
-        self._record(
+        self.journal.record(
             ProtocolEvent(t, "note", f"gate timeout: {choice}", f"cue={name} {pending.cue_id}; stage={stage}{by}")
         )
-        self._note(t, "info", f"{pending.cue.label} (timed out): {choice}")
+        self.journal.note(t, "info", f"{pending.cue.label} (timed out): {choice}")
         if choice == "retry":
-            self._do_trigger(self._new_id(), name, "operator", True, pending.cfg, t, origin)
+            self._do_trigger(self.journal.new_id(), name, "operator", True, pending.cfg, t, origin)
         elif choice == "fire":
-            self._do_trigger(self._new_id(), name, "operator", False, None, t, origin)
+            self._do_trigger(self.journal.new_id(), name, "operator", False, None, t, origin)
         elif self._waits_for(name) and not self._run.paused:  # skip: the stage it held goes on without it
             self._run, events = advance(self._run, t, f"skip ({name} timed out)")
             self._after_protocol(_by(events, origin))
 
     def _do_choice(self, name: str, value: str, t: int, origin: str = "") -> None:
         if self._run is None:
-            self._refuse(t, f"choice {name}={value}", "no session (the protocol has not started)", origin)
+            self.journal.refuse(t, f"choice {name}={value}", "no session (the protocol has not started)", origin)
             return
         try:
             self._run, events = record_choice(self._run, t, name, value)
         except ValueError as e:
-            self._refuse(t, f"choice {name}={value}", str(e), origin)
+            self.journal.refuse(t, f"choice {name}={value}", str(e), origin)
             return
         self._after_protocol(_by(events, origin))
 
@@ -849,32 +686,34 @@ class LiveLoop:
         self._after_protocol(events)
 
     def _do_note(self, t: int, text: str, origin: str = "") -> None:
-        if self._writer is None and self.cfg.record_dir is not None:
-            self._refuse(t, f"note {text!r}", "no session to record it in (the protocol has not started)", origin)
+        if not self.recorder.is_open and self.cfg.record_dir is not None:
+            self.journal.refuse(
+                t, f"note {text!r}", "no session to record it in (the protocol has not started)", origin
+            )
             return
-        self._record(ProtocolEvent(t, "note", text, origin or "wizard"))
+        self.journal.record(ProtocolEvent(t, "note", text, origin or "wizard"))
 
     def _do_lights(self, colour: str, origin: str = "") -> None:
         t = self.clock()
         try:
             self.robot.set_lights(colour)
         except (RobotUnavailableError, ValueError) as e:
-            self._note(t, "error", f"lights: {e}")
+            self.journal.note(t, "error", f"lights: {e}")
             return
-        self._record(ProtocolEvent(t, "note", f"lights={colour}", origin or "wizard"))
+        self.journal.record(ProtocolEvent(t, "note", f"lights={colour}", origin or "wizard"))
 
     def _do_gate_entry(self, on: bool, origin: str = "") -> None:
         self._gate_entry = on
-        self._record(ProtocolEvent(self.clock(), "note", f"gate_entry_cues={on}", origin or "wizard"))
+        self.journal.record(ProtocolEvent(self.clock(), "note", f"gate_entry_cues={on}", origin or "wizard"))
 
     def _do_audit(self, t: int, what: str, present: str) -> None:
         self._present = present
-        self._record(ProtocolEvent(t, "note", what, f"present: {present}" if present else "present: nobody"))
-        self._note(t, "info", what)
+        self.journal.record(ProtocolEvent(t, "note", what, f"present: {present}" if present else "present: nobody"))
+        self.journal.note(t, "info", what)
 
     def _do_cancel_armed(self, t: int, origin: str) -> None:
         if self._armed is None:
-            self._refuse(t, "cancel armed cue", "no cue is armed", origin)
+            self.journal.refuse(t, "cancel armed cue", "no cue is armed", origin)
             return
         self._disarm(t, "cancelled by the operator" + (f"; {origin}" if origin else ""))
 
@@ -892,14 +731,14 @@ class LiveLoop:
     ) -> None:
         run = self._run
         if name not in self.cfg.cues:
-            self._refuse(t_press, f"cue {name}", f"not in cue library '{self.cfg.cues.name}'", origin)
+            self.journal.refuse(t_press, f"cue {name}", f"not in cue library '{self.cfg.cues.name}'", origin)
             return
         cue = self.cfg.cues.get(name)
         cfg = gate or cue.gate
         gate_kind = ("when_looking" if cfg.condition == "looking" else "in_zone") if gated else "none"
         side = dict(cue.params).get("side", "")
         target = f"{side}_object" if side else ("participant" if cue.kind == "mutual_gaze" else "")
-        self._record(CueCommand(t_press, cue_id, name, source, gate_kind, target))  # type: ignore[arg-type]
+        self.journal.record(CueCommand(t_press, cue_id, name, source, gate_kind, target))  # type: ignore[arg-type]
         stage = run.stage_id if run is not None else None
         timing = CueTiming(cue_id, name, source, gate_kind, t_press)
         oc = _OpenCue(cue, source, gate_kind, t_press, stage, timing, origin)
@@ -914,7 +753,7 @@ class LiveLoop:
             refused = "the protocol is paused (a gated cue would fire by itself)"
         if refused:
             self._cue_event(self.clock(), oc, "suppressed", refused)  # (its record)
-            self._refuse(self.clock(), cue.label, refused, origin, record=False)
+            self.journal.refuse(self.clock(), cue.label, refused, origin, record=False)
             return
         if gated:
             if self._armed is not None:
@@ -922,7 +761,7 @@ class LiveLoop:
             t = self.clock()
             self._armed = _Armed(cue_id, cue, cfg, gate_start(t), source)
             self._cue_event(t, oc, "queued", f"gate: {_gate_words(cfg)}")
-            self._record(
+            self.journal.record(
                 CueGate(
                     t, cue_id, name, "armed", cfg.condition, cfg.p_threshold, cfg.hold_ms, cfg.timeout_s, cfg.fallback
                 )
@@ -935,7 +774,7 @@ class LiveLoop:
             self._disarm(self.clock(), "stopped")
         stop_cue = next((c for c in self.cfg.cues.cues if c.kind == "stop"), None)
         name = stop_cue.name if stop_cue else "stop"
-        self._record(CueCommand(t_press, cue_id, name, "operator"))
+        self.journal.record(CueCommand(t_press, cue_id, name, "operator"))
         cue = stop_cue or Cue("stop", "STOP", "0", "stop")
         stage = self._run.stage_id if self._run is not None else None
         timing = CueTiming(cue_id, name, "operator", "none", t_press)
@@ -982,7 +821,7 @@ class LiveLoop:
         said = detail
         if oc.origin and not oc.told:  # the cue's first event says who asked for it
             said, oc.told = (f"{detail}; {oc.origin}" if detail else oc.origin), True
-        self._record(CueEvent(t, cue_id, oc.cue.name, phase, max(0, t - oc.t_press), looking, said))  # type: ignore[arg-type]
+        self.journal.record(CueEvent(t, cue_id, oc.cue.name, phase, max(0, t - oc.t_press), looking, said))  # type: ignore[arg-type]
         ms = max(0, t - oc.t_press) / 1e6
         tm = oc.timing
         if phase == "queued":
@@ -1003,12 +842,12 @@ class LiveLoop:
         if phase in ("completed", "suppressed", "failed"):
             self._open.pop(cue_id, None)
             if phase != "completed":
-                self._note(t, "warn", f"{oc.cue.label}: {phase}" + (f" ({detail})" if detail else ""))
+                self.journal.note(t, "warn", f"{oc.cue.label}: {phase}" + (f" ({detail})" if detail else ""))
 
     def _robot_news(self) -> None:
         events, states = self.robot.poll()
         for s in states:
-            self._record(s, sensor=True)
+            self.journal.record(s, sensor=True)
         for ev in events:
             self._on_robot_event(ev)
 
@@ -1073,7 +912,7 @@ class LiveLoop:
             )
             yaw = float(math.remainder(q.facing_rad - to_robot, math.tau))
             sigma = q.sigma_rad
-        self._record(
+        self.journal.record(
             CueGate(
                 t,
                 a.cue_id,
@@ -1105,10 +944,10 @@ class LiveLoop:
             why += f" (Looking unknown: {q.head_status})"
         self._cue_event(t, oc, "suppressed", f"{why}; fallback {issue}" if issue else why, d.looking)
         if issue:
-            self._do_trigger(self._new_id(), issue, "gate", False, None, t)
+            self._do_trigger(self.journal.new_id(), issue, "gate", False, None, t)
         # the cue was not made: the wizard decides what now (a stage waiting for it would wait forever)
         self._timed_out = _TimedOut(a.cue_id, a.cue, a.cfg, d.waited_s)
-        self._note(t, "warn", f"{a.cue.label}: gate timed out: retry, fire now or skip?")
+        self.journal.note(t, "warn", f"{a.cue.label}: gate timed out: retry, fire now or skip?")
 
     def _disarm(self, t: int, why: str) -> None:
         a = self._armed
@@ -1116,7 +955,7 @@ class LiveLoop:
             return
         self._armed = None
         d = a.last
-        self._record(
+        self.journal.record(
             CueGate(
                 t,
                 a.cue_id,
@@ -1166,9 +1005,8 @@ class LiveLoop:
             held = "; the stage waits for it" if self._waits_for(c.cue.name) else ""
             timed_out = f"{c.cue.label}: the gate timed out after {c.waited_s:.1f} s, the cue was not made{held}"
         pan, tilt = self._pan_tilt()
-        w = self._writer
-        with self._rec_lock:
-            written, err = self._written, self._record_error
+        written, err, dropped = self.recorder.counts()
+        recording = self.recorder.is_open
         perceived = self._perceived
         stale = perceived is None or t - perceived.t_ns > 2e9
         held_at = t if run is None or run.paused_since_ns is None else run.paused_since_ns
@@ -1198,14 +1036,14 @@ class LiveLoop:
             speaking=self.robot.speaking,
             display=self.robot.display.mode,
             lights=self.robot.lights,
-            recording_path=str(self.session_path) if w is not None else "",
-            recording_sensors=self._recording_sensors and w is not None,
+            recording_path=str(self.session_path) if recording else "",
+            recording_sensors=self.recorder.recording_sensors and recording,
             written=written,
-            dropped=w.dropped if w is not None else {},
+            dropped=dropped,
             record_error=err,
             timings=tuple(self._timings),
             people=() if stale or perceived is None else perceived.people,
-            log=tuple(self._log),
+            log=tuple(self.journal.log),
             model=self.perception.status,
             sensor_hz=self._sensor_rate.hz,
             pipeline_hz=self._pipeline_rate.hz,
@@ -1213,7 +1051,7 @@ class LiveLoop:
             source_finished=self.source.finished,
             sim_events=tuple(self._sim_events),
             sessions=tuple(str(p) for p, _stats, _cues in self.sessions),
-            refusals=tuple(self._refusals),
+            refusals=tuple(self.journal.refusals),
         )
 
 
@@ -1224,11 +1062,6 @@ def _by(events: list[ProtocolEvent], origin: str) -> list[ProtocolEvent]:
         if origin
         else events
     )
-
-
-def participant_id(n: int) -> str:
-    """The id of participant number ``n`` (as ``gazewoz woz --participant`` names them)."""
-    return f"P{n:02d}"
 
 
 def _gate_words(cfg: GateConfig) -> str:
