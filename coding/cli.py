@@ -19,10 +19,10 @@ COMMANDS = ("open", "import-csv", "import-eaf", "export", "agreement")
 
 def register(sub: argparse._SubParsersAction) -> None:
     """The coding workstation's commands: ``gazewoz code ...`` and ``gazewoz analyze``."""
-    from coding import analysis
+    from coding import analyze_cmd
 
     _register_code(sub)
-    analysis.register(sub)
+    analyze_cmd.register(sub)
 
 
 def _register_code(sub: argparse._SubParsersAction) -> None:
