@@ -20,9 +20,11 @@ disagreements, and a blind workstation takes no prefill.
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Literal
 
@@ -30,9 +32,10 @@ import cv2
 import numpy as np
 
 from pipelines.annotation.codes import SOURCES, UNCODED, CoderCodes, Prefill, Scheme, Track, WindowDecision
-from pipelines.messages import ColorFrame, DepthFrame, Transform
+from pipelines.messages import ColorFrame, DepthFrame
 from pipelines.session import Session
 from pipelines.session.errors import SessionError
+from pipelines.session.poses import CameraPoses
 from pipelines.session.sidecar import check_coder, find_sidecars, load_codes, save_codes, sidecar_path
 from pipelines.session.timeline import CueMark, Timeline, next_mark, open_timeline, robot_look
 from viewer.frame import PersonView, SceneFrame
@@ -96,7 +99,6 @@ class Workstation:
         self._prefill = prefill
         self.people: dict[int, tuple[PersonView, ...]] = {}
         """Who the pipeline saw in each depth frame (by t_ns; with a prefill), for the 3D view."""
-        self._static = {t.child_frame: t for t in self.session.static_transforms()}
         self.sidecar = sidecar_path(self.path, coder)
         self.lock = threading.RLock()
         self.listeners: list[Callable[[str], None]] = []
@@ -327,7 +329,8 @@ class Workstation:
             look, problem = None, None
             if not self.blind:
                 try:
-                    look = robot_look(self.session, t_ns)
+                    rad = robot_look(self.session, t_ns)
+                    look = None if rad is None else (math.degrees(rad[0]), math.degrees(rad[1]))  # as shown
                 except SessionError as e:  # a damaged part of the file: shown, and the frame still is
                     problem = str(e).replace(str(self.path), self.path.name)
             return FrameInfo(
@@ -379,19 +382,18 @@ class Workstation:
         pose = self._pose(depth)
         pts = view_cloud(depth, pose, stride)
         look = None if self.blind else robot_look(self.session, t)
-        pan, tilt = (np.radians(look[0]), np.radians(look[1])) if look else (0.0, 0.0)
+        pan, tilt = look if look else (0.0, 0.0)
         people = () if self.blind else self.people.get(depth.t_ns, ())  # the estimator's view
         return SceneFrame(t, f, pts, people, float(pan), float(tilt))
 
+    @cached_property
+    def _camera_poses(self) -> CameraPoses:
+        return CameraPoses.of(self.session)  # read once, for the first 3D view
+
     def _pose(self, depth: DepthFrame) -> np.ndarray | None:
         """T_base_optical at the frame: from /tf where the camera moves (a robot's head), else /tf_static."""
-        if "/tf" in self.session.topics:
-            got = self.session.stream("/tf").sample(depth.t_ns, "before")
-            for m in got if isinstance(got, list) else [got]:
-                if isinstance(m, Transform) and m.child_frame == depth.frame_id:
-                    return m.T_parent_child
-        st = self._static.get(depth.frame_id)
-        return None if st is None else st.T_parent_child
+        pose = self._camera_poses.at(depth.frame_id, depth.t_ns)
+        return None if pose is None else pose.T_parent_child
 
     def window_sheet(self, cue: CueMark, columns: int = 5, width: int = 200) -> np.ndarray:
         """The frames of the window before a cue side by side (one image), for one decision."""

@@ -20,6 +20,7 @@ import numpy as np
 
 from pipelines.messages import ColorFrame, DepthFrame, Message, PersonTruth, ProtocolEvent, RobotState, Transform
 from pipelines.session import Session, SessionError
+from pipelines.session.poses import CameraPoses
 from pipelines.sim.run import SimConfig, Simulation
 from viewer.frame import SceneLayout, layout_of, session_layout
 
@@ -202,13 +203,13 @@ class ReplaySource(Source):
         while not stop.is_set():
             t_first: int | None = None
             wall0 = time.monotonic()
-            poses: dict[str, Transform] = {}
+            poses = CameraPoses(self._static.values())
             group: list[Message] = []
             for m in self.session.messages(self.topics):
                 if stop.is_set():
                     return
                 if isinstance(m, Transform):
-                    poses[m.child_frame] = m
+                    poses.add(m)
                 if group and m.t_ns != group[0].t_ns:
                     t_first = group[0].t_ns if t_first is None else t_first
                     out = self._frame(group, poses, t_first, wall0, index, stop)
@@ -228,14 +229,14 @@ class ReplaySource(Source):
                 return
 
     def _frame(
-        self, group: list[Message], poses: dict[str, Transform], t_first: int, wall0: float, index: int, stop: Any
+        self, group: list[Message], poses: CameraPoses, t_first: int, wall0: float, index: int, stop: Any
     ) -> SensorFrame | None:
         depth = next((m for m in group if isinstance(m, DepthFrame)), None)
         if depth is None:
             return None
         stop.wait(max(0.0, wall0 + (depth.t_ns - t_first) / 1e9 / self.speed - time.monotonic()))
         dt = time.time_ns() - depth.t_ns
-        pose = poses.get(depth.frame_id) or self._static.get(depth.frame_id)
+        pose = poses.at(depth.frame_id, depth.t_ns)
         color = next((m for m in group if isinstance(m, ColorFrame)), None)
         rec: list[tuple[Message, str | None]] = []
         for m in group:

@@ -27,6 +27,7 @@ from pipelines.session import codec
 from pipelines.session._mcap import ChannelInfo, McapIn, RawMessage
 from pipelines.session.errors import SessionError
 from pipelines.session.metadata import SessionMetadata
+from pipelines.session.poses import CameraPoses
 
 
 @dataclass(frozen=True)
@@ -265,22 +266,12 @@ class Session:
 
     def depth_with_pose(self, camera: str = "camera") -> Iterator[tuple[DepthFrame, Transform | None]]:
         """Every depth frame of a camera with the camera's pose at that time: from ``/tf`` (a
-        moving camera) when the recording has it for the frame, else ``/tf_static``, else None."""
-        dynamic: dict[str, list[Transform]] = {}
-        if "/tf" in self._by_topic:
-            for m in self.messages(["/tf"]):
-                if isinstance(m, Transform):
-                    dynamic.setdefault(m.child_frame, []).append(m)
-        static = {t.child_frame: t for t in self.static_transforms()}
+        moving camera) when the recording has it for the frame, else ``/tf_static``, else None
+        (``pipelines.session.poses``)."""
+        poses = CameraPoses.of(self)
         for frame in self.messages([codec.depth_topic(camera)]):
             assert isinstance(frame, DepthFrame)
-            poses = dynamic.get(frame.frame_id)
-            if poses:
-                times = [p.t_ns for p in poses]
-                i = max(0, int(np.searchsorted(times, frame.t_ns, side="right")) - 1)
-                yield frame, poses[i]
-            else:
-                yield frame, static.get(frame.frame_id)
+            yield frame, poses.at(frame.frame_id, frame.t_ns)
 
     def intrinsics(self, camera: str, kind: str, t_ns: int) -> CameraIntrinsics:
         """The camera's intrinsics in force at ``t_ns``: the latest CameraInfo at or before it
