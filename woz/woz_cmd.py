@@ -123,17 +123,52 @@ def woz(args: argparse.Namespace) -> int:
     (--token, else one is generated and printed); --observer-token adds read-only observers.
     Ctrl-C (or --seconds) stops cleanly, leaving a complete session file in --record-dir.
     """
-    from pipelines.session import SessionError
-    from pipelines.study.cues import load_cues
-    from pipelines.study.protocol import assign, load_protocol, protocol_cues
     from viewer.access import Access
 
     from .live import LiveConfig, LiveLoop, participant_id
-    from .perception import TruthPerception
-    from .robot import SimulatedRobot
-    from .rosbridge import RosbridgeRobot, RosbridgeSource
-    from .sources import ReplaySource, SimSource
 
+    _check_numbers(args)
+    robot_url, sensor_url, ros_robot, ros_sensor = _ros_urls(args)
+    live_camera = sensor_url is not None or args.sensor == "realsense"
+    scenario = _scenario(args.sensor, live_camera)
+    protocol, cues = _protocol(args, scenario)
+    condition_of = _assignment(args, protocol)
+    try:
+        condition, assignment = condition_of(args.participant)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    try:
+        access = Access(args.host, args.token, args.observer_token)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+
+    if args.looking == "truth" and live_camera:
+        raise UserError(f"--looking truth: {args.sensor} has no ground truth (only a simulation or its recording has)")
+    for url in dict.fromkeys(u for u in (robot_url, sensor_url) if u is not None):
+        _reachable(url)  # before anything starts: one line, not a console without its robot
+
+    source, robot = _source_and_robot(args, scenario, condition, robot_url, sensor_url, ros_robot, ros_sensor)
+    perception = _truth(args, scenario, source, robot) if args.looking == "truth" else None
+    cfg = LiveConfig(
+        protocol,
+        cues,
+        condition,
+        args.record_dir,
+        participant=participant_id(args.participant),
+        seed=args.seed,
+        assignment=assignment,
+        participant_no=args.participant,
+        assign=condition_of,
+        autostart=args.autostart,
+        pipeline_hz=args.pipeline_hz,
+        gate_entry_cues=args.gate_ja,
+        cloud_stride=args.cloud_stride,
+        extra_config={"looking": args.looking, "view_hz": args.view_hz, "host": args.host},
+    )
+    return _serve(args, LiveLoop(cfg, source, robot, perception), access)
+
+
+def _check_numbers(args: argparse.Namespace) -> None:
     for name in ("sensor_hz", "pipeline_hz", "view_hz", "replay_speed"):
         if not getattr(args, name) > 0:
             raise UserError(f"--{name.replace('_', '-')} must be > 0")
@@ -143,6 +178,11 @@ def woz(args: argparse.Namespace) -> int:
         raise UserError("--cloud-stride must be at least 1")
     if args.participant < 1:
         raise UserError("--participant must be at least 1")
+
+
+def _ros_urls(args: argparse.Namespace) -> tuple[Any, Any, Any, Any]:
+    """The rosbridge addresses of --robot and --sensor (None: not through rosbridge), and the
+    --ros-config's robot and sensor tables."""
     from .rosbridge import load_ros_config, parse_url
 
     robot_url = sensor_url = None
@@ -167,16 +207,27 @@ def woz(args: argparse.Namespace) -> int:
         ros_robot, ros_sensor = load_ros_config(args.ros_config)
     except ValueError as e:
         raise UserError(str(e)) from None
-    scenario = None
-    live_camera = sensor_url is not None or sensor == "realsense"
+    return robot_url, sensor_url, ros_robot, ros_sensor
+
+
+def _scenario(sensor: str, live_camera: bool) -> str | None:
+    """The simulated scenario of --sensor sim[:SCENARIO] (None: a camera, or a FILE that exists)."""
     if not live_camera and (sensor == "sim" or sensor.startswith("sim:")):
         from pipelines.sim.scenarios import SCENARIOS
 
         scenario = sensor.partition(":")[2] or "box-choice"
         if scenario not in SCENARIOS:
             raise UserError(f"unknown scenario {scenario!r}; one of: {', '.join(SCENARIOS)}")
-    elif not live_camera and not Path(sensor).is_file():
+        return scenario
+    if not live_camera and not Path(sensor).is_file():
         raise UserError(f"--sensor {sensor}: no such file (or one of sim[:SCENARIO], rosbridge, realsense)")
+    return None
+
+
+def _protocol(args: argparse.Namespace, scenario: str | None) -> tuple[Any, Any]:
+    """The protocol (--protocol, else the scenario's) and its cue library (--cues, else the protocol's)."""
+    from pipelines.study.cues import load_cues
+    from pipelines.study.protocol import load_protocol, protocol_cues
 
     protocol_name = args.protocol or PROTOCOL_FOR_SCENARIO.get(scenario or "", "ch5-observation")
     try:
@@ -189,6 +240,12 @@ def woz(args: argparse.Namespace) -> int:
         raise UserError(
             f"--condition {args.condition!r}: protocol {protocol.name} has {', '.join(protocol.conditions)}"
         )
+    return protocol, cues
+
+
+def _assignment(args: argparse.Namespace, protocol: Any) -> Any:
+    """Participant number -> (condition, how it was given): --condition, else seeded block randomisation."""
+    from pipelines.study.protocol import assign
 
     def condition_of(n: int) -> tuple[str, str]:
         """Participant n's condition, and how it was given (also for each next participant)."""
@@ -198,19 +255,24 @@ def woz(args: argparse.Namespace) -> int:
         scheme = protocol.counterbalance.scheme
         return row.condition, f"assigned: seed={args.seed} participant={n} block={row.block} scheme={scheme}"
 
-    try:
-        condition, assignment = condition_of(args.participant)
-    except ValueError as e:
-        raise UserError(str(e)) from None
-    try:
-        access = Access(args.host, args.token, args.observer_token)
-    except ValueError as e:
-        raise UserError(str(e)) from None
+    return condition_of
 
-    if args.looking == "truth" and live_camera:
-        raise UserError(f"--looking truth: {sensor} has no ground truth (only a simulation or its recording has)")
-    for url in dict.fromkeys(u for u in (robot_url, sensor_url) if u is not None):
-        _reachable(url)  # before anything starts: one line, not a console without its robot
+
+def _source_and_robot(
+    args: argparse.Namespace,
+    scenario: str | None,
+    condition: str,
+    robot_url: Any,
+    sensor_url: Any,
+    ros_robot: Any,
+    ros_sensor: Any,
+) -> tuple[Any, Any]:
+    """The sensor and the robot, connected (both closed again if either fails)."""
+    from pipelines.session import SessionError
+
+    from .robot import SimulatedRobot
+    from .rosbridge import RosbridgeRobot, RosbridgeSource
+    from .sources import ReplaySource, SimSource
 
     source: Any = None
     robot: Any = None
@@ -222,40 +284,28 @@ def woz(args: argparse.Namespace) -> int:
             robot = robot or source.robot
         elif sensor_url is not None:
             source = _rosbridge(lambda: RosbridgeSource(sensor_url, ros_sensor, rate_hz=args.sensor_hz), "--sensor")
-        elif sensor == "realsense":
+        elif args.sensor == "realsense":
             source = _realsense(args.sensor_hz)
         else:
-            source = ReplaySource(Path(sensor), speed=args.replay_speed, loop=args.loop)
+            source = ReplaySource(Path(args.sensor), speed=args.replay_speed, loop=args.loop)
         robot = robot or SimulatedRobot(mute=args.mute)
     except (SessionError, UserError) as e:
         for part in (source, robot):
             if part is not None:
                 part.close()
         raise UserError(str(e)) from None
-    perception = None
-    if args.looking == "truth":
-        if scenario is None and "/gazewoz/sim/truth" not in source.session.topics:
-            source.close()
-            robot.close()
-            raise UserError(f"--looking truth: {sensor} has no ground truth (/gazewoz/sim/truth)")
-        perception = TruthPerception()
-    cfg = LiveConfig(
-        protocol,
-        cues,
-        condition,
-        args.record_dir,
-        participant=participant_id(args.participant),
-        seed=args.seed,
-        assignment=assignment,
-        participant_no=args.participant,
-        assign=condition_of,
-        autostart=args.autostart,
-        pipeline_hz=args.pipeline_hz,
-        gate_entry_cues=args.gate_ja,
-        cloud_stride=args.cloud_stride,
-        extra_config={"looking": args.looking, "view_hz": args.view_hz, "host": args.host},
-    )
-    return _serve(args, LiveLoop(cfg, source, robot, perception), access)
+    return source, robot
+
+
+def _truth(args: argparse.Namespace, scenario: str | None, source: Any, robot: Any) -> Any:
+    """--looking truth: the simulator's ground truth (a simulation, or a recording that holds it)."""
+    from .perception import TruthPerception
+
+    if scenario is None and "/gazewoz/sim/truth" not in source.session.topics:
+        source.close()
+        robot.close()
+        raise UserError(f"--looking truth: {args.sensor} has no ground truth (/gazewoz/sim/truth)")
+    return TruthPerception()
 
 
 def _reachable(url: Any) -> None:
