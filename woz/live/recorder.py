@@ -17,6 +17,7 @@ from typing import Any
 
 from pipelines.messages import CueCommand, Message
 from pipelines.session import SessionError, SessionMetadata, SessionWriter
+from pipelines.session.metadata import SceneLayout
 
 from ..robot import Robot
 from ..sources import Source
@@ -142,6 +143,9 @@ class Recorder:
             seed=cfg.seed,
             source=self.source.label,
             start_time_ns=t0,
+            # the scene as the console knows it (a scenario's, or a replayed session's); a camera in an
+            # unknown room has only the default layout, which says nothing: none is written
+            landmarks=None if self.source.layout == SceneLayout() else self.source.layout,
             extra={
                 "robot": self.robot.name,
                 "cue_library": cfg.cues.name,
