@@ -66,7 +66,7 @@ class SceneFrame:
 def view_cloud(depth: DepthFrame, T_base_optical: np.ndarray | None, stride: int = 4) -> np.ndarray:
     """A depth frame as base-frame points (every ``stride``-th pixel): what the 3D views show."""
     from pipelines.read.s1_points import to_sensor  # here: importing this module stays as light as its data
-    from pipelines.sim.run import sensor_frame
+    from pipelines.robot_model import sensor_frame
 
     cloud = to_sensor(depth, T_base_optical, stride=stride, rng=np.random.default_rng(0))
     if T_base_optical is not None:

@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from pipelines.messages import HeadYawEstimate, Message, PersonTruth
-from pipelines.sim.run import sensor_frame
+from pipelines.robot_model import aim as aim  # re-exported: the head is aimed by the robot model
+from pipelines.robot_model import sensor_frame
 from pipelines.study.zones import interaction_zone
 from viewer.frame import LEVEL_SENSOR, PersonView, SceneLayout
 
@@ -118,12 +119,6 @@ class Presence:
             if self.in_zone and t_ns - self._out >= self.zone_out_s * 1e9:
                 self.in_zone = False
         return out
-
-
-def aim(head_m: tuple[float, float, float], target_m: tuple[float, float, float]) -> tuple[float, float]:
-    """Head (pan, tilt) that looks from ``head_m`` at ``target_m`` (pan + left, tilt + down)."""
-    dx, dy, dz = (t - h for t, h in zip(target_m, head_m, strict=True))
-    return math.atan2(dy, dx), math.atan2(-dz, math.hypot(dx, dy))
 
 
 class Perception(ABC):

@@ -32,11 +32,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal, TypeVar
 
-import numpy as np
-
 from pipelines.messages import RobotState
-from pipelines.sim.robot import JOINTS, PAN_LIMITS_RAD, TILT_LIMITS_RAD, Move, SimRobot
-from pipelines.study.cues import MAX_HEAD_SPEED_RAD_S, CuePlan, HeadGoal
+from pipelines.robot_model import HEAD_POSITION_M, JOINTS, MAX_HEAD_SPEED_RAD_S, REST_PAN_TILT_RAD, clamp_pan_tilt
+from pipelines.sim.robot import Move, SimRobot
+from pipelines.study.cues import CuePlan, HeadGoal
 
 if TYPE_CHECKING:
     from pipelines.sim.run import Simulation
@@ -44,8 +43,6 @@ if TYPE_CHECKING:
 T = TypeVar("T")
 Clock = Callable[[], int]
 LIGHTS = ("off", "white", "green", "red", "blue")
-REST_PAN_TILT_RAD = (0.0, 0.0)
-"""The head's rest pose, where Stop returns it: straight ahead, level."""
 _MOVED_RAD = math.radians(0.2)  # a joint change larger than this is motion, not noise
 
 
@@ -83,8 +80,7 @@ def clamp_goal(g: HeadGoal) -> HeadGoal:
     """A goal within the head's joint limits and speed (plans are clamped already; the robot
     clamps again whatever reaches it, so no caller can drive the head past its limits)."""
     return HeadGoal(
-        float(np.clip(g.pan_rad, *PAN_LIMITS_RAD)),
-        float(np.clip(g.tilt_rad, *TILT_LIMITS_RAD)),
+        *clamp_pan_tilt(g.pan_rad, g.tilt_rad),
         float(min(max(g.speed_rad_s, 1e-3), MAX_HEAD_SPEED_RAD_S)),
         float(max(g.hold_s, 0.0)),
     )
@@ -95,7 +91,7 @@ class Robot(ABC):
 
     name: str = "robot"
     joint_names: tuple[str, ...] = JOINTS
-    head_position_m: tuple[float, float, float] = (0.0, 0.0, 1.25)
+    head_position_m: tuple[float, float, float] = HEAD_POSITION_M
     """The head's pivot in the base frame, for aiming it at people and objects."""
     rest_pan_tilt_rad: tuple[float, float] = REST_PAN_TILT_RAD
 

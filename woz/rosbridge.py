@@ -58,7 +58,8 @@ from urllib.parse import urlsplit
 import numpy as np
 
 from pipelines.messages import CameraIntrinsics, ColorFrame, DepthFrame, Message, RobotState
-from pipelines.study.cues import MAX_HEAD_SPEED_RAD_S, CuePlan, HeadGoal
+from pipelines.robot_model import HEAD_POSITION_M, MAX_HEAD_SPEED_RAD_S
+from pipelines.study.cues import CuePlan, HeadGoal
 
 from .robot import (
     JOINTS,
@@ -143,7 +144,7 @@ class RosRobotConfig:
     pan_sign: float = 1.0
     """+1 when the joint's positive direction is the console's (pan + left, tilt + down), else -1."""
     tilt_sign: float = 1.0
-    head_height_m: float = 1.25
+    head_height_m: float = HEAD_POSITION_M[2]
     """The head's pivot above the base frame's origin, for aiming it at people."""
     ros_version: int = 0
     """1 or 2: the durations' fields (secs/nsecs or sec/nanosec); 0: as in the joint states' header."""

@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-PAN_LIMITS_RAD = (np.radians(-110), np.radians(64))  # thesis §4.3.3 (RobotAssist servos)
-TILT_LIMITS_RAD = (np.radians(-45), np.radians(80))
-JOINTS = ("head_pan", "head_tilt")
+from pipelines.robot_model import JOINTS, MAX_HEAD_SPEED_RAD_S, PAN_LIMITS_RAD, TILT_LIMITS_RAD, clamp_pan_tilt
+
+__all__ = ["JOINTS", "PAN_LIMITS_RAD", "TILT_LIMITS_RAD", "Move", "SimRobot"]
 
 
 @dataclass
@@ -31,7 +31,7 @@ class Move:
 class SimRobot:
     """Head state and the queue of moves it is executing. ``step`` advances it in time."""
 
-    speed_rad_s: float = np.radians(150)
+    speed_rad_s: float = MAX_HEAD_SPEED_RAD_S
     pan_rad: float = 0.0
     tilt_rad: float = 0.0
     rest_pan_rad: float = 0.0
@@ -74,10 +74,7 @@ class SimRobot:
         elif self.cue is not None:
             return False
         self.cue, self.cue_started_s = name, t_s
-        self._moves += [
-            Move(_clip(m.pan_rad, PAN_LIMITS_RAD), _clip(m.tilt_rad, TILT_LIMITS_RAD), m.hold_s, m.speed_rad_s)
-            for m in moves
-        ]
+        self._moves += [Move(*clamp_pan_tilt(m.pan_rad, m.tilt_rad), m.hold_s, m.speed_rad_s) for m in moves]
         return True
 
     @property
@@ -114,9 +111,4 @@ class SimRobot:
         return None
 
     def _clamp(self) -> None:
-        self.pan_rad = float(np.clip(self.pan_rad, *PAN_LIMITS_RAD))
-        self.tilt_rad = float(np.clip(self.tilt_rad, *TILT_LIMITS_RAD))
-
-
-def _clip(v: float, limits: tuple[float, float]) -> float:
-    return float(np.clip(v, *limits))
+        self.pan_rad, self.tilt_rad = clamp_pan_tilt(self.pan_rad, self.tilt_rad)

@@ -28,6 +28,7 @@ from pipelines.messages import (
     RobotState,
     Transform,
 )
+from pipelines.robot_model import sensor_frame
 from pipelines.session import SessionMetadata, SessionWriter
 from pipelines.sim.behaviour import Agent
 from pipelines.sim.camera import NoisePool, SensorModel
@@ -35,6 +36,8 @@ from pipelines.sim.people import PersonPose, Split, anatomy, population
 from pipelines.sim.robot import JOINTS, Move
 from pipelines.sim.scenarios import MATERIALS, SCENARIOS, Scenario
 from pipelines.sim.world import CameraRig, World
+
+__all__ = ["T0_NS", "SimConfig", "SimStep", "Simulation", "record", "sensor_frame", "truth"]
 
 T0_NS = 1_767_225_600_000_000_000  # 2026-01-01 00:00 UTC: simulated sessions share one clock
 
@@ -68,17 +71,6 @@ class SimConfig:
 class SimStep:
     t_ns: int
     messages: list[Message]
-
-
-def sensor_frame(T_base_camera: np.ndarray) -> np.ndarray:
-    """T_base_sensor: at the camera, x along the horizontal projection of the optical axis, z up."""
-    z_opt = T_base_camera[:3, 2]
-    yaw = float(np.arctan2(z_opt[1], z_opt[0]))
-    c, s = np.cos(yaw), np.sin(yaw)
-    T = np.eye(4)
-    T[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
-    T[:3, 3] = T_base_camera[:3, 3]
-    return T
 
 
 def truth(

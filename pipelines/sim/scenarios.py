@@ -18,6 +18,7 @@ from typing import ClassVar
 import numpy as np
 
 from pipelines.messages import GazeTarget
+from pipelines.robot_model import HEAD_POSITION_M
 from pipelines.session.metadata import SceneLayout
 from pipelines.sim.behaviour import Agent, Place, Target, alternate, schedule, stay, walk
 from pipelines.sim.geometry import Primitive
@@ -37,7 +38,7 @@ MATERIALS = [
     Material("chair", (40, 40, 45)),
 ]
 _M = {m.name: i for i, m in enumerate(MATERIALS)}
-ROBOT_HEAD_M = (0.0, 0.0, 1.25)  # camera height in the robot's head (assumed; RobotAssist is ~1.4 m tall)
+ROBOT_HEAD_M = HEAD_POSITION_M
 
 
 @dataclass

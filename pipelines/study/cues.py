@@ -53,17 +53,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-import numpy as np
-
 from pipelines._toml import IDENT_RE, SLUG_RE, Table, builtin_files, read_toml, resolve
-from pipelines.sim.robot import PAN_LIMITS_RAD, TILT_LIMITS_RAD, SimRobot
+from pipelines.robot_model import MAX_HEAD_SPEED_RAD_S, clamp_pan_tilt
 
 KINDS = ("mutual_gaze", "joint_attention", "neutral", "say", "passenger_info", "stop")
 HEAD_KINDS = ("mutual_gaze", "joint_attention", "neutral", "stop")
 PI_MODES = ("static", "dynamic", "responsive")
 SIDES = ("left", "right")
 JA_LOWER_RANGE_DEG = (20.0, 30.0)  # thesis §2.2.2: "lowering the 'eyes' around 20°-30°"
-MAX_HEAD_SPEED_RAD_S = float(SimRobot.speed_rad_s)  # §2.2.2's ~150°/s, the (simulated) head's speed
 _MAX_SPEED_DEG_S = math.degrees(MAX_HEAD_SPEED_RAD_S)
 HOTKEYS = "abcdefghijklmnopqrstuvwxyz0123456789"  # space, enter and arrows stay with the console
 
@@ -443,12 +440,7 @@ class CuePlan:
 
 
 def _goal(pan: float, tilt: float, speed_rad_s: float, hold_s: float) -> HeadGoal:
-    return HeadGoal(
-        float(np.clip(pan, *PAN_LIMITS_RAD)),
-        float(np.clip(tilt, *TILT_LIMITS_RAD)),
-        float(min(speed_rad_s, MAX_HEAD_SPEED_RAD_S)),
-        float(hold_s),
-    )
+    return HeadGoal(*clamp_pan_tilt(pan, tilt), float(min(speed_rad_s, MAX_HEAD_SPEED_RAD_S)), float(hold_s))
 
 
 def plan_cue(
