@@ -23,7 +23,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python benchmarks/bench_batch.py`
 
 from benchmarks._common import Row
-from woz.batch import TASKS, Task, output_path, warm
+from pipelines.batch import TASKS, Task, output_path, warm
 from woz.batch_cmd import dask_client, execute, process_pool
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,7 +54,8 @@ def run_once(sessions: list[Path], out: Path, engine: str, workers: int) -> tupl
     """(seconds to start the engine's workers and load the model in each, seconds to estimate every
     session on them)."""
     params = TASKS["estimate"].params(argparse.Namespace(model=None, camera=None, filter=False, landmarks=None))
-    tasks = [Task("estimate", s, output_path("estimate", s, out), params, force=True) for s in sessions]
+    kind = TASKS["estimate"]
+    tasks = [Task(kind, s, output_path(kind, s, out), params, force=True) for s in sessions]
     t0 = time.perf_counter()
     client = dask_client(None, workers) if engine == "dask" else None
     pool = process_pool(workers) if engine == "local" else None
@@ -99,7 +100,7 @@ def measure(
                 out = Path(d) / f"{engine}-{workers}"
                 times[engine, workers] = run_once(sessions, out, engine, workers)
                 for s in sessions:
-                    data = output_path("estimate", s, out).read_bytes()
+                    data = output_path(TASKS["estimate"], s, out).read_bytes()
                     if reference.setdefault(s.name, data) != data:
                         raise AssertionError(f"{s.name}: {engine} with {workers} workers wrote other bytes")
     return frames, times

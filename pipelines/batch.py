@@ -2,8 +2,10 @@
 
 A task is a pure function of (session path, parameters) to one output file: ``run_task(Task)``
 returns a ``TaskResult`` and never raises, so an engine (a process pool, a Dask cluster) only has
-to call it and collect what comes back. The kinds of task are the entries of ``TASKS``; a new
-kind (``analyze``) is one more ``TaskKind`` there, and ``gazewoz batch`` grows its command.
+to call it and collect what comes back. A task carries its ``TaskKind``, whose functions are
+module-level, so a worker process gets them by reference whichever layer defines them. The
+core's kinds are ``TASKS``; ``gazewoz batch`` (``woz/batch_cmd.py``) adds the ones that draw
+(``debug``, Rerun) and grows one command per kind.
 
 Up to date: next to each output, ``<output>.manifest.json`` records what it was made from: the
 task kind, the gazewoz version, the sha256 of the session and of every other input file (the
@@ -35,6 +37,11 @@ STATUSES = ("done", "skipped", "failed")
 Params = dict[str, Any]
 
 
+def no_inputs(_session: Path, _params: Mapping[str, Any]) -> dict[str, Path]:
+    """A kind whose output depends on the session alone (and its parameters)."""
+    return {}
+
+
 @dataclass(frozen=True)
 class TaskKind:
     """One kind of batch task: what ``gazewoz batch NAME`` runs on each session."""
@@ -50,13 +57,13 @@ class TaskKind:
     """The kind's own options (beyond the sessions and the engine's)."""
     params: Callable[[argparse.Namespace], Params]
     """The options as JSON values, checked once in the driver (bad ones raise ``UserError``)."""
-    depends: Callable[[Path, Mapping[str, Any]], dict[str, Path]] = lambda _session, _params: {}
+    depends: Callable[[Path, Mapping[str, Any]], dict[str, Path]] = no_inputs
     """Input files besides the session whose content the output depends on: {param name: path}."""
 
 
 @dataclass(frozen=True)
 class Task:
-    kind: str
+    kind: TaskKind
     session: Path
     output: Path
     params: Params = field(default_factory=dict)
@@ -74,9 +81,9 @@ class TaskResult:
     error: str = ""
 
 
-def output_path(kind: str, session: Path, out_dir: Path | None) -> Path:
+def output_path(kind: TaskKind, session: Path, out_dir: Path | None) -> Path:
     """Where a task writes: next to the session, or under ``out_dir``, as ``<stem><suffix>``."""
-    return (out_dir or session.parent) / f"{session.stem}{TASKS[kind].suffix}"
+    return (out_dir or session.parent) / f"{session.stem}{kind.suffix}"
 
 
 def manifest_path(output: Path) -> Path:
@@ -88,9 +95,9 @@ def inputs_key(task: Task) -> dict[str, Any]:
     from pipelines.session import software_version
     from pipelines.session.model_io import file_sha256
 
-    files = TASKS[task.kind].depends(task.session, task.params)
+    files = task.kind.depends(task.session, task.params)
     return {
-        "task": task.kind,
+        "task": task.kind.name,
         "gazewoz": software_version(),
         "session_sha256": file_sha256(task.session),
         "files_sha256": {name: file_sha256(p) for name, p in sorted(files.items())},
@@ -115,7 +122,7 @@ def _up_to_date(output: Path, key: Mapping[str, Any]) -> int | None:
 
 
 def _one_line(e: BaseException) -> str:
-    from pipelines.cli import UserError
+    from pipelines.errors import UserError
     from pipelines.session import SessionError
 
     text = (str(e).strip().splitlines() or [""])[0]
@@ -132,7 +139,7 @@ def run_task(task: Task) -> TaskResult:
 
     t0 = time.perf_counter()
     try:
-        kind = TASKS[task.kind]
+        kind = task.kind
         key = inputs_key(task)
         rows = None if task.force else _up_to_date(task.output, key)
         if rows is not None:
@@ -156,18 +163,18 @@ def run_task(task: Task) -> TaskResult:
 
 
 # --------------------------------------------------------------------------------------------
-# The head-yaw tasks (the same code as `gazewoz hye estimate` and `hye debug`)
+# The head-yaw task (the same code as `gazewoz hye estimate`)
 
 
 @functools.lru_cache(maxsize=4)
 def _models_cached(path: str, size: int, mtime_ns: int) -> tuple[Any, Any]:
-    from .hye_cmd import _load
+    from pipelines.read.model import load
 
-    fusion, fine, _card = _load(Path(path))
+    fusion, fine, _card = load(Path(path))
     return fusion, fine
 
 
-def _models(path: str) -> tuple[Any, Any]:
+def cached_models(path: str) -> tuple[Any, Any]:
     """(fusion, fine forest) of a model file, loaded once per worker (again if the file changed)."""
     st = Path(path).stat()
     return _models_cached(path, st.st_size, st.st_mtime_ns)
@@ -178,12 +185,12 @@ def warm(model: str, seconds: float = 0.0) -> None:
     then wait ``seconds``, so that a pool hands the next warm-up to another worker."""
     import time
 
-    _models(model)
+    cached_models(model)
     time.sleep(seconds)
 
 
-def _camera(session: Any, path: Path, camera: str | None) -> str:
-    from pipelines.cli import UserError
+def camera_of(session: Any, path: Path, camera: str | None) -> str:
+    from pipelines.errors import UserError
 
     cameras = session.cameras()
     if not cameras:
@@ -193,29 +200,29 @@ def _camera(session: Any, path: Path, camera: str | None) -> str:
     return camera or cameras[0]
 
 
-def _model_args(p: argparse.ArgumentParser) -> None:
+def model_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=Path, default=None, help="model file (default: the one shipped)")
     p.add_argument("--camera", default=None, help="camera of each session to read (default: its first)")
 
 
-def _model_params(args: argparse.Namespace) -> Params:
-    from .hye_cmd import DEFAULT_MODEL, _load
+def model_params(args: argparse.Namespace) -> Params:
+    from pipelines.read.model import DEFAULT_MODEL, load
 
     model = (args.model or DEFAULT_MODEL).resolve()
-    fusion, _fine, _card = _load(model)  # refuse a bad model once, up front, not once per session
+    fusion, _fine, _card = load(model)  # refuse a bad model once, up front, not once per session
     if fusion is None:
-        from pipelines.cli import UserError
+        from pipelines.errors import UserError
 
         raise UserError(f"{model}: a fine forest alone; use a model from `gazewoz hye train`")
     return {"model": str(model), "camera": args.camera}
 
 
-def _model_depends(_session: Path, params: Mapping[str, Any]) -> dict[str, Path]:
+def model_depends(_session: Path, params: Mapping[str, Any]) -> dict[str, Path]:
     return {"model": Path(params["model"])}
 
 
 def _estimate_args(p: argparse.ArgumentParser) -> None:
-    _model_args(p)
+    model_args(p)
     p.add_argument("--filter", action="store_true", help="smooth each person's θ over time (constant-rate Kalman)")
     p.add_argument(
         "--landmarks", type=Path, default=None, help="JSON of gaze targets in the sensor frame (see `hye estimate`)"
@@ -223,51 +230,23 @@ def _estimate_args(p: argparse.ArgumentParser) -> None:
 
 
 def _estimate_params(args: argparse.Namespace) -> Params:
-    from .hye_cmd import read_landmarks
+    from pipelines.read.estimates import read_landmarks
 
     # the landmarks' values, not their file, are the parameter: JSON lists, as the manifest keeps them
     landmarks = {k: list(v) for k, v in read_landmarks(args.landmarks).items()}
-    return {**_model_params(args), "filter": bool(args.filter), "landmarks": landmarks}
+    return {**model_params(args), "filter": bool(args.filter), "landmarks": landmarks}
 
 
 def _estimate(session: Path, out: Path, params: Mapping[str, Any]) -> int:
+    from pipelines.read.estimates import write_estimates
     from pipelines.read.pipeline import Models
     from pipelines.session import Session
 
-    from .hye_cmd import write_estimates
-
-    fusion, fine = _models(params["model"])
+    fusion, fine = cached_models(params["model"])
     landmarks = {k: (float(v[0]), float(v[1]), float(v[2])) for k, v in params["landmarks"].items()}
     models = Models(fusion=fusion, fine=fine, landmarks_m=landmarks, temporal_filter=params["filter"])
     with Session.open(session) as s, open(out, "w", newline="") as f:
-        return write_estimates(f, s.depth_with_pose(_camera(s, session, params["camera"])), models)
-
-
-def _debug_args(p: argparse.ArgumentParser) -> None:
-    _model_args(p)
-    p.add_argument("--max-frames", type=int, default=None, help="stop each session after this many frames")
-
-
-def _debug_params(args: argparse.Namespace) -> Params:
-    from pipelines.cli import UserError
-
-    if args.max_frames is not None and args.max_frames < 1:
-        raise UserError(f"--max-frames must be at least 1, not {args.max_frames}")
-    return {**_model_params(args), "max_frames": args.max_frames}
-
-
-def _debug(session: Path, out: Path, params: Mapping[str, Any]) -> int:
-    from pipelines.read.pipeline import Models
-    from pipelines.session import Session
-    from viewer.rerun_log import log_debug
-
-    from .hye_cmd import debug_frames
-
-    fusion, fine = _models(params["model"])
-    with Session.open(session) as s:
-        camera = _camera(s, session, params["camera"])
-        frames = debug_frames(s, camera, Models(fusion=fusion, fine=fine), params["max_frames"])
-        return log_debug(out, frames, recording_id=f"{session.name}:{camera}")
+        return write_estimates(f, s.depth_with_pose(camera_of(s, session, params["camera"])), models)
 
 
 def _analyze_args(p: argparse.ArgumentParser) -> None:
@@ -283,13 +262,13 @@ def _analyze_args(p: argparse.ArgumentParser) -> None:
 
 
 def _analyze_params(args: argparse.Namespace) -> Params:
-    from pipelines.cli import UserError
+    from pipelines.errors import UserError
 
     if args.min_dwell < 0 or args.window < 0:
         raise UserError("--min-dwell and --window must not be negative")
     params: Params = {"source": args.source, "min_dwell_s": args.min_dwell, "window_s": args.window, "model": None}
     if args.source == "estimates":
-        params["model"] = _model_params(argparse.Namespace(model=args.model, camera=None))["model"]
+        params["model"] = model_params(argparse.Namespace(model=args.model, camera=None))["model"]
     return params
 
 
@@ -303,7 +282,7 @@ def _analyze_depends(session: Path, params: Mapping[str, Any]) -> dict[str, Path
 
 
 def _analyze(session: Path, out: Path, params: Mapping[str, Any]) -> int:
-    from coding.analysis import analyze_one
+    from pipelines.analysis.report import analyze_one
 
     model = Path(params["model"]) if params["model"] else None
     return analyze_one(session, out, params["source"], params["min_dwell_s"], params["window_s"], model)
@@ -321,19 +300,7 @@ TASKS: dict[str, TaskKind] = {
         _estimate,
         _estimate_args,
         _estimate_params,
-        _model_depends,
-    ),
-    "debug": TaskKind(
-        "debug",
-        ".debug.rrd",
-        """Log many sessions through the pipeline to Rerun, one SESSION.debug.rrd each.
-
-        The recording of `gazewoz hye debug` (depth, clouds, yaw arrows, θ ± std), next to each
-        session or under --out; open one with `rerun FILE.rrd`.""",
-        _debug,
-        _debug_args,
-        _debug_params,
-        _model_depends,
+        model_depends,
     ),
     "analyze": TaskKind(
         "analyze",

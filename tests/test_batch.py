@@ -15,8 +15,9 @@ from typing import Any
 import joblib
 import pytest
 
-from woz.batch import TASKS, Task, TaskKind, manifest_path, output_path, run_task
-from woz.hye_cmd import DEFAULT_MODEL
+from pipelines.batch import Task, TaskKind, manifest_path, output_path, run_task
+from pipelines.read.model import DEFAULT_MODEL
+from woz.batch_cmd import TASKS
 
 from .conftest import ROOT
 
@@ -67,7 +68,7 @@ def _params(kind: str, **options: Any) -> dict[str, Any]:
 
 def _tasks(kind: str, sessions: list[Path], out: Path, **options: Any) -> list[Task]:
     params = _params(kind, **options)
-    return [Task(kind, s, output_path(kind, s, out), params) for s in sessions]
+    return [Task(TASKS[kind], s, output_path(TASKS[kind], s, out), params) for s in sessions]
 
 
 def _summary(stdout: str) -> dict[str, str]:
@@ -149,7 +150,10 @@ def test_skipped_when_up_to_date_redone_when_an_input_changes(sessions: list[Pat
 
     def statuses(**options: Any) -> list[str]:
         params = _params("estimate", model=model, **options)
-        return [run_task(Task("estimate", s, output_path("estimate", s, None), params)).status for s in (s1, s2)]
+        return [
+            run_task(Task(TASKS["estimate"], s, output_path(TASKS["estimate"], s, None), params)).status
+            for s in (s1, s2)
+        ]
 
     assert statuses() == ["skipped", "skipped"]
     joblib.dump(joblib.load(model), model, compress=1)  # the same model, other bytes: redone by content
@@ -195,7 +199,7 @@ def _damaged_midway(src: Path, dst: Path) -> Path:
 def test_outputs_are_atomic(sessions: list[Path], tmp_path: Path) -> None:
     s = Path(shutil.copy(sessions[0], tmp_path / "s.mcap"))
     params = _params("estimate")
-    task = Task("estimate", s, output_path("estimate", s, None), params)
+    task = Task(TASKS["estimate"], s, output_path(TASKS["estimate"], s, None), params)
     assert run_task(task).status == "done"
     before = task.output.read_bytes(), manifest_path(task.output).read_bytes()
     _damaged_midway(sessions[0], s)  # the pipeline now fails after frames were written
@@ -228,12 +232,12 @@ def test_a_new_task_kind_is_one_registry_entry(
     kind = TaskKind("frames", ".frames.txt", "Count frames.", frames, lambda p: None, lambda a: {"word": a.word})
     monkeypatch.setitem(TASKS, "frames", kind)
     s = Path(shutil.copy(sessions[0], tmp_path / "s.mcap"))
-    t = Task("frames", s, output_path("frames", s, tmp_path / "out"), {"word": "hello"})
+    t = Task(kind, s, output_path(kind, s, tmp_path / "out"), {"word": "hello"})
     (tmp_path / "out").mkdir()
     r = run_task(t)
     assert (r.status, r.rows) == ("done", 60) and t.output.read_text() == "60 hello\n"
     assert run_task(t).status == "skipped"
-    r = run_task(Task("frames", s, t.output, {"word": "fail"}))
+    r = run_task(Task(kind, s, t.output, {"word": "fail"}))
     assert r.status == "failed" and r.error == "RuntimeError: broke half way"
     assert t.output.read_text() == "60 hello\n" and len(list((tmp_path / "out").iterdir())) == 2
     from gazewoz import build_parser
@@ -288,7 +292,7 @@ def test_analyze_per_session_on_both_engines_and_redone_on_a_new_code(tmp_path: 
     r = gazewoz("batch", "analyze", *coded, "--out", tmp_path / "local")
     assert r.returncode == 0, r.stderr
     params = TASKS["analyze"].params(argparse.Namespace(source="codes", min_dwell=0.1, window=1.5, model=None))
-    tasks = [Task("analyze", s, output_path("analyze", s, tmp_path / "dask"), params) for s in coded]
+    tasks = [Task(TASKS["analyze"], s, output_path(TASKS["analyze"], s, tmp_path / "dask"), params) for s in coded]
     assert [x.status for x in execute(tasks, "dask", client=dask_client)] == ["done", "done"]
     for s in coded:
         a = (tmp_path / "local" / f"{s.stem}.analysis.csv").read_text()

@@ -1,6 +1,6 @@
 """``gazewoz batch KIND SESSIONS...``: one task per session on a local process pool or a Dask cluster.
 
-The tasks themselves (and what "up to date" means) are ``woz.batch``; this module parses the
+The tasks themselves (and what "up to date" means) are ``pipelines.batch``; this module parses the
 command, runs the tasks on an engine (``execute``), shows progress and prints the summary.
 """
 
@@ -11,17 +11,80 @@ import contextlib
 import os
 import sys
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from pipelines.batch import TASKS as CORE_TASKS
+from pipelines.batch import (
+    Params,
+    Task,
+    TaskKind,
+    TaskResult,
+    cached_models,
+    camera_of,
+    model_args,
+    model_depends,
+    model_params,
+    output_path,
+    run_task,
+)
 from pipelines.cli import UserError, add_command, add_group
-
-from .batch import TASKS, Task, TaskKind, TaskResult, output_path, run_task
 
 ENGINES = ("local", "dask")
 # What a worker process needs, imported once in the fork server rather than once per worker.
-_PRELOAD = ["woz.batch", "woz.hye_cmd", "pipelines.read.pipeline", "pipelines.session", "sklearn.gaussian_process"]
+_PRELOAD = [
+    "pipelines.batch",
+    "pipelines.read.estimates",
+    "pipelines.read.pipeline",
+    "pipelines.session",
+    "sklearn.gaussian_process",
+]
+
+
+# The kind that draws: a Rerun recording of the pipeline (the same as `gazewoz hye debug`). Its
+# functions are this module's, so a worker imports them from here.
+
+
+def _debug_args(p: argparse.ArgumentParser) -> None:
+    model_args(p)
+    p.add_argument("--max-frames", type=int, default=None, help="stop each session after this many frames")
+
+
+def _debug_params(args: argparse.Namespace) -> Params:
+    if args.max_frames is not None and args.max_frames < 1:
+        raise UserError(f"--max-frames must be at least 1, not {args.max_frames}")
+    return {**model_params(args), "max_frames": args.max_frames}
+
+
+def _debug(session: Path, out: Path, params: Mapping[str, Any]) -> int:
+    from pipelines.read.perception import debug_frames
+    from pipelines.read.pipeline import Models
+    from pipelines.session import Session
+    from viewer.rerun_log import log_debug
+
+    fusion, fine = cached_models(params["model"])
+    with Session.open(session) as s:
+        camera = camera_of(s, session, params["camera"])
+        frames = debug_frames(s, camera, Models(fusion=fusion, fine=fine), params["max_frames"])
+        return log_debug(out, frames, recording_id=f"{session.name}:{camera}")
+
+
+DEBUG = TaskKind(
+    "debug",
+    ".debug.rrd",
+    """Log many sessions through the pipeline to Rerun, one SESSION.debug.rrd each.
+
+    The recording of `gazewoz hye debug` (depth, clouds, yaw arrows, θ ± std), next to each
+    session or under --out; open one with `rerun FILE.rrd`.""",
+    _debug,
+    _debug_args,
+    _debug_params,
+    model_depends,
+)
+
+TASKS: dict[str, TaskKind] = {"estimate": CORE_TASKS["estimate"], "debug": DEBUG, "analyze": CORE_TASKS["analyze"]}
+"""Every kind of `gazewoz batch`, in the order of its commands."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -193,7 +256,7 @@ def _check(kind: TaskKind, args: argparse.Namespace) -> list[Task]:
     sessions = list(dict.fromkeys(s.resolve() for s in args.sessions))
     outputs: dict[Path, Path] = {}
     for s in sessions:
-        out = output_path(kind.name, s, args.out.resolve() if args.out else None)
+        out = output_path(kind, s, args.out.resolve() if args.out else None)
         if out in outputs:
             raise UserError(f"{s}: its output {out} would overwrite that of {outputs[out]}")
         outputs[out] = s
@@ -203,7 +266,7 @@ def _check(kind: TaskKind, args: argparse.Namespace) -> list[Task]:
             args.out.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise UserError(f"{args.out}: cannot create ({e.strerror})") from None
-    return [Task(kind.name, s, out, params, args.force) for out, s in outputs.items()]
+    return [Task(kind, s, out, params, args.force) for out, s in outputs.items()]
 
 
 def _error(r: TaskResult) -> str:
