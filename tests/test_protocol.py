@@ -15,20 +15,15 @@ from hypothesis import strategies as st
 
 from gazewoz import main
 from pipelines.messages import ProtocolEvent
+from pipelines.study.assignment import assign, assign_conditions, balanced_latin_square
 from pipelines.study.cues import load_cues, parse_cues
-from pipelines.study.protocol import (
-    EVENTS,
+from pipelines.study.protocol import EVENTS, builtin_protocols, load_protocol, parse_protocol
+from pipelines.study.protocol_run import (
     advance,
     allowed_cues,
-    assign,
-    assign_conditions,
-    balanced_latin_square,
-    builtin_protocols,
     ending_cues,
     entry_cues,
-    load_protocol,
     on_event,
-    parse_protocol,
     record_choice,
     remaining_s,
     start,
@@ -552,7 +547,7 @@ def test_only_a_stages_own_cue_may_end_it() -> None:
 
 
 def test_a_paused_run_holds_its_stage_and_its_timer(mini) -> None:
-    from pipelines.study.protocol import pause, resume
+    from pipelines.study.protocol_run import pause, resume
 
     run, _ = start(mini, "A", T0)
     run, ev = pause(run, T0 + S // 2)  # half of stage one's 1 s timer gone

@@ -111,7 +111,7 @@ def assign(args: argparse.Namespace) -> int:
     seed and block size always give the same table. --out writes it as CSV (participant, block,
     condition; or condition_1..k for a Latin square).
     """
-    from pipelines.study.protocol import assign as assign_
+    from pipelines.study.assignment import assign as assign_
 
     if args.participants < 1:
         raise UserError("--participants must be at least 1")

@@ -245,7 +245,7 @@ def _protocol(args: argparse.Namespace, scenario: str | None) -> tuple[Any, Any]
 
 def _assignment(args: argparse.Namespace, protocol: Any) -> Any:
     """Participant number -> (condition, how it was given): --condition, else seeded block randomisation."""
-    from pipelines.study.protocol import assign
+    from pipelines.study.assignment import assign
 
     def condition_of(n: int) -> tuple[str, str]:
         """Participant n's condition, and how it was given (also for each next participant)."""

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pipelines.messages import CueCommand, CueEvent
 from pipelines.study.cues import Cue, CueError, CueLibrary, GateConfig, GateDecision
 from pipelines.study.cues import plan_cue as _plan_cue
-from pipelines.study.protocol import ProtocolRun, allowed_cues
+from pipelines.study.protocol_run import ProtocolRun, allowed_cues
 from viewer.frame import PersonView, SceneLayout
 
 from ..perception import aim

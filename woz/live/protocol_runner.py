@@ -15,7 +15,7 @@ import dataclasses
 
 from pipelines.messages import ProtocolEvent
 from pipelines.session import SessionError
-from pipelines.study.protocol import (
+from pipelines.study.protocol_run import (
     ProtocolRun,
     advance,
     ending_cues,

@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from pipelines.study.protocol import allowed_cues, remaining_s
+from pipelines.study.protocol_run import allowed_cues, remaining_s
 from viewer.frame import PersonView
 
 from ..robot import Robot, RobotHealth
