@@ -25,7 +25,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -184,6 +184,17 @@ class _Admitted:
         return f"{self.role} {self.name} (browser #{self.client.client_id})"
 
 
+@dataclass
+class _Panel:
+    """One browser's widgets while they are built: by name, those that act, and the cues'."""
+
+    widgets: dict[str, Any] = field(default_factory=dict)
+    control: list[Any] = field(default_factory=list)
+    """Widgets that act: disabled while this browser is not in control."""
+    cue_buttons: dict[str, Any] = field(default_factory=dict)
+    cue_commands: dict[str, Any] = field(default_factory=dict)
+
+
 class Pacer:
     """A token bucket: at most ``rate_hz`` events a second on average, ``burst`` of them in a row."""
 
@@ -273,6 +284,7 @@ class Console:
     # -- building one browser's console --------------------------------------------------------
 
     def _admit(self, client: Any, role: Role) -> None:
+        """Build one admitted browser's console: what a wizard may do, what everyone sees."""
         gui = client.gui
         gui.configure_theme(control_width="large", show_share_button=False, show_logo=False)
         scene = LiveScene(client.scene, self.loop.layout)
@@ -281,111 +293,20 @@ class Console:
             client.camera.look_at = (1.8, 0.0, 0.5)
         except Exception:  # a browser that left already
             pass
-        w: dict[str, Any] = {}
-        control: list[Any] = []
-        buttons: dict[str, Any] = {}
-        commands: dict[str, Any] = {}
-        cues = self.loop.cfg.cues
+        p = _Panel()
+        w = p.widgets
         w["recording"] = gui.add_markdown("")
         w["role"] = gui.add_markdown("")
         wizard = role == "wizard"
         if wizard:
-            w["take"] = gui.add_button("Take control", color="gray", visible=False)
-            w["take"].on_click(self._cb(lambda e: self._on_take(e)))
-            # STOP works for every wizard, in control or not: safety before turn-taking
-            keys = [*[c.hotkey for c in cues.cues if c.kind == "stop"][:1], STOP_KEY]
-            shown = " / ".join(k.upper() if len(k) == 1 else k.capitalize() for k in keys)
-            stop = gui.add_button(f"STOP  [{shown}]", color="red", hint="Cancel everything; head back to rest")
-            stop.on_click(self._act(lambda e, t, o: self.loop.stop_robot(t, o), any_wizard=True))
-            for key in keys:
-                cmd = gui.add_command("STOP", hotkey=key.upper() if len(key) == 1 else key, description="stop")
-                cmd.on_trigger(self._act(lambda e, t, o: self.loop.stop_robot(t, o), any_wizard=True))
-            for cue in cues.cues:  # the neutral pose, like STOP, is there in every stage
-                if cue.kind in SAFE_KINDS and cue.kind != "stop":
-                    b = gui.add_button(f"{cue.label}  [{cue.hotkey.upper()}]", color="gray", hint=cue.description)
-                    b.on_click(self._act(self._cue_action(cue.name)))
-                    cmd = gui.add_command(cue.label, hotkey=cue.hotkey.upper(), description=cue.kind)
-                    cmd.on_trigger(self._act(self._cue_action(cue.name)))
-                    control.append(b)  # (keys stay live: a key from a wizard not in control is refused aloud)
+            self._add_safety(gui, p)
         with gui.add_folder("Protocol"):
             w["stage"] = gui.add_markdown("")
             if wizard:
-                # the protocol runs only when a wizard starts it; Next participant opens a new session
-                run_buttons = {
-                    "start": gui.add_button("Start ▶  [Home]", color="green", visible=False),
-                    "pause": gui.add_button("Pause ⏸  [End]", color="orange", visible=False),
-                    "resume": gui.add_button("Resume ▶  [Home]", color="green", visible=False),
-                    "next": gui.add_button("Next participant", color="gray", visible=False),
-                }
-                run_buttons["start"].on_click(self._act(lambda e, t, o: self.loop.start_protocol(o)))
-                run_buttons["pause"].on_click(self._act(lambda e, t, o: self.loop.pause_protocol(o)))
-                run_buttons["resume"].on_click(self._act(lambda e, t, o: self.loop.resume_protocol(o)))
-                run_buttons["next"].on_click(self._act(lambda e, t, o: self.loop.next_participant(o)))
-                go = gui.add_command("Start / resume", hotkey=GO_KEY, description="start or resume the protocol")
-                go.on_trigger(self._act(lambda e, t, o: self._go(o)))
-                hold = gui.add_command("Pause", hotkey=PAUSE_KEY, description="pause the protocol")
-                hold.on_trigger(self._act(lambda e, t, o: self.loop.pause_protocol(o)))
-                w["run_buttons"] = run_buttons
-                control += run_buttons.values()
-                nxt = gui.add_button("Next stage ▶  [PageDown]", color="blue")
-                nxt.on_click(self._act(lambda e, t, o: self.loop.advance_stage(o)))
-                cmd = gui.add_command("Next stage", hotkey=NEXT_STAGE_KEY, description="advance the protocol")
-                cmd.on_trigger(self._act(lambda e, t, o: self.loop.advance_stage(o)))
-                control.append(nxt)
-                # a gated cue that timed out: the wizard decides (shown only then)
-                w["timeout"] = gui.add_markdown("", visible=False)
-                w["timeout_buttons"] = []
-                for choice, label, colour in TIMEOUT_BUTTONS:
-                    b = gui.add_button(label, color=colour, visible=False)
-                    b.on_click(self._act(lambda e, t, o, c=choice: self.loop.resolve_timeout(c, t, o)))
-                    w["timeout_buttons"].append(b)
-                    control.append(b)
+                self._add_run_controls(gui, p)
         if wizard:
-            with gui.add_folder("Cues"):
-                w["cues_none"] = gui.add_markdown("_no cues in this stage_")
-                for cue in cues.cues:
-                    if cue.kind in SAFE_KINDS:
-                        continue
-                    b = gui.add_button(
-                        f"{cue.label}  [{cue.hotkey.upper()}]", hint=cue.description or cue.kind, visible=False
-                    )
-                    b.on_click(self._act(self._cue_action(cue.name)))
-                    buttons[cue.name] = b
-                    # never disabled: a key the stage does not allow is refused, and the wizard told so
-                    cmd = gui.add_command(cue.label, hotkey=cue.hotkey.upper(), description=cue.kind)
-                    cmd.on_trigger(self._act(self._cue_action(cue.name)))
-                    commands[cue.name] = cmd
-                    control += [b]
-            with gui.add_folder("Closed loop", expand_by_default=True):
-                names = [c.name for c in cues.cues if c.kind != "stop"]
-                first = next((n for n in names if cues.get(n).kind == "joint_attention"), names[0] if names else "")
-                g = cues.get(first).gate if first else GateConfig()
-                w["g_cue"] = gui.add_dropdown("Cue", options=names or ["-"], initial_value=first or "-")
-                w["g_cond"] = gui.add_dropdown("When", options=["looking", "in_zone"], initial_value=g.condition)
-                w["g_p"] = gui.add_slider("P(Looking) ≥", min=0.05, max=1.0, step=0.05, initial_value=g.p_threshold)
-                w["g_hold"] = gui.add_number("Hold (ms)", initial_value=g.hold_ms, min=0, max=5000, step=50)
-                w["g_timeout"] = gui.add_number("Timeout (s)", initial_value=g.timeout_s, min=0.5, max=120, step=0.5)
-                fallbacks = ["cancel", "fire", *names]
-                w["g_fallback"] = gui.add_dropdown("Then", options=fallbacks, initial_value=g.fallback)
-                arm = gui.add_button("Arm", color="green", hint="Fire the cue when the condition holds")
-                arm.on_click(self._act(lambda e, t, o: self._arm(w, t, o)))
-                disarm = gui.add_button("Cancel armed cue", color="gray")
-                disarm.on_click(self._act(lambda e, t, o: self.loop.cancel_armed(o)))
-                entry = gui.add_checkbox("Gate the protocol's JA cues", initial_value=self.loop.cfg.gate_entry_cues)
-                entry.on_update(self._act(lambda e, t, o: self.loop.set_gate_entry_cues(bool(e.target.value), o)))
-                w["g_cue"].on_update(self._cb(lambda e: self._gate_defaults(w, e.target.value)))
-                control += [
-                    w["g_cue"],
-                    w["g_cond"],
-                    w["g_p"],
-                    w["g_hold"],
-                    w["g_timeout"],
-                    w["g_fallback"],
-                    arm,
-                    disarm,
-                    entry,
-                ]
-                w["gate"] = gui.add_markdown("")
+            self._add_cue_buttons(gui, p)
+            self._add_closed_loop(gui, p)
         else:
             w["gate"] = gui.add_markdown("")
         with gui.add_folder("Cue timing"):
@@ -395,28 +316,11 @@ class Console:
             if wizard:
                 lights = gui.add_dropdown("Lights", options=list(LIGHTS), initial_value="off")
                 lights.on_update(self._act(lambda e, t, o: self.loop.set_lights(str(e.target.value), o)))
-                control.append(lights)
+                p.control.append(lights)
         with gui.add_folder("People"):
             w["people"] = gui.add_markdown("")
         if wizard:
-            with gui.add_folder("Choices and notes"):
-                for name, values in self.loop.cfg.protocol.choices:
-                    bg = gui.add_button_group(name, options=list(values))
-                    bg.on_click(
-                        self._act(lambda e, t, o, name=name: self.loop.record_choice(name, str(e.target.value), o))
-                    )
-                    # (viser cannot disable a button group: a click from a browser not in control is refused)
-                note = gui.add_text("Note", initial_value="")
-                add = gui.add_button("Add note")
-
-                def add_note(_e: Any, _t: int, origin: str) -> None:
-                    text = str(note.value).strip()
-                    if text:
-                        self.loop.note(text, origin)
-                        note.value = ""
-
-                add.on_click(self._act(add_note))
-                control += [note, add]
+            self._add_choices_and_notes(gui, p)
         with gui.add_folder("Camera"):
             w["image"] = gui.add_image(np.zeros((240, 320, 3), np.uint8), format="jpeg", jpeg_quality=70)
         with gui.add_folder("Log"):
@@ -424,11 +328,128 @@ class Console:
         w["diag"] = gui.add_markdown("")
         self._names[role] += 1
         name = f"{role[0].upper()}{self._names[role]}"
-        a = _Admitted(client, role, scene, w, buttons, commands, control, {}, name)
+        a = _Admitted(client, role, scene, w, p.cue_buttons, p.cue_commands, p.control, {}, name)
         self._admitted[client.client_id] = a
         if wizard and self.controller is None:
             self.controller = client.client_id
         self._audit(f"admitted: {a.origin}" + (", in control" if self.controller == client.client_id else ""))
+
+    def _add_safety(self, gui: Any, p: _Panel) -> None:
+        """Take control, STOP, and the neutral pose: a wizard's controls that every stage has."""
+        cues = self.loop.cfg.cues
+        p.widgets["take"] = gui.add_button("Take control", color="gray", visible=False)
+        p.widgets["take"].on_click(self._cb(lambda e: self._on_take(e)))
+        # STOP works for every wizard, in control or not: safety before turn-taking
+        keys = [*[c.hotkey for c in cues.cues if c.kind == "stop"][:1], STOP_KEY]
+        shown = " / ".join(k.upper() if len(k) == 1 else k.capitalize() for k in keys)
+        stop = gui.add_button(f"STOP  [{shown}]", color="red", hint="Cancel everything; head back to rest")
+        stop.on_click(self._act(lambda e, t, o: self.loop.stop_robot(t, o), any_wizard=True))
+        for key in keys:
+            cmd = gui.add_command("STOP", hotkey=key.upper() if len(key) == 1 else key, description="stop")
+            cmd.on_trigger(self._act(lambda e, t, o: self.loop.stop_robot(t, o), any_wizard=True))
+        for cue in cues.cues:  # the neutral pose, like STOP, is there in every stage
+            if cue.kind in SAFE_KINDS and cue.kind != "stop":
+                b = gui.add_button(f"{cue.label}  [{cue.hotkey.upper()}]", color="gray", hint=cue.description)
+                b.on_click(self._act(self._cue_action(cue.name)))
+                cmd = gui.add_command(cue.label, hotkey=cue.hotkey.upper(), description=cue.kind)
+                cmd.on_trigger(self._act(self._cue_action(cue.name)))
+                p.control.append(b)  # (keys stay live: a key from a wizard not in control is refused aloud)
+
+    def _add_run_controls(self, gui: Any, p: _Panel) -> None:
+        """Start / Pause / Resume / Next participant, Next stage, and the choices of a timed-out gate."""
+        w, control = p.widgets, p.control
+        # the protocol runs only when a wizard starts it; Next participant opens a new session
+        run_buttons = {
+            "start": gui.add_button("Start ▶  [Home]", color="green", visible=False),
+            "pause": gui.add_button("Pause ⏸  [End]", color="orange", visible=False),
+            "resume": gui.add_button("Resume ▶  [Home]", color="green", visible=False),
+            "next": gui.add_button("Next participant", color="gray", visible=False),
+        }
+        run_buttons["start"].on_click(self._act(lambda e, t, o: self.loop.start_protocol(o)))
+        run_buttons["pause"].on_click(self._act(lambda e, t, o: self.loop.pause_protocol(o)))
+        run_buttons["resume"].on_click(self._act(lambda e, t, o: self.loop.resume_protocol(o)))
+        run_buttons["next"].on_click(self._act(lambda e, t, o: self.loop.next_participant(o)))
+        go = gui.add_command("Start / resume", hotkey=GO_KEY, description="start or resume the protocol")
+        go.on_trigger(self._act(lambda e, t, o: self._go(o)))
+        hold = gui.add_command("Pause", hotkey=PAUSE_KEY, description="pause the protocol")
+        hold.on_trigger(self._act(lambda e, t, o: self.loop.pause_protocol(o)))
+        w["run_buttons"] = run_buttons
+        control += run_buttons.values()
+        nxt = gui.add_button("Next stage ▶  [PageDown]", color="blue")
+        nxt.on_click(self._act(lambda e, t, o: self.loop.advance_stage(o)))
+        cmd = gui.add_command("Next stage", hotkey=NEXT_STAGE_KEY, description="advance the protocol")
+        cmd.on_trigger(self._act(lambda e, t, o: self.loop.advance_stage(o)))
+        control.append(nxt)
+        # a gated cue that timed out: the wizard decides (shown only then)
+        w["timeout"] = gui.add_markdown("", visible=False)
+        w["timeout_buttons"] = []
+        for choice, label, colour in TIMEOUT_BUTTONS:
+            b = gui.add_button(label, color=colour, visible=False)
+            b.on_click(self._act(lambda e, t, o, c=choice: self.loop.resolve_timeout(c, t, o)))
+            w["timeout_buttons"].append(b)
+            control.append(b)
+
+    def _add_cue_buttons(self, gui: Any, p: _Panel) -> None:
+        """The cues of the library, each shown only in the stages that allow it."""
+        with gui.add_folder("Cues"):
+            p.widgets["cues_none"] = gui.add_markdown("_no cues in this stage_")
+            for cue in self.loop.cfg.cues.cues:
+                if cue.kind in SAFE_KINDS:
+                    continue
+                b = gui.add_button(
+                    f"{cue.label}  [{cue.hotkey.upper()}]", hint=cue.description or cue.kind, visible=False
+                )
+                b.on_click(self._act(self._cue_action(cue.name)))
+                p.cue_buttons[cue.name] = b
+                # never disabled: a key the stage does not allow is refused, and the wizard told so
+                cmd = gui.add_command(cue.label, hotkey=cue.hotkey.upper(), description=cue.kind)
+                cmd.on_trigger(self._act(self._cue_action(cue.name)))
+                p.cue_commands[cue.name] = cmd
+                p.control += [b]
+
+    def _add_closed_loop(self, gui: Any, p: _Panel) -> None:
+        """Arm a cue to fire when the participant looks (or is in the zone), and gate the protocol's JA cues."""
+        w, cues = p.widgets, self.loop.cfg.cues
+        with gui.add_folder("Closed loop", expand_by_default=True):
+            names = [c.name for c in cues.cues if c.kind != "stop"]
+            first = next((n for n in names if cues.get(n).kind == "joint_attention"), names[0] if names else "")
+            g = cues.get(first).gate if first else GateConfig()
+            w["g_cue"] = gui.add_dropdown("Cue", options=names or ["-"], initial_value=first or "-")
+            w["g_cond"] = gui.add_dropdown("When", options=["looking", "in_zone"], initial_value=g.condition)
+            w["g_p"] = gui.add_slider("P(Looking) ≥", min=0.05, max=1.0, step=0.05, initial_value=g.p_threshold)
+            w["g_hold"] = gui.add_number("Hold (ms)", initial_value=g.hold_ms, min=0, max=5000, step=50)
+            w["g_timeout"] = gui.add_number("Timeout (s)", initial_value=g.timeout_s, min=0.5, max=120, step=0.5)
+            fallbacks = ["cancel", "fire", *names]
+            w["g_fallback"] = gui.add_dropdown("Then", options=fallbacks, initial_value=g.fallback)
+            arm = gui.add_button("Arm", color="green", hint="Fire the cue when the condition holds")
+            arm.on_click(self._act(lambda e, t, o: self._arm(w, t, o)))
+            disarm = gui.add_button("Cancel armed cue", color="gray")
+            disarm.on_click(self._act(lambda e, t, o: self.loop.cancel_armed(o)))
+            entry = gui.add_checkbox("Gate the protocol's JA cues", initial_value=self.loop.cfg.gate_entry_cues)
+            entry.on_update(self._act(lambda e, t, o: self.loop.set_gate_entry_cues(bool(e.target.value), o)))
+            w["g_cue"].on_update(self._cb(lambda e: self._gate_defaults(w, e.target.value)))
+            fields = ("g_cue", "g_cond", "g_p", "g_hold", "g_timeout", "g_fallback")
+            p.control += [*(w[k] for k in fields), arm, disarm, entry]
+            w["gate"] = gui.add_markdown("")
+
+    def _add_choices_and_notes(self, gui: Any, p: _Panel) -> None:
+        """The protocol's choices (a button group each) and a free note."""
+        with gui.add_folder("Choices and notes"):
+            for name, values in self.loop.cfg.protocol.choices:
+                bg = gui.add_button_group(name, options=list(values))
+                bg.on_click(self._act(lambda e, t, o, name=name: self.loop.record_choice(name, str(e.target.value), o)))
+                # (viser cannot disable a button group: a click from a browser not in control is refused)
+            note = gui.add_text("Note", initial_value="")
+            add = gui.add_button("Add note")
+
+            def add_note(_e: Any, _t: int, origin: str) -> None:
+                text = str(note.value).strip()
+                if text:
+                    self.loop.note(text, origin)
+                    note.value = ""
+
+            add.on_click(self._act(add_note))
+            p.control += [note, add]
 
     def _gate_defaults(self, w: dict[str, Any], name: str) -> None:
         if name not in self.loop.cfg.cues:
