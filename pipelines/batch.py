@@ -134,7 +134,7 @@ def run_task(task: Task) -> TaskResult:
     """Run one task (or skip it when up to date); never raises: a failure is a ``failed`` result."""
     from threadpoolctl import threadpool_limits
 
-    from pipelines.session.interchange import atomic_path, atomic_write
+    from pipelines.session.atomic import atomic_path, atomic_write
     from pipelines.session.model_io import file_sha256
 
     t0 = time.perf_counter()

@@ -13,11 +13,11 @@ from hypothesis import strategies as st
 
 from pipelines.annotation.codes import SOURCES, CoderCodes, Track, load_scheme, runs
 from pipelines.session import SessionError
+from pipelines.session.atomic import atomic_write
 from pipelines.session.interchange import (
     BORIS_COLUMNS,
     CSV_COLUMNS,
     InterchangeError,
-    atomic_write,
     boris_events,
     read_csv,
     read_csv_rows,
@@ -182,7 +182,7 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path: Path) -> N
     atomic_write(path, lambda f: f.write(b"new\n"))
     assert path.read_text() == "new\n"
     assert [p.name for p in tmp_path.iterdir()] == ["out.csv"]
-    with pytest.raises(InterchangeError, match="cannot write"):
+    with pytest.raises(SessionError, match="cannot write"):
         atomic_write(tmp_path / "no" / "such" / "dir.csv", lambda f: None)
 
 

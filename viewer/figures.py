@@ -35,7 +35,7 @@ def analysis_figures(out: Path, res: Any, rates: Sequence[Any]) -> list[str]:
         fig.savefig(buf, format="png", dpi=110)
         plt.close(fig)
         data = buf.getvalue()
-        from pipelines.session.interchange import atomic_write
+        from pipelines.session.atomic import atomic_write
 
         atomic_write(out / name, lambda f: f.write(data))
         made.append(name)

@@ -123,7 +123,7 @@ def _fmt(x: Any) -> str:
 
 
 def write_csv(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
-    from pipelines.session.interchange import atomic_write
+    from pipelines.session.atomic import atomic_write
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -195,7 +195,7 @@ def write_report(
 ) -> None:
     """report.html in ``out``: the tables, and the PNG figures there ({file name: caption}) embedded."""
     from pipelines.analysis.measures import summarize_looks
-    from pipelines.session.interchange import atomic_write
+    from pipelines.session.atomic import atomic_write
 
     parts = [
         "<!doctype html><html><head><meta charset='utf-8'><title>gazewoz analysis</title><style>"

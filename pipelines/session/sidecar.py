@@ -28,8 +28,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from pipelines.annotation.codes import SOURCES, CoderCodes, WindowDecision, from_runs, parse_scheme, runs
+from pipelines.session.atomic import atomic_write
 from pipelines.session.errors import SessionError
-from pipelines.session.interchange import atomic_write
 from pipelines.session.reader import Session
 
 FORMAT = "gazewoz.codes"
