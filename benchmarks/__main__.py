@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m benchmarks", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--quick", action="store_true", help="smaller sizes, no console (about 2 minutes)")
-    ap.add_argument("--markdown", action="store_true", help="print markdown tables (for the README)")
+    ap.add_argument("--markdown", action="store_true", help="print markdown tables (for docs/benchmarks.md)")
     ap.add_argument("--only", nargs="+", choices=tuple(BENCHMARKS), default=None, help="run only these")
     ap.add_argument("--skip", nargs="+", choices=tuple(BENCHMARKS), default=[], help="leave these out")
     args = ap.parse_args(argv)

@@ -4,7 +4,7 @@
 #  1. depth patches of the thesis' training acquisition (hye-training) -> the fine forest;
 #  2. with that forest, the 25-D features of standing and walking people -> the fusion.
 # The seated acquisition is left out of step 2: seen from a camera at 1.25 m a seated head shows
-# FPYE' a bias the standing participants of the WoZ studies do not have (README, Read).
+# FPYE' a bias the standing participants of the WoZ studies do not have (docs/read.md).
 # 2000 samples per GP (fitting O(N³) once, a few minutes; the mean stays O(N) per query).
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -309,7 +309,7 @@ class LiveScene:
         # and compiles its shader again, whenever a cloud's colours change, i.e. at every frame of a
         # camera-coloured cloud (the colour image is beside the view). Lights cast no shadows: with
         # no shadow casters the shadow passes draw nothing, at the cost of a pass per frame. No
-        # environment map: the toon materials do not use it (measured in docs/console.md).
+        # environment map: the toon materials do not use it.
         scene.configure_default_lights(enabled=True, cast_shadow=False)
         scene.configure_environment_map(hdri=None)
         empty = np.zeros((1, 3), np.float32)
