@@ -15,13 +15,13 @@ camera it carries, and the simulated participants see its cues; on its own it ru
 "shows" the words for about as long as saying them would take.
 
 Another robot (e.g. one over rosbridge) implements the same methods: publish the goals and the
-words on its topics in ``perform``, report acceptance, start and end from its feedback and joint
-states in ``poll``, and its link in ``health``.
+words on its topics in ``perform``, hand its joint states to a ``woz.cue_lifecycle.CueLifecycle``
+(which turns them into acceptance, start and end, the same for every robot) in ``poll``, and
+report its link in ``health``.
 """
 
 from __future__ import annotations
 
-import math
 import shutil
 import struct
 import subprocess
@@ -30,20 +30,35 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 from pipelines.messages import RobotState
 from pipelines.robot_model import HEAD_POSITION_M, JOINTS, MAX_HEAD_SPEED_RAD_S, REST_PAN_TILT_RAD, clamp_pan_tilt
 from pipelines.sim.robot import Move, SimRobot
 from pipelines.study.cues import CuePlan, HeadGoal
 
+from .cue_lifecycle import CueLifecycle, DisplayState, RobotEvent
+
 if TYPE_CHECKING:
     from pipelines.sim.run import Simulation
 
 T = TypeVar("T")
 Clock = Callable[[], int]
+__all__ = [
+    "LIGHTS",
+    "REST_PAN_TILT_RAD",
+    "DisplayState",
+    "Robot",
+    "RobotEvent",
+    "RobotHealth",
+    "RobotUnavailableError",
+    "SimulatedRobot",
+    "Speech",
+    "clamp_goal",
+    "wav_seconds",
+]
+
 LIGHTS = ("off", "white", "green", "red", "blue")
-_MOVED_RAD = math.radians(0.2)  # a joint change larger than this is motion, not noise
 
 
 class RobotUnavailableError(Exception):
@@ -55,25 +70,6 @@ class RobotHealth:
     connected: bool
     detail: str = ""
     """Why not connected (or a note on the link when connected)."""
-
-
-@dataclass(frozen=True)
-class RobotEvent:
-    """What the robot reports about a command: accepted, refused, begun, finished (or failed)."""
-
-    t_ns: int
-    cue_id: str
-    kind: Literal["acknowledged", "refused", "started", "completed", "failed"]
-    detail: str = ""
-
-
-@dataclass(frozen=True)
-class DisplayState:
-    """The passenger-information arrows (thesis §7.2.1): mode and whether they are lit now."""
-
-    mode: str = "off"
-    direction: str = "left"
-    lit: bool = False
 
 
 def clamp_goal(g: HeadGoal) -> HeadGoal:
@@ -226,22 +222,6 @@ def wav_seconds(wav: bytes) -> float | None:
 # The simulated robot
 
 
-@dataclass
-class _HeadCue:
-    cue_id: str
-    name: str
-    start: tuple[float, float]
-    started: bool = False
-
-
-@dataclass
-class _TimedCue:
-    cue_id: str
-    kind: str
-    plan: CuePlan
-    t0: float
-
-
 class SimulatedRobot(Robot):
     """The simulated RobotAssist head (see the module docstring).
 
@@ -265,18 +245,13 @@ class SimulatedRobot(Robot):
         self._clock = clock
         self._io = threading.Lock()  # commands in, events out: never held while the head steps
         self._pending: list[tuple[str, CuePlan | None]] = []  # (cue id, plan); None: stop
-        self._events: list[RobotEvent] = []
-        self._states: list[RobotState] = []
-        self._head_cue: _HeadCue | None = None
-        self._timed: list[_TimedCue] = []  # speech and display cues running
+        self._life = CueLifecycle()  # under _io
         self._speech = Speech(mute)
         self._display = DisplayState()
-        self._display_plan: tuple[CuePlan, float] | None = None
         self._lights = "off"
         self._connected = True
         self._link_detail = ""
         self._reconnect_at: float | None = None
-        self._last: RobotState | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._rate_hz = rate_hz
@@ -313,12 +288,10 @@ class SimulatedRobot(Robot):
 
     def poll(self) -> tuple[list[RobotEvent], list[RobotState]]:
         with self._io:
-            events, states = self._events, self._states
-            self._events, self._states = [], []
-        return events, states
+            return self._life.take()
 
     def joint_state(self) -> RobotState | None:
-        return self._last
+        return self._life.last
 
     @property
     def speaking(self) -> str:
@@ -388,19 +361,22 @@ class SimulatedRobot(Robot):
 
     def _event(self, t_ns: int, cue_id: str, kind: str, detail: str = "") -> None:
         with self._io:
-            self._events.append(RobotEvent(t_ns, cue_id, kind, detail))  # type: ignore[arg-type]
+            self._life.emit(t_ns, cue_id, kind, detail)  # type: ignore[arg-type]
 
     def _apply(self, t_ns: int) -> None:
         with self._io:
             pending, self._pending = self._pending, []
         for cue_id, plan in pending:
             if plan is None or plan.cancel_queue:
-                self._cancel_all(t_ns, f"stopped by {cue_id}")
+                with self._io:
+                    self._life.cancel_all(t_ns, f"stopped by {cue_id}")
+                self._speech.cancel()
                 goals = plan.goals if plan is not None else (HeadGoal(*self.rest_pan_tilt_rad, MAX_HEAD_SPEED_RAD_S),)
                 self._start_head(t_ns, cue_id, plan.cue if plan else "stop", goals, cancel=True, social=False)
             elif plan.goals:
-                if self._head_cue is not None or self._head.cue is not None:
-                    busy = self._head_cue.name if self._head_cue else self._head.cue
+                with self._io:
+                    busy = self._life.head_busy or self._head.cue
+                if busy is not None:
                     self._event(t_ns, cue_id, "refused", f"head busy with {busy}")
                     continue
                 self._start_head(t_ns, cue_id, plan.cue, plan.goals, social=plan.kind == "joint_attention")
@@ -408,18 +384,18 @@ class SimulatedRobot(Robot):
                 if self._speech.active:
                     self._event(t_ns, cue_id, "refused", "already speaking")
                     continue
-                self._event(t_ns, cue_id, "acknowledged")
                 self._speech.say(plan.text)
-                self._event(t_ns, cue_id, "started", "espeak-ng" if self._speech.engine else "words shown")
-                self._timed.append(_TimedCue(cue_id, "say", plan, time.monotonic()))
+                self._send_timed(t_ns, cue_id, plan, "espeak-ng" if self._speech.engine else "words shown")
             elif plan.display_mode:
-                self._event(t_ns, cue_id, "acknowledged")
-                self._timed = [c for c in self._timed if c.kind != "display"]  # a new mode replaces a flash
-                self._display_plan = (plan, time.monotonic())
-                self._event(t_ns, cue_id, "started", plan.display_mode)
-                self._timed.append(_TimedCue(cue_id, "display", plan, time.monotonic()))
+                self._send_timed(t_ns, cue_id, plan, plan.display_mode)
             else:
                 self._event(t_ns, cue_id, "failed", f"nothing to do for a {plan.kind} cue")
+
+    def _send_timed(self, t_ns: int, cue_id: str, plan: CuePlan, start_detail: str) -> None:
+        now = time.monotonic()
+        with self._io:
+            self._life.timed_sent(cue_id, plan, plan.duration_s, now, start=start_detail)
+            self._life.take_up_timed(t_ns, now)
 
     def _start_head(
         self, t_ns: int, cue_id: str, name: str, goals: Sequence[HeadGoal], *, cancel: bool = False, social: bool
@@ -432,47 +408,20 @@ class SimulatedRobot(Robot):
         if not ok:  # another cue on the head (e.g. the scenario's own)
             self._event(t_ns, cue_id, "refused", f"head busy with {self._head.cue}")
             return
-        self._event(t_ns, cue_id, "acknowledged")
-        self._head_cue = _HeadCue(cue_id, name, (self._head.pan_rad, self._head.tilt_rad))
-
-    def _cancel_all(self, t_ns: int, why: str) -> None:
-        if self._head_cue is not None:
-            self._event(t_ns, self._head_cue.cue_id, "failed", why)
-            self._head_cue = None
-        for c in self._timed:
-            self._event(t_ns, c.cue_id, "failed", why)
-        self._timed = []
-        self._speech.cancel()
+        with self._io:
+            self._life.head_taken(t_ns, cue_id, name, (self._head.pan_rad, self._head.tilt_rad))
 
     def _observe(self, t_ns: int) -> None:
+        """What the head did this cycle: the lifecycle hears of its pose, of its moves' end, and of the time."""
+        pan, tilt = self._head.pan_rad, self._head.tilt_rad
+        head_done = self._head.cue is None  # all its moves done
+        speaking = self._speech.active
+        now = time.monotonic()
         with self._io:
             self._maybe_reconnect()
-        pan, tilt = self._head.pan_rad, self._head.tilt_rad
-        hc = self._head_cue
-        if hc is not None:
-            if not hc.started and max(abs(pan - hc.start[0]), abs(tilt - hc.start[1])) > _MOVED_RAD:
-                hc.started = True
-                self._event(t_ns, hc.cue_id, "started")
-            if self._head.cue is None:  # all its moves done
-                if not hc.started:
-                    self._event(t_ns, hc.cue_id, "started", "no motion needed")
-                self._event(t_ns, hc.cue_id, "completed")
-                self._head_cue = None
-        now = time.monotonic()
-        still = []
-        for c in self._timed:
-            done = not self._speech.active if c.kind == "say" else now - c.t0 >= c.plan.duration_s
-            if done:
-                self._event(t_ns, c.cue_id, "completed")
-            else:
-                still.append(c)
-        self._timed = still
-        if self._display_plan is not None:
-            plan, t0 = self._display_plan
-            self._display = DisplayState(plan.display_mode, plan.direction, plan.arrows_lit(now - t0))
-        state = RobotState(t_ns, JOINTS, (pan, tilt))
-        self._last = state
-        with self._io:
-            self._states.append(state)
-            if len(self._states) > 1000:  # nobody polls: keep the newest only
-                del self._states[:-1000]
+            self._life.head_moved(t_ns, pan, tilt)
+            if head_done:
+                self._life.head_done(t_ns)
+            self._life.observe_timed(t_ns, now, speaking)
+            self._display = self._life.display(now)
+            self._life.joint_state(RobotState(t_ns, JOINTS, (pan, tilt)))

@@ -21,9 +21,9 @@ roslibpy's asyncio transport, which reconnects by itself.
 - the link is healthy while the websocket is up and joint states arrive; otherwise cues are
   refused with the reason (``RobotUnavailableError``), and the link comes back by itself.
 
-A head cue's phases come from the joint states: ``acknowledged`` at the first joint state that
-shows the head moving towards its goal (the command reached the controller), ``started`` once
-it has moved 0.2° (the simulated robot's threshold), ``completed`` when the trajectory's time is
+A head cue's phases come from the joint states, through ``woz.cue_lifecycle`` as for the simulated
+robot: ``acknowledged`` at the first joint state that shows the head moving towards its goal (the
+command reached the controller), ``started`` once it has moved 0.2°, ``completed`` when the trajectory's time is
 up and the head is at its last point; ``failed`` when no motion towards the goal shows within
 ``ack_timeout_s``, when the goal is not reached ``goal_timeout_s`` after the trajectory's end,
 or when the link is lost. Words and display modes have no feedback topic: they are acknowledged
@@ -61,6 +61,7 @@ from pipelines.messages import CameraIntrinsics, ColorFrame, DepthFrame, Message
 from pipelines.robot_model import HEAD_POSITION_M, MAX_HEAD_SPEED_RAD_S
 from pipelines.study.cues import CuePlan, HeadGoal
 
+from .cue_lifecycle import CueLifecycle, Trajectory
 from .robot import (
     JOINTS,
     LIGHTS,
@@ -77,8 +78,6 @@ from .sources import SensorFrame, Source
 
 Clock = Callable[[], int]
 DEFAULT_PORT = 9090  # rosbridge_server's default
-_MOVED_RAD = math.radians(0.2)  # as the simulated robot: more than this is motion, not noise
-_TOWARDS_RAD = math.radians(0.05)  # closer to the goal by more than this: the controller is acting
 _MIN_SEGMENT_S = 0.02  # trajectory points must be strictly later than the one before
 
 
@@ -460,37 +459,6 @@ def color_from_message(
 # The robot
 
 
-@dataclass
-class _HeadCue:
-    cue_id: str
-    name: str
-    start: tuple[float, float]
-    points: list[tuple[float, float, float]]
-    published: float  # monotonic
-    goal: tuple[float, float] | None  # the first point the head must move to (None: it is there)
-    d0: float = 0.0
-    active_ns: int | None = None  # when the control thread took it up (events are no earlier)
-    acked: bool = False
-    started: bool = False
-
-    @property
-    def total_s(self) -> float:
-        return self.points[-1][0]
-
-    @property
-    def end(self) -> tuple[float, float]:
-        return self.points[-1][1], self.points[-1][2]
-
-
-@dataclass
-class _TimedCue:
-    cue_id: str
-    kind: str  # "say" or "display"
-    seconds: float
-    detail: str
-    t0: float | None = None  # monotonic, once taken up
-
-
 class RosbridgeRobot(Robot):
     """A ROS robot through rosbridge (see the module docstring)."""
 
@@ -505,17 +473,12 @@ class RosbridgeRobot(Robot):
         self._io = threading.Lock()  # state shared with roslibpy's thread; never held while calling roslibpy
         self._ros2: bool | None = {0: None, 1: False, 2: True}[cfg.ros_version]
         self._inbox: list[tuple[RobotState, float]] = []
-        self._states: list[RobotState] = []
-        self._events: list[RobotEvent] = []
-        self._later: list[tuple[str, str, str]] = []  # (cue id, kind, detail), stamped at the next poll
+        self._life = CueLifecycle()  # under _io; events decided while sending are stamped at the next poll
         self._last: RobotState | None = None
         self._last_rx: float | None = None
         self._lost = False  # the link dropped since the last poll
-        self._head: _HeadCue | None = None
-        self._timed: list[_TimedCue] = []
         self._speech_until: float | None = None
         self._speech_text = ""
-        self._display_plan: tuple[CuePlan, float] | None = None
         self._lights = "off"
         self._link = _Link(url, cfg.reconnect_max_s, on_close=self._on_link_lost)
         self._head_topic = self._link.topic(cfg.head_topic, "trajectory_msgs/JointTrajectory")
@@ -585,7 +548,7 @@ class RosbridgeRobot(Robot):
                 self._stop(cue_id, plan.cue, plan.goals)
             elif plan.goals:
                 with self._io:
-                    busy = self._head.name if self._head is not None else None
+                    busy = self._life.head_busy
                 if busy is not None:
                     self._defer(cue_id, "refused", f"head busy with {busy}")
                     return
@@ -600,8 +563,10 @@ class RosbridgeRobot(Robot):
                 self._link.publish(self._speech_topic, {"data": plan.text})
                 seconds = Speech.seconds_for(plan.text)
                 with self._io:
-                    self._speech_text, self._speech_until = plan.text, time.monotonic() + seconds
-                    self._timed.append(_TimedCue(cue_id, "say", seconds, f"published on {self.cfg.speech_topic}"))
+                    now = time.monotonic()
+                    self._speech_text, self._speech_until = plan.text, now + seconds
+                    start = f"published on {self.cfg.speech_topic}"
+                    self._life.timed_sent(cue_id, plan, seconds, now, "published", start, "estimated")
             elif plan.display_mode:
                 if self._display_topic is None:
                     self._defer(cue_id, "failed", "no display topic configured")
@@ -614,9 +579,9 @@ class RosbridgeRobot(Robot):
                 }
                 self._link.publish(self._display_topic, {"data": json.dumps(shown)})
                 with self._io:
-                    self._timed = [c for c in self._timed if c.kind != "display"]  # a new mode replaces a flash
-                    self._display_plan = (plan, time.monotonic())
-                    self._timed.append(_TimedCue(cue_id, "display", plan.duration_s, plan.display_mode))
+                    self._life.timed_sent(
+                        cue_id, plan, plan.duration_s, time.monotonic(), "published", plan.display_mode
+                    )
             else:
                 self._defer(cue_id, "failed", f"nothing to do for a {plan.kind} cue")
 
@@ -640,19 +605,15 @@ class RosbridgeRobot(Robot):
         with self._io:
             inbox, self._inbox = self._inbox, []
             for state, _ in inbox:
-                self._states.append(state)
-            del self._states[:-1000]
+                self._life.joint_state(state)
             if self._lost:
                 self._lost = False
-                self._fail_all("link lost")
-            for cue_id, kind, detail in self._later:
-                self._emit(now_ns, cue_id, kind, detail)
-            self._later = []
-            self._observe_head(inbox, now_ns, mono)
-            self._observe_timed(now_ns, mono)
-            events, states = self._events, self._states
-            self._events, self._states = [], []
-        return events, states
+                self._life.cancel_all(self._clock(), "link lost")
+            self._life.flush(now_ns)
+            self._life.follow(inbox, now_ns, mono)
+            self._life.take_up_timed(now_ns, mono)
+            self._life.observe_timed(now_ns, mono)
+            return self._life.take()
 
     def joint_state(self) -> RobotState | None:
         return self._last
@@ -665,11 +626,8 @@ class RosbridgeRobot(Robot):
 
     @property
     def display(self) -> DisplayState:
-        dp = self._display_plan
-        if dp is None:
-            return DisplayState()
-        plan, t0 = dp
-        return DisplayState(plan.display_mode, plan.direction, plan.arrows_lit(time.monotonic() - t0))
+        with self._io:
+            return self._life.display(time.monotonic())
 
     @property
     def lights(self) -> str:
@@ -687,10 +645,7 @@ class RosbridgeRobot(Robot):
 
     def _defer(self, cue_id: str, kind: str, detail: str = "") -> None:
         with self._io:
-            self._later.append((cue_id, kind, detail))
-
-    def _emit(self, t_ns: int, cue_id: str, kind: str, detail: str = "") -> None:
-        self._events.append(RobotEvent(t_ns, cue_id, kind, detail))  # type: ignore[arg-type]
+            self._life.later(cue_id, kind, detail)  # type: ignore[arg-type]
 
     def _send_head(self, cue_id: str, name: str, goals: Sequence[HeadGoal]) -> None:
         with self._io:
@@ -711,97 +666,18 @@ class RosbridgeRobot(Robot):
         }
         self._link.publish(self._head_topic, msg)
         tol = math.radians(cfg.goal_tolerance_deg)
-        goal = next(((p, q) for _t, p, q in points if math.hypot(p - start[0], q - start[1]) > tol), None)
-        cue = _HeadCue(cue_id, name, start, points, time.monotonic(), goal)
-        if goal is not None:
-            cue.d0 = math.hypot(goal[0] - start[0], goal[1] - start[1])
+        trajectory = Trajectory(points, time.monotonic(), tol, cfg.ack_timeout_s, cfg.goal_timeout_s)
         with self._io:
-            self._head = cue
+            self._life.head_sent(cue_id, name, start, trajectory)
 
     def _stop(self, cue_id: str, name: str, goals: Sequence[HeadGoal]) -> None:
         why = f"stopped by {cue_id}"
         with self._io:
-            if self._head is not None:
-                self._later.append((self._head.cue_id, "failed", why))
-                self._head = None
-            for c in self._timed:
-                self._later.append((c.cue_id, "failed", why))
-            self._timed = []
+            self._life.cancel_all(None, why)
             self._speech_until, self._speech_text = None, ""
         if self._speech_stop is not None:
             self._link.publish(self._speech_stop, {})
         self._send_head(cue_id, name, goals)  # a new trajectory replaces the one under way
-
-    # -- feedback (poll, with _io held) -----------------------------------------------------
-
-    def _fail_all(self, why: str) -> None:
-        t = self._clock()
-        if self._head is not None:
-            self._emit(t, self._head.cue_id, "failed", why)
-            self._head = None
-        for c in self._timed:
-            self._emit(t, c.cue_id, "failed", why)
-        self._timed = []
-
-    def _observe_head(self, inbox: list[tuple[RobotState, float]], now_ns: int, mono: float) -> None:
-        hc = self._head
-        if hc is None:
-            return
-        if hc.active_ns is None:
-            hc.active_ns = now_ns
-            if hc.goal is None:
-                self._emit(now_ns, hc.cue_id, "acknowledged", "already at the goal")
-                self._emit(now_ns, hc.cue_id, "started", "no motion needed")
-                hc.acked = hc.started = True
-        tol = math.radians(self.cfg.goal_tolerance_deg)
-        for state, rx in inbox:
-            if rx < hc.published:
-                continue  # from before the command
-            t = max(state.t_ns, hc.active_ns)
-            pan, tilt = state.positions_rad[0], state.positions_rad[1]
-            if (
-                hc.goal is not None
-                and not hc.acked
-                and hc.d0 - math.hypot(hc.goal[0] - pan, hc.goal[1] - tilt) > _TOWARDS_RAD
-            ):
-                hc.acked = True
-                self._emit(t, hc.cue_id, "acknowledged", "joint states move towards the goal")
-            if not hc.started and math.hypot(pan - hc.start[0], tilt - hc.start[1]) > _MOVED_RAD:
-                if not hc.acked:
-                    hc.acked = True
-                    self._emit(t, hc.cue_id, "acknowledged", "joint states move towards the goal")
-                hc.started = True
-                self._emit(t, hc.cue_id, "started")
-            at_end = math.hypot(pan - hc.end[0], tilt - hc.end[1]) <= tol
-            if hc.started and at_end and rx - hc.published >= hc.total_s:
-                self._emit(t, hc.cue_id, "completed")
-                self._head = None
-                return
-        elapsed = mono - hc.published
-        if not hc.acked and elapsed > self.cfg.ack_timeout_s:
-            self._emit(now_ns, hc.cue_id, "failed", f"no motion towards the goal within {self.cfg.ack_timeout_s:g} s")
-            self._head = None
-        elif hc.goal is None and elapsed >= hc.total_s:
-            self._emit(now_ns, hc.cue_id, "completed")
-            self._head = None
-        elif elapsed > hc.total_s + self.cfg.goal_timeout_s:
-            pan, tilt = self.pan_tilt_rad
-            off = math.degrees(math.hypot(pan - hc.end[0], tilt - hc.end[1]))
-            self._emit(now_ns, hc.cue_id, "failed", f"the head did not reach its goal ({off:.1f}° off)")
-            self._head = None
-
-    def _observe_timed(self, now_ns: int, mono: float) -> None:
-        still = []
-        for c in self._timed:
-            if c.t0 is None:
-                c.t0 = mono
-                self._emit(now_ns, c.cue_id, "acknowledged", "published")
-                self._emit(now_ns, c.cue_id, "started", c.detail)
-            if mono - c.t0 >= c.seconds:
-                self._emit(now_ns, c.cue_id, "completed", "estimated" if c.kind == "say" else "")
-            else:
-                still.append(c)
-        self._timed = still
 
 
 # --------------------------------------------------------------------------------------------
