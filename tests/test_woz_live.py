@@ -703,7 +703,7 @@ class PipelineParticipant(ScriptedLooking):
 def _gated_on(tmp_path: Path, perception: PipelineParticipant, gate: GateConfig) -> tuple[list, list, str]:
     """A gated JA left with the participant as ``perception`` has them; (messages, the cue's gate records,
     what the console said of the gate and of the people while it waited, at 0.5 s)."""
-    from woz.console import people_markdown
+    from woz.console_text import people_markdown
 
     with live_loop(tmp_path, free_protocol(tmp_path), perception=perception) as loop:
         wait_until(lambda: _tracked(loop), 10, "the participant to be tracked")
