@@ -173,76 +173,101 @@ class CodingApp:
         w["status"] = gui.add_markdown("")  # one line: why the last action failed, or what of this frame is unreadable
         tabs = gui.add_tab_group()
         with tabs.add_tab("Frames"):
-            w["image"] = gui.add_image(self._frame_image(), format="jpeg", jpeg_quality=85)
-            w["info"] = gui.add_markdown("")
-            w["slider"] = gui.add_slider("Frame", min=1, max=ws.timeline.n_frames, step=1, initial_value=1)
-            w["slider"].on_update(self._cb(lambda e: ws.goto(int(e.target.value) - 1), skip=self._slider_echo))
-            w["codes"] = gui.add_markdown("")
-            for g in ws.scheme.frame_groups:
-                opts = [f"{x.label} [{x.hotkey.upper()}]" for x in g.codes]
-                bg = gui.add_button_group(g.label, options=opts)
-                pick = lambda e, g=g, opts=opts: ws.label(g.name, g.codes[opts.index(e.target.value)].name)  # noqa: E731
-                bg.on_click(self._cb(pick))
-                for x in g.codes:
-                    cmd = gui.add_command(f"{g.label}: {x.label}", hotkey=x.hotkey.upper(), description=g.name)
-                    cmd.on_trigger(self._cb(lambda e, g=g, x=x: ws.label(g.name, x.name)))
-            nav = [("⏮ stage", "stage", -1), ("◀ 10", "step", -10), ("◀", "step", -1), ("▶", "step", 1)]
-            nav += [("10 ▶", "step", 10), ("stage ⏭", "stage", 1)]
-            bg = gui.add_button_group("Go", options=[n[0] for n in nav])
-            bg.on_click(self._cb(lambda e: self._nav(*next(n[1:] for n in nav if n[0] == e.target.value))))
-            jumps = ["next disagreement", "previous disagreement"]
-            if not ws.blind:
-                jumps = ["next cue", "previous cue", *jumps]
-            if ws.prefill is not None:
-                jumps += ["next to review"]
-            jb = gui.add_button_group("Jump", options=jumps)
-            jb.on_click(self._cb(lambda e: self._jump_named(e.target.value)))
-            for label, key, mod, act in [
-                ("Next frame", "arrowright", None, ("step", 1)),
-                ("Previous frame", "arrowleft", None, ("step", -1)),
-                ("+10 frames", "arrowright", "shift", ("step", 10)),
-                ("-10 frames", "arrowleft", "shift", ("step", -10)),
-                ("Next stage", "arrowdown", None, ("stage", 1)),
-                ("Previous stage", "arrowup", None, ("stage", -1)),
-                ("Next disagreement", "enter", None, ("disagreement", 1)),
-                *([] if ws.blind else [("Next cue", "pagedown", None, ("cue", 1))]),
-                *([] if ws.blind else [("Previous cue", "pageup", None, ("cue", -1))]),
-                *([] if ws.prefill is None else [("Next to review", "enter", "shift", ("review", 1))]),
-            ]:
-                cmd = gui.add_command(label, hotkey=key, modifier=mod, description="navigate")
-                cmd.on_trigger(self._cb(lambda e, act=act: self._nav(*act)))
-            w["play"] = gui.add_button("Play ▶ [Space]")
-            w["play"].on_click(self._cb(lambda e: self.toggle_play()))
-            gui.add_command("Play / pause", hotkey="space", description="play").on_trigger(
-                self._cb(lambda e: self.toggle_play())
-            )
-            sp = gui.add_dropdown("Speed", options=[f"{s:g}×" for s in SPEEDS], initial_value="1×")
-            sp.on_update(self._cb(lambda e: setattr(self, "speed", float(e.target.value.rstrip("×")))))
+            self._add_frame_codes(c)
+            self._add_navigation(c)
+            self._add_playing(c)
         with tabs.add_tab("Session"):
-            for g in ws.scheme.session_groups:
-                current = ws.session_codes.get(g.name)
-                options = ["–", *[x.name for x in g.codes]]
-                dd = gui.add_dropdown(g.label, options=options, initial_value=current or "–")
-                dd.on_update(self._cb(lambda e, g=g: e.target.value != "–" and ws.label(g.name, e.target.value)))
-            w["summary"] = gui.add_markdown("")
-            if self.replay_note:
-                gui.add_markdown(f"Rerun: {self.replay_note}")
-        cues = ws.timeline.ja_cues
-        if cues and not ws.blind:  # the windows are the cues' times: a blind coder is not given them
+            self._add_session_codes(c)
+        if ws.timeline.ja_cues and not ws.blind:  # the windows are the cues' times: a blind coder is not given them
             with tabs.add_tab("JA windows"):
-                labels = [self._cue_label(k, q) for k, q in enumerate(cues)]
-                dd = gui.add_dropdown("JA cue", options=labels, initial_value=labels[0])
-                c.window_cue = cues[0]
-                w["sheet"] = gui.add_image(self._sheet(cues[0]), format="jpeg", jpeg_quality=80)
-                w["window"] = gui.add_markdown("")
-                dd.on_update(self._cb(lambda e, c=c: self._pick_window(c, cues[labels.index(e.target.value)])))
-                yes = gui.add_button("Looking (L)")
-                no = gui.add_button("Not Looking (!L)", color="gray")
-                yes.on_click(self._cb(lambda e, c=c: c.window_cue and ws.decide_window(c.window_cue, True)))
-                no.on_click(self._cb(lambda e, c=c: c.window_cue and ws.decide_window(c.window_cue, False)))
+                self._add_windows(c)
         self._clients[client.client_id] = c
         self._refresh(c, force=True)
         self._scene_wanted.set()
+
+    def _add_frame_codes(self, c: _Client) -> None:
+        """The frame, what the recording says about it, the slider, and a button and hotkey per code."""
+        gui, ws, w = c.client.gui, self.ws, c.widgets
+        w["image"] = gui.add_image(self._frame_image(), format="jpeg", jpeg_quality=85)
+        w["info"] = gui.add_markdown("")
+        w["slider"] = gui.add_slider("Frame", min=1, max=ws.timeline.n_frames, step=1, initial_value=1)
+        w["slider"].on_update(self._cb(lambda e: ws.goto(int(e.target.value) - 1), skip=self._slider_echo))
+        w["codes"] = gui.add_markdown("")
+        for g in ws.scheme.frame_groups:
+            opts = [f"{x.label} [{x.hotkey.upper()}]" for x in g.codes]
+            bg = gui.add_button_group(g.label, options=opts)
+            pick = lambda e, g=g, opts=opts: ws.label(g.name, g.codes[opts.index(e.target.value)].name)  # noqa: E731
+            bg.on_click(self._cb(pick))
+            for x in g.codes:
+                cmd = gui.add_command(f"{g.label}: {x.label}", hotkey=x.hotkey.upper(), description=g.name)
+                cmd.on_trigger(self._cb(lambda e, g=g, x=x: ws.label(g.name, x.name)))
+
+    def _add_navigation(self, c: _Client) -> None:
+        """Step, stage, cue, disagreement and review: buttons and hotkeys."""
+        gui, ws = c.client.gui, self.ws
+        nav = [("⏮ stage", "stage", -1), ("◀ 10", "step", -10), ("◀", "step", -1), ("▶", "step", 1)]
+        nav += [("10 ▶", "step", 10), ("stage ⏭", "stage", 1)]
+        bg = gui.add_button_group("Go", options=[n[0] for n in nav])
+        bg.on_click(self._cb(lambda e: self._nav(*next(n[1:] for n in nav if n[0] == e.target.value))))
+        jumps = ["next disagreement", "previous disagreement"]
+        if not ws.blind:
+            jumps = ["next cue", "previous cue", *jumps]
+        if ws.prefill is not None:
+            jumps += ["next to review"]
+        jb = gui.add_button_group("Jump", options=jumps)
+        jb.on_click(self._cb(lambda e: self._jump_named(e.target.value)))
+        for label, key, mod, act in [
+            ("Next frame", "arrowright", None, ("step", 1)),
+            ("Previous frame", "arrowleft", None, ("step", -1)),
+            ("+10 frames", "arrowright", "shift", ("step", 10)),
+            ("-10 frames", "arrowleft", "shift", ("step", -10)),
+            ("Next stage", "arrowdown", None, ("stage", 1)),
+            ("Previous stage", "arrowup", None, ("stage", -1)),
+            ("Next disagreement", "enter", None, ("disagreement", 1)),
+            *([] if ws.blind else [("Next cue", "pagedown", None, ("cue", 1))]),
+            *([] if ws.blind else [("Previous cue", "pageup", None, ("cue", -1))]),
+            *([] if ws.prefill is None else [("Next to review", "enter", "shift", ("review", 1))]),
+        ]:
+            cmd = gui.add_command(label, hotkey=key, modifier=mod, description="navigate")
+            cmd.on_trigger(self._cb(lambda e, act=act: self._nav(*act)))
+
+    def _add_playing(self, c: _Client) -> None:
+        """Play / pause (Space) and the speed."""
+        gui, w = c.client.gui, c.widgets
+        w["play"] = gui.add_button("Play ▶ [Space]")
+        w["play"].on_click(self._cb(lambda e: self.toggle_play()))
+        gui.add_command("Play / pause", hotkey="space", description="play").on_trigger(
+            self._cb(lambda e: self.toggle_play())
+        )
+        sp = gui.add_dropdown("Speed", options=[f"{s:g}×" for s in SPEEDS], initial_value="1×")
+        sp.on_update(self._cb(lambda e: setattr(self, "speed", float(e.target.value.rstrip("×")))))
+
+    def _add_session_codes(self, c: _Client) -> None:
+        """One dropdown per session-level code group, the summary and where the Rerun replay is."""
+        gui, ws, w = c.client.gui, self.ws, c.widgets
+        for g in ws.scheme.session_groups:
+            current = ws.session_codes.get(g.name)
+            options = ["–", *[x.name for x in g.codes]]
+            dd = gui.add_dropdown(g.label, options=options, initial_value=current or "–")
+            dd.on_update(self._cb(lambda e, g=g: e.target.value != "–" and ws.label(g.name, e.target.value)))
+        w["summary"] = gui.add_markdown("")
+        if self.replay_note:
+            gui.add_markdown(f"Rerun: {self.replay_note}")
+
+    def _add_windows(self, c: _Client) -> None:
+        """The JA-window decisions: each cue's contact sheet, Looking or Not Looking."""
+        gui, ws, w = c.client.gui, self.ws, c.widgets
+        cues = ws.timeline.ja_cues
+        labels = [self._cue_label(k, q) for k, q in enumerate(cues)]
+        dd = gui.add_dropdown("JA cue", options=labels, initial_value=labels[0])
+        c.window_cue = cues[0]
+        w["sheet"] = gui.add_image(self._sheet(cues[0]), format="jpeg", jpeg_quality=80)
+        w["window"] = gui.add_markdown("")
+        dd.on_update(self._cb(lambda e, c=c: self._pick_window(c, cues[labels.index(e.target.value)])))
+        yes = gui.add_button("Looking (L)")
+        no = gui.add_button("Not Looking (!L)", color="gray")
+        yes.on_click(self._cb(lambda e, c=c: c.window_cue and ws.decide_window(c.window_cue, True)))
+        no.on_click(self._cb(lambda e, c=c: c.window_cue and ws.decide_window(c.window_cue, False)))
 
     def _cue_label(self, k: int, q: CueMark) -> str:
         t = (q.t_ns - int(self.ws.timeline.t_ns[0])) / 1e9
