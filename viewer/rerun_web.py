@@ -278,110 +278,114 @@ def _server_for(
     return Server((host, port), handler)
 
 
-def _handler(page: WebViewerPage) -> type[http.server.BaseHTTPRequestHandler]:
-    class Handler(http.server.BaseHTTPRequestHandler):
-        protocol_version = "HTTP/1.1"
+class _Handler(http.server.BaseHTTPRequestHandler):
+    """The page's requests: the page itself, the cursor's long poll, the viewer's files and its gRPC-web calls."""
 
-        def log_message(self, format: str, *args: object) -> None:
-            pass  # quiet: the coder's terminal is for the coding tool
+    page: WebViewerPage  # set by ``_handler``
+    protocol_version = "HTTP/1.1"
 
-        def _send(self, code: int, body: bytes, ctype: str, cookie: str | None = None) -> None:
-            with contextlib.suppress(ConnectionError):  # the page was closed meanwhile
-                self.send_response(code)
-                self.send_header("Content-Type", ctype)
-                self.send_header("Content-Length", str(len(body)))
-                self.send_header("Cache-Control", "no-store")
-                if cookie is not None:
-                    self.send_header("Set-Cookie", cookie)
-                self.end_headers()
-                self.wfile.write(body)
+    def log_message(self, format: str, *args: object) -> None:
+        pass  # quiet: the coder's terminal is for the coding tool
 
-        def _refused(self) -> None:
-            self._send(403, b"this page needs its access token", "text/plain")
+    def _send(self, code: int, body: bytes, ctype: str, cookie: str | None = None) -> None:
+        with contextlib.suppress(ConnectionError):  # the page was closed meanwhile
+            self.send_response(code)
+            self.send_header("Content-Type", ctype)
+            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Cache-Control", "no-store")
+            if cookie is not None:
+                self.send_header("Set-Cookie", cookie)
+            self.end_headers()
+            self.wfile.write(body)
 
-        def do_GET(self) -> None:
-            url = urllib.parse.urlsplit(self.path)
-            admitted = page.cookie_ok(self.headers.get("Cookie"))
-            if url.path in ("/", "/index.html"):
-                given = urllib.parse.parse_qs(url.query).get("token", [None])[0]
-                if page.token_ok(given):
-                    self._send(200, page.page(), "text/html; charset=utf-8", cookie=page.set_cookie())
-                elif admitted and (given is None or page.token is None):  # a wrong token is refused
-                    self._send(200, page.page(), "text/html; charset=utf-8")
-                else:
-                    self._refused()
-            elif not admitted:
-                self._refused()
-            elif url.path == "/cursor":
-                after = urllib.parse.parse_qs(url.query).get("after", ["0"])[0]
-                seq, frame = page.cursor(int(after) if after.isdigit() else 0)
-                self._send(200, json.dumps({"seq": seq, "frame": frame}).encode(), "application/json")
-            elif url.path in page.files:
-                self._send(*page.files[url.path])
-            elif url.path in ASSETS:
-                self._pass_through(url.path)
+    def _refused(self) -> None:
+        self._send(403, b"this page needs its access token", "text/plain")
+
+    def do_GET(self) -> None:
+        url = urllib.parse.urlsplit(self.path)
+        admitted = self.page.cookie_ok(self.headers.get("Cookie"))
+        if url.path in ("/", "/index.html"):
+            given = urllib.parse.parse_qs(url.query).get("token", [None])[0]
+            if self.page.token_ok(given):
+                self._send(200, self.page.page(), "text/html; charset=utf-8", cookie=self.page.set_cookie())
+            elif admitted and (given is None or self.page.token is None):  # a wrong token is refused
+                self._send(200, self.page.page(), "text/html; charset=utf-8")
             else:
-                self._send(404, b"not found", "text/plain")
-
-        def do_POST(self) -> None:
-            """The viewer's gRPC-web calls (``POST /rerun.…/Method``), to the gRPC server and back."""
-            if page.token is None:
-                self._send(404, b"not found", "text/plain")  # without a token the viewer goes there itself
-            elif not page.cookie_ok(self.headers.get("Cookie")):
                 self._refused()
-            else:
-                self._grpc_pass_through()
+        elif not admitted:
+            self._refused()
+        elif url.path == "/cursor":
+            after = urllib.parse.parse_qs(url.query).get("after", ["0"])[0]
+            seq, frame = self.page.cursor(int(after) if after.isdigit() else 0)
+            self._send(200, json.dumps({"seq": seq, "frame": frame}).encode(), "application/json")
+        elif url.path in self.page.files:
+            self._send(*self.page.files[url.path])
+        elif url.path in ASSETS:
+            self._pass_through(url.path)
+        else:
+            self._send(404, b"not found", "text/plain")
 
-        def _grpc_pass_through(self) -> None:
-            length = self.headers.get("Content-Length", "")
-            if not length.isdigit():  # fetch sends a whole body; no streamed uploads here
-                self._send(411, b"a Content-Length is needed", "text/plain")
-                return
-            body = self.rfile.read(int(length))
-            headers = {k: v for k, v in self.headers.items() if k.lower() not in NOT_FORWARDED}
-            conn = http.client.HTTPConnection(LOOPBACK, page.grpc_port, timeout=10)
+    def do_POST(self) -> None:
+        """The viewer's gRPC-web calls (``POST /rerun.…/Method``), to the gRPC server and back."""
+        if self.page.token is None:
+            self._send(404, b"not found", "text/plain")  # without a token the viewer goes there itself
+        elif not self.page.cookie_ok(self.headers.get("Cookie")):
+            self._refused()
+        else:
+            self._grpc_pass_through()
+
+    def _grpc_pass_through(self) -> None:
+        length = self.headers.get("Content-Length", "")
+        if not length.isdigit():  # fetch sends a whole body; no streamed uploads here
+            self._send(411, b"a Content-Length is needed", "text/plain")
+            return
+        body = self.rfile.read(int(length))
+        headers = {k: v for k, v in self.headers.items() if k.lower() not in NOT_FORWARDED}
+        conn = http.client.HTTPConnection(LOOPBACK, self.page.grpc_port, timeout=10)
+        try:
+            conn.request("POST", self.path, body=body, headers=headers)
+            if conn.sock is not None:
+                conn.sock.settimeout(None)  # a stream may be quiet for as long as the coder is
+            r = conn.getresponse()
+        except (OSError, http.client.HTTPException):
+            conn.close()
+            self._send(502, b"the Rerun gRPC server is not available", "text/plain")
+            return
+        # the answer is a stream (the recording, for as long as the page is open): each piece
+        # goes on as it arrives, re-chunked, so the viewer sees the data without waiting for an end
+        self.close_connection = True  # until the stream has ended well: a broken one ends the connection
+        with contextlib.closing(conn), contextlib.suppress(OSError, http.client.HTTPException):
+            self.send_response(r.status)
+            for k, v in r.getheaders():
+                if k.lower() not in HOP_BY_HOP | {"content-length", "date", "server"}:
+                    self.send_header(k, v)
+            self.send_header("Transfer-Encoding", "chunked")
+            self.end_headers()
+            while chunk := r.read1(65536):
+                self.wfile.write(b"%x\r\n%s\r\n" % (len(chunk), chunk))
+            self.wfile.write(b"0\r\n\r\n")
+            self.close_connection = r.will_close
+
+    def _pass_through(self, path: str) -> None:
+        deadline = time.monotonic() + 20.0  # the asset server may still be starting
+        while True:
+            conn = http.client.HTTPConnection(LOOPBACK, self.page.asset_port, timeout=30)
             try:
-                conn.request("POST", self.path, body=body, headers=headers)
-                if conn.sock is not None:
-                    conn.sock.settimeout(None)  # a stream may be quiet for as long as the coder is
+                conn.request("GET", path)
                 r = conn.getresponse()
-            except (OSError, http.client.HTTPException):
+                break
+            except OSError:
                 conn.close()
-                self._send(502, b"the Rerun gRPC server is not available", "text/plain")
-                return
-            # the answer is a stream (the recording, for as long as the page is open): each piece
-            # goes on as it arrives, re-chunked, so the viewer sees the data without waiting for an end
-            self.close_connection = True  # until the stream has ended well: a broken one ends the connection
-            with contextlib.closing(conn), contextlib.suppress(OSError, http.client.HTTPException):
-                self.send_response(r.status)
-                for k, v in r.getheaders():
-                    if k.lower() not in HOP_BY_HOP | {"content-length", "date", "server"}:
-                        self.send_header(k, v)
-                self.send_header("Transfer-Encoding", "chunked")
-                self.end_headers()
-                while chunk := r.read1(65536):
-                    self.wfile.write(b"%x\r\n%s\r\n" % (len(chunk), chunk))
-                self.wfile.write(b"0\r\n\r\n")
-                self.close_connection = r.will_close
+                if time.monotonic() > deadline or self.page.assets.poll() is not None:
+                    self._send(502, b"the Rerun web viewer's files are not available", "text/plain")
+                    return
+                time.sleep(0.2)
+        with contextlib.closing(conn):
+            got = (r.status, r.read(), r.getheader("Content-Type", "application/octet-stream"))
+        if got[0] == 200:
+            self.page.files[path] = got
+        self._send(*got)
 
-        def _pass_through(self, path: str) -> None:
-            deadline = time.monotonic() + 20.0  # the asset server may still be starting
-            while True:
-                conn = http.client.HTTPConnection(LOOPBACK, page.asset_port, timeout=30)
-                try:
-                    conn.request("GET", path)
-                    r = conn.getresponse()
-                    break
-                except OSError:
-                    conn.close()
-                    if time.monotonic() > deadline or page.assets.poll() is not None:
-                        self._send(502, b"the Rerun web viewer's files are not available", "text/plain")
-                        return
-                    time.sleep(0.2)
-            with contextlib.closing(conn):
-                got = (r.status, r.read(), r.getheader("Content-Type", "application/octet-stream"))
-            if got[0] == 200:
-                page.files[path] = got
-            self._send(*got)
 
-    return Handler
+def _handler(page: WebViewerPage) -> type[http.server.BaseHTTPRequestHandler]:
+    return type("Handler", (_Handler,), {"page": page})
