@@ -19,6 +19,7 @@ import io
 import itertools
 import math
 import urllib.parse
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -222,6 +223,94 @@ class _PersonSlot:
             self._shown = False
 
 
+def _draw_floor_and_zones(scene: Any) -> None:
+    """The floor grid, Hall's proxemic zones in front of the robot and the interaction zones."""
+
+    # Few, opaque draw calls: the browser redraws the whole scene for every update (viser renders
+    # on demand, for 250 ms after each change), and a browser rendering in software pays per
+    # draw call and per transparent layer. So the floor's lines are merged meshes of flat quads.
+    def lines(name: str, segs: list[Any], rgb: Any, width: float, z: float) -> None:
+        v, f = _flat_lines(segs, width, z)
+        scene.add_mesh_simple(name, v, f, color=rgb, side="double", flat_shading=True)
+
+    grid = [((-1.0, float(k)), (7.0, float(k))) for k in range(-4, 5)]
+    grid += [((float(k), -4.0), (float(k), 4.0)) for k in range(-1, 8)]
+    lines("/floor/grid", grid, GRID_RGB, 0.008, 0.001)
+    rings = []
+    for name, lo, hi in PROXEMIC_ZONES[:3]:  # Hall's zones in front of the robot
+        a = np.radians(np.linspace(-100, 100, 41))
+        pts = [(hi * math.cos(t), hi * math.sin(t)) for t in a]
+        rings += list(itertools.pairwise(pts))
+        scene.add_label(
+            f"/zones/proxemic/{name}",
+            f"{name} ({lo:g}-{hi:g} m)",
+            position=(*pts[0], 0.02),
+            anchor="bottom-center",
+            font_screen_scale=0.7,
+        )
+    lines("/zones/proxemic/rings", rings, (140, 140, 150), 0.012, 0.004)
+    for z in INTERACTION_ZONES:
+        rgb = ZONE_RGB.get(z.name, (200, 200, 0))
+        tint = tuple(int(255 - 0.25 * (255 - c)) for c in rgb)
+        cx, w = (z.x_min_m + z.x_max_m) / 2, z.x_max_m - z.x_min_m
+        scene.add_box(
+            f"/zones/{z.name}/fill",
+            color=tint,
+            dimensions=(w, 2 * z.half_width_m, 0.002),
+            position=(cx, 0.0, 0.002),
+        )
+        c = [(z.x_min_m, -z.half_width_m), (z.x_max_m, -z.half_width_m), (z.x_max_m, z.half_width_m)]
+        c.append((z.x_min_m, z.half_width_m))
+        lines(f"/zones/{z.name}/edge", [(c[i], c[(i + 1) % 4]) for i in range(4)], rgb, 0.025, 0.008)
+        scene.add_label(
+            f"/zones/{z.name}/label",
+            f"{z.name} interaction zone",
+            position=(cx, z.half_width_m, 0.02),
+            anchor="bottom-center",
+            font_screen_scale=0.7,
+        )
+
+
+def _draw_objects(scene: Any, objects: Mapping[str, Any]) -> None:
+    """The JA objects (or any landmark), a small box and its name each."""
+    for name, xyz in objects.items():
+        scene.add_box(
+            f"/objects/{name}", color=OBJECT_RGB.get(name, (200, 200, 200)), dimensions=(0.08,) * 3, position=xyz
+        )
+        scene.add_label(
+            f"/objects/{name}/label",
+            name.replace("_", " "),
+            position=(0.0, 0.0, 0.08),
+            anchor="bottom-center",
+            font_screen_scale=0.7,
+        )
+
+
+def _draw_robot(scene: Any, layout: SceneLayout) -> tuple[Any, Any, Any, Any]:
+    """The robot: body (when it has one), head frame with shell and gaze, and the arrows display."""
+    hx, hy, hz = layout.robot_head_m
+    if layout.robot_body:
+        scene.add_cylinder(
+            "/robot/body", radius=0.22, height=hz - 0.15, color=(190, 190, 200), position=(hx, hy, (hz - 0.15) / 2)
+        )
+    head = scene.add_frame("/robot/head", show_axes=False, position=(hx, hy, hz))
+    head_box = scene.add_box(
+        "/robot/head/shell", color=LIGHT_RGB["off"], dimensions=(0.18, 0.24, 0.16), position=(-0.05, 0.0, 0.0)
+    )
+    scene.add_box("/robot/head/gaze", color=(60, 60, 255), dimensions=(0.7, 0.02, 0.02), position=(0.4, 0.0, 0.0))
+    scene.add_box("/robot/head/gaze_tip", color=(30, 30, 200), dimensions=(0.05, 0.06, 0.06), position=(0.75, 0, 0))
+    dev = layout.device_m or (hx, hy - 0.32, hz - 0.25)
+    arrows = scene.add_box("/robot/arrows", color=(60, 60, 60), dimensions=(0.04, 0.3, 0.2), position=dev)
+    arrows_label = scene.add_label(
+        "/robot/arrows/label",
+        "arrows: off",
+        position=(0.0, 0.0, 0.14),
+        anchor="bottom-center",
+        font_screen_scale=0.6,
+    )
+    return head, head_box, arrows, arrows_label
+
+
 class LiveScene:
     """The live 3D view in one browser's scene (``client.scene``), updated with ``update``."""
 
@@ -231,80 +320,9 @@ class LiveScene:
         self.layout = layout
         scene.set_up_direction("+z")
 
-        # Few, opaque draw calls: the browser redraws the whole scene for every update (viser renders
-        # on demand, for 250 ms after each change), and a browser rendering in software pays per
-        # draw call and per transparent layer. So the floor's lines are merged meshes of flat quads.
-        def lines(name: str, segs: list[Any], rgb: Any, width: float, z: float) -> None:
-            v, f = _flat_lines(segs, width, z)
-            scene.add_mesh_simple(name, v, f, color=rgb, side="double", flat_shading=True)
-
-        grid = [((-1.0, float(k)), (7.0, float(k))) for k in range(-4, 5)]
-        grid += [((float(k), -4.0), (float(k), 4.0)) for k in range(-1, 8)]
-        lines("/floor/grid", grid, GRID_RGB, 0.008, 0.001)
-        rings = []
-        for name, lo, hi in PROXEMIC_ZONES[:3]:  # Hall's zones in front of the robot
-            a = np.radians(np.linspace(-100, 100, 41))
-            pts = [(hi * math.cos(t), hi * math.sin(t)) for t in a]
-            rings += list(itertools.pairwise(pts))
-            scene.add_label(
-                f"/zones/proxemic/{name}",
-                f"{name} ({lo:g}-{hi:g} m)",
-                position=(*pts[0], 0.02),
-                anchor="bottom-center",
-                font_screen_scale=0.7,
-            )
-        lines("/zones/proxemic/rings", rings, (140, 140, 150), 0.012, 0.004)
-        for z in INTERACTION_ZONES:
-            rgb = ZONE_RGB.get(z.name, (200, 200, 0))
-            tint = tuple(int(255 - 0.25 * (255 - c)) for c in rgb)
-            cx, w = (z.x_min_m + z.x_max_m) / 2, z.x_max_m - z.x_min_m
-            scene.add_box(
-                f"/zones/{z.name}/fill",
-                color=tint,
-                dimensions=(w, 2 * z.half_width_m, 0.002),
-                position=(cx, 0.0, 0.002),
-            )
-            c = [(z.x_min_m, -z.half_width_m), (z.x_max_m, -z.half_width_m), (z.x_max_m, z.half_width_m)]
-            c.append((z.x_min_m, z.half_width_m))
-            lines(f"/zones/{z.name}/edge", [(c[i], c[(i + 1) % 4]) for i in range(4)], rgb, 0.025, 0.008)
-            scene.add_label(
-                f"/zones/{z.name}/label",
-                f"{z.name} interaction zone",
-                position=(cx, z.half_width_m, 0.02),
-                anchor="bottom-center",
-                font_screen_scale=0.7,
-            )
-        for name, xyz in layout.objects.items():
-            scene.add_box(
-                f"/objects/{name}", color=OBJECT_RGB.get(name, (200, 200, 200)), dimensions=(0.08,) * 3, position=xyz
-            )
-            scene.add_label(
-                f"/objects/{name}/label",
-                name.replace("_", " "),
-                position=(0.0, 0.0, 0.08),
-                anchor="bottom-center",
-                font_screen_scale=0.7,
-            )
-        hx, hy, hz = layout.robot_head_m
-        if layout.robot_body:
-            scene.add_cylinder(
-                "/robot/body", radius=0.22, height=hz - 0.15, color=(190, 190, 200), position=(hx, hy, (hz - 0.15) / 2)
-            )
-        self.head = scene.add_frame("/robot/head", show_axes=False, position=(hx, hy, hz))
-        self.head_box = scene.add_box(
-            "/robot/head/shell", color=LIGHT_RGB["off"], dimensions=(0.18, 0.24, 0.16), position=(-0.05, 0.0, 0.0)
-        )
-        scene.add_box("/robot/head/gaze", color=(60, 60, 255), dimensions=(0.7, 0.02, 0.02), position=(0.4, 0.0, 0.0))
-        scene.add_box("/robot/head/gaze_tip", color=(30, 30, 200), dimensions=(0.05, 0.06, 0.06), position=(0.75, 0, 0))
-        dev = layout.device_m or (hx, hy - 0.32, hz - 0.25)
-        self.arrows = scene.add_box("/robot/arrows", color=(60, 60, 60), dimensions=(0.04, 0.3, 0.2), position=dev)
-        self.arrows_label = scene.add_label(
-            "/robot/arrows/label",
-            "arrows: off",
-            position=(0.0, 0.0, 0.14),
-            anchor="bottom-center",
-            font_screen_scale=0.6,
-        )
+        _draw_floor_and_zones(scene)
+        _draw_objects(scene, layout.objects)
+        self.head, self.head_box, self.arrows, self.arrows_label = _draw_robot(scene, layout)
         # One colour for the whole cloud, set once: viser's browser client builds a new point material,
         # and compiles its shader again, whenever a cloud's colours change, i.e. at every frame of a
         # camera-coloured cloud (the colour image is beside the view). Lights cast no shadows: with
