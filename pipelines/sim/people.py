@@ -179,12 +179,14 @@ def _limb(a: NDArray[np.float64], b: NDArray[np.float64], radius: float, mat: in
 def primitives(body: BodyShape, pose: PersonPose, mat0: int) -> list[Primitive]:
     """The posed body as primitives; materials are ``mat0 + part``."""
     a = anatomy(body, pose)
-    Rh, Rt = a.R_head, a.R_torso
-    fwd, left, up = Rt[:, 0], Rt[:, 1], Rt[:, 2]
-    H = body.height_m
-    seated = pose.posture == "seated"
+    return [*_head_primitives(body, a, mat0), *_body_primitives(body, pose, a, mat0)]
+
+
+def _head_primitives(body: BodyShape, a: Anatomy, mat0: int) -> list[Primitive]:
+    """Head, face plane, nose, chin, and hair, glasses and hat where the identity has them."""
+    Rh = a.R_head
     hw, hd, hh = body.head_width_m / 2, body.head_depth_m / 2, body.head_height_m / 2
-    skin, hair_m, shirt, trousers = mat0 + SKIN, mat0 + HAIR, mat0 + SHIRT, mat0 + TROUSERS
+    skin, hair_m = mat0 + SKIN, mat0 + HAIR
     prims: list[Primitive] = []
 
     # head: ellipsoid whose front is cut flat (the face plane), nose, chin
@@ -236,6 +238,17 @@ def primitives(body: BodyShape, pose: PersonPose, mat0: int) -> list[Primitive]:
                 open=True,
             )
         )
+    return prims
+
+
+def _body_primitives(body: BodyShape, pose: PersonPose, a: Anatomy, mat0: int) -> list[Primitive]:
+    """Neck, shoulders, torso, arms, legs and shoes, posed (walking, standing, seated on a chair)."""
+    Rt = a.R_torso
+    fwd, left, up = Rt[:, 0], Rt[:, 1], Rt[:, 2]
+    H = body.height_m
+    seated = pose.posture == "seated"
+    skin, shirt, trousers = mat0 + SKIN, mat0 + SHIRT, mat0 + TROUSERS
+    prims: list[Primitive] = []
 
     # neck and shoulders
     sh = a.shoulder_center_m
