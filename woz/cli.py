@@ -7,9 +7,6 @@ from __future__ import annotations
 
 import argparse
 
-# Until every caller imports them from pipelines.cli, where they live.
-from pipelines.cli import EXIT_BAD_INPUT, UserError, add_command, add_group, add_population  # noqa: F401
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     from . import batch_cmd, hye_cmd, protocol_cmd, session_cmd, sim_cmd, woz_cmd
