@@ -20,23 +20,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-import lz4.frame
 import numpy as np
-import zstandard
-from isal.isal_zlib import crc32  # same CRC-32 as zlib's, ~15x faster: checks cost ~nothing
+from isal.isal_zlib import crc32
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import Attachment, Channel, Chunk, Header, Message, MessageIndex, Metadata, Schema
-from mcap.stream_reader import breakup_chunk
+from mcap.stream_reader import breakup_chunk, get_chunk_data_stream
 from mcap.writer import CompressionType, Writer
 
 from pipelines.session.errors import SessionError
 
 MAGIC = b"\x89MCAP0\r\n"
 COMPRESSIONS = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
-_MESSAGE_HEADER = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _RECORD_HEADER = struct.Struct("<BQ")  # opcode, length
 _FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offset start, summary CRC
 _MAX_CHUNK_BYTES = 1 << 30  # refuse to inflate a (corrupted) size field beyond this
@@ -158,41 +155,42 @@ class McapOut:
 # Reading
 
 
-def _decompress(compression: str, data: bytes, uncompressed_size: int) -> bytes:
-    if uncompressed_size > _MAX_CHUNK_BYTES:
-        raise McapError(f"chunk claims {uncompressed_size} bytes")
-    if compression == "lz4":
-        return lz4.frame.decompress(data)
-    if compression == "zstd":
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=uncompressed_size)
-    if compression == "":
-        return data
-    raise McapError(f"unsupported chunk compression {compression!r}")
+def _records_at(records: bytes, offset: int = 0) -> tuple[ReadDataStream, int]:
+    """The mcap library's record stream over a chunk's decompressed records, from ``offset``."""
+    buf = io.BytesIO(records)  # shares the bytes: no copy
+    buf.seek(offset)
+    return ReadDataStream(buf), len(records) - offset
 
 
-def _chunk_messages(records: bytes) -> Iterator[tuple[int, int, int, int, bytes]]:
-    """(channel id, sequence, log time, publish time, data) of every Message record in a chunk."""
-    view = memoryview(records)
-    pos, end = 0, len(records)
-    while pos < end:
-        opcode, length = _RECORD_HEADER.unpack_from(view, pos)
-        body = pos + _RECORD_HEADER.size
-        if body + length > end:
-            raise McapError("record runs past the end of its chunk")
-        if opcode == Opcode.MESSAGE:
-            cid, seq, log_t, pub_t = _MESSAGE_HEADER.unpack_from(view, body)
-            yield cid, seq, log_t, pub_t, bytes(view[body + _MESSAGE_HEADER.size : body + length])
-        pos = body + length
+def _message(stream: ReadDataStream, end: int) -> Message | None:
+    """The next record, read by the mcap library: a Message, or None for any other record (skipped)."""
+    opcode, length = stream.read1(), stream.read8()
+    if stream.count + length > end:
+        raise McapError("record runs past the end of its chunk")
+    if opcode == Opcode.MESSAGE:
+        if length < 22:  # channel id, sequence and two times: the library would read on into the next record
+            raise McapError("message record too short")
+        return Message.read(stream, length)
+    stream.read(length)
+    return None
 
 
-def _message_at(records: bytes, offset: int) -> tuple[int, int, bytes]:
-    """(channel id, log time, data) of the Message record at ``offset`` in a chunk."""
-    opcode, length = _RECORD_HEADER.unpack_from(records, offset)
-    body = offset + _RECORD_HEADER.size
-    if opcode != Opcode.MESSAGE or body + length > len(records):
+def _chunk_messages(records: bytes) -> Iterator[Message]:
+    """Every Message record in a chunk (``breakup_chunk`` without decompressing the chunk again)."""
+    stream, end = _records_at(records)
+    while stream.count < end:
+        if (m := _message(stream, end)) is not None:
+            yield m
+
+
+def _message_at(records: bytes, offset: int) -> Message:
+    """The Message record at ``offset`` in a chunk, where a message index points."""
+    if not 0 <= offset < len(records):
+        raise McapError("message index points outside its chunk")
+    m = _message(*_records_at(records, offset))
+    if m is None:
         raise McapError("message index points at no message")
-    cid, _seq, log_t, _pub = _MESSAGE_HEADER.unpack_from(records, body)
-    return cid, log_t, bytes(records[body + _MESSAGE_HEADER.size : body + length])
+    return m
 
 
 class McapIn:
@@ -318,7 +316,7 @@ class McapIn:
         return [a.name for a in self._attachments]
 
     def _chunk_records(self, i: int) -> bytes:
-        """Decompressed, CRC-checked records of chunk ``i`` (small LRU cache)."""
+        """Decompressed (by the mcap library), CRC-checked records of chunk ``i`` (small LRU cache)."""
         with self._lock:
             if i in self._cache:
                 self._cache.move_to_end(i)
@@ -329,10 +327,14 @@ class McapIn:
             if opcode != Opcode.CHUNK:
                 raise McapError("chunk index points at another record")
             chunk = Chunk.read(body)
-            data = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
-            if len(data) != chunk.uncompressed_size or (
-                chunk.uncompressed_crc and crc32(data) != chunk.uncompressed_crc
-            ):
+            if chunk.uncompressed_size > _MAX_CHUNK_BYTES:  # lz4 would inflate a corrupted size unbounded
+                raise McapError(f"chunk claims {chunk.uncompressed_size} bytes")
+            if chunk.compression not in ("", "lz4", "zstd"):  # the library would take it as uncompressed
+                raise McapError(f"unsupported chunk compression {chunk.compression!r}")
+            stream, size = get_chunk_data_stream(chunk)
+            data = stream.read(size)  # the decompressed bytes themselves (BytesIO hands them over whole)
+            # the CRC by isal, not the library's zlib.crc32: the same CRC-32, ~3.5x faster (0.4 ms a chunk)
+            if size != chunk.uncompressed_size or (chunk.uncompressed_crc and crc32(data) != chunk.uncompressed_crc):
                 raise McapError("chunk CRC or size mismatch")
         except Exception as e:
             raise SessionError(
@@ -368,18 +370,17 @@ class McapIn:
                 continue
             records = self._chunk_records(item)
             try:
-                for cid, _s, log_t, pub_t, data in _chunk_messages(records):
-                    if cid not in wanted:
+                for m in _chunk_messages(records):
+                    if m.channel_id not in wanted:
                         continue
+                    log_t = m.log_time
                     if (start_ns is not None and log_t < start_ns) or (end_ns is not None and log_t >= end_ns):
                         continue
-                    channel = self.channels.get(cid)
+                    channel = self.channels.get(m.channel_id)
                     if channel is None:
-                        raise McapError(f"message on unknown channel {cid}")
+                        raise McapError(f"message on unknown channel {m.channel_id}")
                     seq += 1
-                    heapq.heappush(heap, (log_t, 1, seq, RawMessage(channel, log_t, pub_t, data)))
-            except SessionError:
-                raise
+                    heapq.heappush(heap, (log_t, 1, seq, RawMessage(channel, log_t, m.publish_time, m.data)))
             except Exception as e:
                 raise SessionError(f"{self.path}: damaged chunk contents ({_describe(e)})") from None
 
@@ -419,8 +420,8 @@ class McapIn:
     def read_at(self, chunk: int, offset: int) -> RawMessage:
         records = self._chunk_records(chunk)
         try:
-            cid, log_t, data = _message_at(records, offset)
-            return RawMessage(self.channels[cid], log_t, log_t, data)
+            m = _message_at(records, offset)
+            return RawMessage(self.channels[m.channel_id], m.log_time, m.log_time, m.data)
         except Exception as e:
             raise SessionError(f"{self.path}: damaged message record ({_describe(e)})") from None
 
