@@ -1,4 +1,7 @@
-"""pipelines.analysis.stats against scipy, pingouin and statsmodels on hand-made tables."""
+"""pipelines.analysis.stats against scipy, pingouin, statsmodels and sums of squares by hand on
+hand-made tables: each test is checked against something other than the library it runs on (the
+RM-ANOVA is statsmodels', so pingouin and the hand decomposition check it; the mixed ANOVA is
+pingouin's, so the hand decomposition and statsmodels' one-way ANOVA of subject means check it)."""
 
 from __future__ import annotations
 
@@ -9,7 +12,8 @@ import pandas as pd
 import pingouin as pg
 import pytest
 from scipy import stats as sps
-from statsmodels.stats.anova import AnovaRM
+from statsmodels.formula.api import ols
+from statsmodels.stats.anova import AnovaRM, anova_lm
 
 from pipelines.analysis import stats
 
@@ -34,16 +38,42 @@ def _long(x: np.ndarray, levels: list[str]) -> pd.DataFrame:
     )
 
 
-def test_rm_anova_equals_pingouin_and_statsmodels() -> None:
+def _rm_by_hand(x: np.ndarray) -> tuple[float, int, int]:
+    """Textbook one-way RM-ANOVA: SS_total = SS_levels + SS_subjects + SS_error."""
+    n, k = x.shape
+    grand = x.mean()
+    ss_levels = n * ((x.mean(axis=0) - grand) ** 2).sum()
+    ss_subjects = k * ((x.mean(axis=1) - grand) ** 2).sum()
+    ss_error = ((x - grand) ** 2).sum() - ss_levels - ss_subjects
+    df1, df2 = k - 1, (k - 1) * (n - 1)
+    return (ss_levels / df1) / (ss_error / df2), df1, df2
+
+
+def test_rm_anova_equals_pingouin_and_the_sums_of_squares() -> None:
     r = stats.rm_anova(RM)
     df = _long(RM, ["pre", "cue", "post"])
     ref = pg.rm_anova(df, dv="y", within="level", subject="s", correction=False)
     assert r.statistic == pytest.approx(float(ref["F"].iloc[0]), rel=1e-10)
     assert r.p == pytest.approx(float(ref["p_unc"].iloc[0]), rel=1e-8)
     assert (r.df1, r.df2) == (2, 14)
-    sm = AnovaRM(df, "y", "s", within=["level"]).fit().anova_table
-    assert r.statistic == pytest.approx(float(sm["F Value"].iloc[0]), rel=1e-10)
-    assert r.p == pytest.approx(float(sm["Pr > F"].iloc[0]), rel=1e-8)
+    f, df1, df2 = _rm_by_hand(RM)
+    assert r.statistic == pytest.approx(f, rel=1e-10)
+    assert r.p == pytest.approx(sps.f.sf(f, df1, df2), rel=1e-8)
+
+
+def test_rm_anova_of_two_subjects_and_undefined_tables() -> None:
+    # Two participants with all three stage groups: pingouin's rm_anova fails there (its Mauchly test)
+    two = RM[:2]
+    r = stats.rm_anova(two)
+    f, df1, df2 = _rm_by_hand(two)
+    assert (r.df1, r.df2) == (2, 2)
+    assert r.statistic == pytest.approx(f, rel=1e-10)
+    assert r.p == pytest.approx(sps.f.sf(f, df1, df2), rel=1e-8)
+    # no subject x level residual (each subject's values are its mean plus the level's effect)
+    additive = np.array([[1.0, 3.0, 2.0], [11.0, 13.0, 12.0], [5.0, 7.0, 6.0]])
+    for table in (np.full((4, 3), 25.0), additive, RM[:1]):
+        r = stats.rm_anova(table)
+        assert math.isnan(r.statistic) and math.isnan(r.p), table
 
 
 def test_planned_contrast_is_the_rm_anova_of_the_contrasted_means() -> None:
@@ -85,20 +115,52 @@ MIXED = np.array(
 GROUPS = ["Static"] * 4 + ["Dynamic"] * 4 + ["Responsive"] * 3
 
 
-def test_mixed_anova_equals_pingouin() -> None:
+def _split_plot_by_hand(x: np.ndarray, groups: list[str]) -> dict[str, tuple[float, int, int]]:
+    """Textbook split-plot ANOVA: SS_total = groups + subjects within groups + levels + groups x levels
+    + residual; the between test's error is subjects within groups, the others' the residual."""
+    g = np.array(groups)
+    n, k = x.shape
+    names = sorted(set(groups))
+    a = len(names)
+    grand = x.mean()
+    ss_groups = sum(k * (g == m).sum() * (x[g == m].mean() - grand) ** 2 for m in names)
+    ss_cells = sum((g == m).sum() * ((x[g == m].mean(axis=0) - grand) ** 2).sum() for m in names)
+    ss_subjects = k * ((x.mean(axis=1) - grand) ** 2).sum()
+    ss_levels = n * ((x.mean(axis=0) - grand) ** 2).sum()
+    ss_inter = ss_cells - ss_groups - ss_levels
+    ss_res = ((x - grand) ** 2).sum() - ss_subjects - ss_levels - ss_inter
+    ms_sg = (ss_subjects - ss_groups) / (n - a)
+    ms_res = ss_res / ((k - 1) * (n - a))
+    df_res = (k - 1) * (n - a)
+    return {
+        "between": (ss_groups / (a - 1) / ms_sg, a - 1, n - a),
+        "within": (ss_levels / (k - 1) / ms_res, k - 1, df_res),
+        "interaction": (ss_inter / ((a - 1) * (k - 1)) / ms_res, (a - 1) * (k - 1), df_res),
+    }
+
+
+def test_mixed_anova_equals_the_sums_of_squares_and_a_one_way_anova_of_subject_means() -> None:
     r = stats.mixed_anova(MIXED, GROUPS)
-    df = pd.DataFrame(
-        [
-            {"s": i, "g": GROUPS[i], "point": p, "y": MIXED[i, j]}
-            for i in range(len(GROUPS))
-            for j, p in enumerate(["E", "P", "F"])
-        ]
-    )
-    ref = pg.mixed_anova(df, dv="y", within="point", between="g", subject="s", correction=False).set_index("Source")
-    for ours, name in ((r.between, "g"), (r.within, "point"), (r.interaction, "Interaction")):
-        assert ours.statistic == pytest.approx(float(ref.loc[name, "F"]), rel=1e-9), name
-        assert ours.p == pytest.approx(float(ref.loc[name, "p_unc"]), rel=1e-6, abs=1e-300), name
-        assert (ours.df1, ours.df2) == (int(ref.loc[name, "DF1"]), int(ref.loc[name, "DF2"])), name
+    for part, (f, df1, df2) in _split_plot_by_hand(MIXED, GROUPS).items():
+        ours = getattr(r, part)
+        assert ours.statistic == pytest.approx(f, rel=1e-9), part
+        assert ours.p == pytest.approx(sps.f.sf(f, df1, df2), rel=1e-6, abs=1e-300), part
+        assert (ours.df1, ours.df2) == (df1, df2), part
+    assert r.interaction.effect == "condition x point"
+    # The between test is a one-way ANOVA of the subjects' means (statsmodels, not pingouin)
+    means = pd.DataFrame({"g": GROUPS, "m": MIXED.mean(axis=1)})
+    ref = anova_lm(ols("m ~ C(g)", data=means).fit())
+    assert r.between.statistic == pytest.approx(float(ref["F"].iloc[0]), rel=1e-9)
+    assert r.between.p == pytest.approx(float(ref["PR(>F)"].iloc[0]), rel=1e-6)
+    assert r.ms_between_error == pytest.approx(3 * float(ref["mean_sq"].iloc[1]), rel=1e-12)
+
+
+def test_mixed_anova_without_enough_subjects_is_undefined() -> None:
+    # one subject per group: no error; 3 levels and one subject more than groups: pingouin cannot
+    for n in (3, 4):
+        r = stats.mixed_anova(MIXED[:n], ["a", "b", "c", "a"][:n])
+        assert all(math.isnan(t.statistic) and math.isnan(t.p) for t in (r.between, r.within, r.interaction))
+        assert (r.between.df1, r.between.df2) == (2, n - 3)
 
 
 def test_pairwise_between_uses_the_between_subjects_error() -> None:

@@ -1,14 +1,18 @@
-"""The statistical tests the thesis reports, on numpy / scipy only (pure core).
+"""The statistical tests the thesis reports (pure core): the ANOVAs through statsmodels and pingouin,
+the rest on scipy.
 
 Every test returns a frozen ``TestResult``: the statistic (F, t, odds ratio), its degrees of freedom
 and p, as the thesis writes them (``F(1,7)=8.715, p=0.036``; ``t[64] = 3.39``; Fisher ``p < 0.01``).
 
-- ``rm_anova``: one-way repeated-measures ANOVA (sphericity assumed), F(k−1, (k−1)(n−1)) (thesis §4.3.7).
+- ``rm_anova``: one-way repeated-measures ANOVA (sphericity assumed), F(k−1, (k−1)(n−1)) (thesis §4.3.7),
+  statsmodels' ``AnovaRM`` (pingouin's ``rm_anova`` always runs Mauchly's test, which divides by zero
+  with 3 levels and 2 subjects, a table §4.3.7's analysis can meet).
 - ``planned_contrast``: a within-subject contrast, F(1, n−1) = t² of the per-subject contrast scores
   (how §4.3.7's "planned contrast of the pre and post cue-issuing states against the cue-issuing
   states" is tested; the same F as a repeated-measures ANOVA of the two contrasted means).
 - ``mixed_anova``: split-plot ANOVA, one between factor (condition) and one within factor (measure
-  point), unequal group sizes allowed (thesis ch.7): between, within and interaction F.
+  point), unequal group sizes allowed (thesis ch.7): between, within and interaction F, pingouin's
+  ``mixed_anova`` (statsmodels has no between factor in ``AnovaRM``).
 - ``pairwise_between``: LSD comparisons of the between factor's marginal means with the mixed
   ANOVA's between-subjects error term (SPSS' "pairwise comparisons", uncorrected as in the thesis).
 - ``fisher_exact``: 2×2 Fisher exact probability test (two-sided by default; thesis §6.2.7).
@@ -20,13 +24,18 @@ Undefined results (too few subjects, zero variance) are NaN, never a made-up 0 o
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Sequence
+import warnings
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+import pandas as pd
+import pingouin as pg
 from scipy import stats as sps
+from statsmodels.stats.anova import AnovaRM
 
 Alternative = Literal["two-sided", "greater", "less"]
 
@@ -70,17 +79,48 @@ def _matrix(data: np.ndarray | Sequence[Sequence[float]]) -> np.ndarray:
     return x
 
 
+def _long(x: np.ndarray, groups: np.ndarray | None = None) -> pd.DataFrame:
+    """A (subjects, levels) table in the long form the libraries read: one row per subject and level."""
+    n, k = x.shape
+    d: dict[str, np.ndarray] = {
+        "subject": np.repeat(np.arange(n), k),
+        "level": np.tile(np.arange(k), n),
+        "y": x.ravel(),
+    }
+    if groups is not None:
+        d["group"] = np.repeat(groups, k)
+    return pd.DataFrame(d)
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """Around the library calls: a zero error term's 0/0 is said as NaN by ``_defined``, and pingouin's
+    own use of a pandas keyword deprecated in pandas 3 is not the user's concern."""
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="The inplace keyword", module="pingouin")
+        yield
+
+
+def _defined(f: float, p: float) -> tuple[float, float]:
+    """F and p where F is defined; NaN for both where the error term is zero (F infinite or 0/0)."""
+    return (float(f), float(p)) if np.isfinite(f) else (math.nan, math.nan)
+
+
 def rm_anova(data: np.ndarray | Sequence[Sequence[float]], effect: str = "within") -> TestResult:
     """One-way repeated-measures ANOVA on a (subjects, levels) table, sphericity assumed."""
     x = _matrix(data)
     n, k = x.shape
-    grand = x.mean()
-    ss_cond = n * float(((x.mean(axis=0) - grand) ** 2).sum())
-    ss_subj = k * float(((x.mean(axis=1) - grand) ** 2).sum())
-    ss_err = float(((x - grand) ** 2).sum()) - ss_cond - ss_subj
     df1, df2 = k - 1, (k - 1) * (n - 1)
-    f = (ss_cond / df1) / (ss_err / df2) if df1 > 0 and df2 > 0 and ss_err > 0 else math.nan
-    return TestResult("rm_anova", effect, f, df1, df2, _f_p(f, df1, df2), n)
+    if df1 < 1 or df2 < 1:
+        return TestResult("rm_anova", effect, math.nan, df1, df2, math.nan, n)
+    # No subject x level residual (up to rounding): F is undefined, where AnovaRM would give 0 or noise
+    resid = x - x.mean(axis=1, keepdims=True) - x.mean(axis=0) + x.mean()
+    if np.abs(resid).max() <= 1e-12 * np.abs(x).max():
+        return TestResult("rm_anova", effect, math.nan, df1, df2, math.nan, n)
+    with _quiet():
+        row = AnovaRM(_long(x), "y", "subject", within=["level"]).fit().anova_table.iloc[0]
+    f, p = _defined(row["F Value"], row["Pr > F"])
+    return TestResult("rm_anova", effect, f, df1, df2, p, n)
 
 
 def planned_contrast(
@@ -121,45 +161,43 @@ def mixed_anova(
 ) -> MixedAnova:
     """Split-plot ANOVA on a (subjects, levels) table with each subject's group (sphericity assumed).
 
-    SS_total splits into groups, subjects within groups, levels, groups × levels and the residual
-    (levels × subjects within groups); the between test uses subjects-within-groups as its error,
-    the within and interaction tests the residual."""
+    The between test uses subjects-within-groups as its error, the within and interaction tests the
+    residual (levels x subjects within groups). That between error is k times the error mean square
+    of a one-way ANOVA of the subjects' means, which is how it is had here.
+
+    Undefined (NaN) without a subject more than groups, and also with 3 levels and exactly one more:
+    pingouin's Mauchly test, run even uncorrected, divides by zero there (ch.7's tables have at
+    least two passers-by per condition)."""
     x = _matrix(data)
     g = np.asarray(groups, dtype=object)
     n, k = x.shape
     if g.shape != (n,):
         raise ValueError(f"{len(g)} group labels for {n} subjects")
-    names = sorted(set(g.tolist()))
-    a = len(names)
-    grand = x.mean()
-    subj_mean = x.mean(axis=1)
-    level_mean = x.mean(axis=0)
-    ss_groups = ss_cells = 0.0
-    for name in names:
-        xg = x[g == name]
-        ss_groups += k * len(xg) * float((xg.mean() - grand) ** 2)
-        ss_cells += len(xg) * float(((xg.mean(axis=0) - grand) ** 2).sum())
-    ss_subjects = k * float(((subj_mean - grand) ** 2).sum())
-    ss_levels = n * float(((level_mean - grand) ** 2).sum())
-    ss_inter = ss_cells - ss_groups - ss_levels
-    ss_total = float(((x - grand) ** 2).sum())
-    ss_sg = ss_subjects - ss_groups
-    ss_res = ss_total - ss_subjects - ss_levels - ss_inter
-    df_b, df_sg = a - 1, n - a
-    df_w, df_res = k - 1, (k - 1) * (n - a)
-    df_i = (a - 1) * (k - 1)
-    ms_sg = ss_sg / df_sg if df_sg > 0 else math.nan
-    ms_res = ss_res / df_res if df_res > 0 else math.nan
+    a = len(set(g.tolist()))
+    if n - a < 1 or (k == 3 and n - a == 1):
+        return MixedAnova(
+            TestResult("mixed_anova", between, math.nan, a - 1, n - a, math.nan, n),
+            TestResult("mixed_anova", within, math.nan, k - 1, (k - 1) * (n - a), math.nan, n),
+            TestResult(
+                "mixed_anova", f"{between} x {within}", math.nan, (a - 1) * (k - 1), (k - 1) * (n - a), math.nan, n
+            ),
+            math.nan,
+        )
+    long = _long(x, g)
+    means = pd.DataFrame({"group": g, "y": x.mean(axis=1)})
+    with _quiet():
+        aov = pg.mixed_anova(long, dv="y", within="level", subject="subject", between="group", correction=False)
+        one_way = pg.anova(means, dv="y", between="group", detailed=True).set_index("Source")
+    aov = aov.set_index("Source").reindex(columns=["DF1", "DF2", "F", "p_unc"])
+    ms_sg = k * float(one_way.loc["Within", "MS"])
 
-    def test(ss: float, df: int, ms_err: float, df_err: int, effect: str) -> TestResult:
-        f = (ss / df) / ms_err if df > 0 and ms_err > 0 else math.nan
-        return TestResult("mixed_anova", effect, f, df, df_err, _f_p(f, df, df_err), n)
+    def test(source: str, effect: str) -> TestResult:
+        r = aov.loc[source]
+        f, p = _defined(r["F"], r["p_unc"]) if r["DF1"] > 0 and r["DF2"] > 0 else (math.nan, math.nan)
+        return TestResult("mixed_anova", effect, f, int(r["DF1"]), int(r["DF2"]), p, n)
 
     return MixedAnova(
-        test(ss_groups, df_b, ms_sg, df_sg, between),
-        test(ss_levels, df_w, ms_res, df_res, within),
-        test(ss_inter, df_i, ms_res, df_res, f"{between} x {within}"),
-        ms_sg,
+        test("group", between), test("level", within), test("Interaction", f"{between} x {within}"), ms_sg
     )
 
 
