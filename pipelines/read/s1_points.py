@@ -9,6 +9,7 @@ height; otherwise the camera is assumed level (optical -y is up) and its height 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +25,34 @@ def column_means(pts: NDArray[np.floating]) -> NDArray[np.float64]:
     reduction along axis 0 of so narrow an array is ~10x slower (numpy 2.4; 200 against 17 µs
     per column for 10,000 points on the benchmark machine), and it ran many times a frame."""
     return np.array([pts[:, k].mean(dtype=np.float64) for k in range(pts.shape[1])])
+
+
+class Plane:
+    """The least-squares plane of (N, 3) points (principal component analysis): through their centre,
+    its normal the axis along which they spread least. Stage 1 refines the floor with it, stage 2
+    measures a head's relief, stage 3 takes the face plane; each computes only what it reads.
+
+    ``centre`` defaults to ``column_means``; the floor passes numpy's own mean of its inliers, which
+    can differ from that in the last bit, so that its fit stays what it was bit for bit."""
+
+    def __init__(self, pts: NDArray[np.floating], centre: NDArray[np.float64] | None = None) -> None:
+        self.centre = column_means(pts) if centre is None else centre
+        self._centred = pts.astype(np.float64) - self.centre
+
+    @cached_property
+    def axes(self) -> NDArray[np.float64]:
+        """(3, 3), rows: the first two principal axes lie in the plane, the third is its normal
+        (its sign as the SVD gives it)."""
+        return np.linalg.svd(self._centred, full_matrices=False)[2]
+
+    @cached_property
+    def spread_m(self) -> float:
+        """Standard deviation of the points off the plane: the root of their covariance's least
+        eigenvalue (the 3x3 covariance, not the SVD: a head's relief is tested on every candidate;
+        np.cov's own overhead was 2x this on a head's few hundred points)."""
+        d = self._centred
+        cov = d.T @ (d / (len(d) - 1))
+        return float(np.sqrt(max(np.linalg.eigvalsh(cov)[0], 0.0)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,10 +132,10 @@ def fit_floor(
     if np.ptp(inl[:, 0]) < 0.8 or np.ptp(inl[:, 2]) < 0.8:
         return None
     # refine by least squares on the inliers
-    c = inl.astype(np.float64).mean(axis=0)
-    _, _, vt = np.linalg.svd(inl.astype(np.float64) - c, full_matrices=False)
-    n2 = vt[2] if vt[2][1] < 0 else -vt[2]
-    return n2, float(-(n2 @ c))
+    plane = Plane(inl, centre=inl.astype(np.float64).mean(axis=0))
+    normal = plane.axes[2]
+    n2 = normal if normal[1] < 0 else -normal
+    return n2, float(-(n2 @ plane.centre))
 
 
 def level_rotation_from_floor(n_opt: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from pipelines.read.s1_points import Cloud, column_means
+from pipelines.read.s1_points import Cloud, Plane, column_means
 
 HEAD_SPAN_M = 0.2  # C_y of thesis §5.2.2
 
@@ -140,10 +140,7 @@ def _person(
 
 def _relief(pts: NDArray[np.float32]) -> float:
     """Standard deviation of the points off their best-fit plane (the smallest principal axis)."""
-    c = pts.astype(np.float64)
-    c -= column_means(c)
-    cov = c.T @ (c / (len(c) - 1))  # np.cov's own overhead was 2x this on a head's few hundred points
-    return float(np.sqrt(max(np.linalg.eigvalsh(cov)[0], 0.0)))
+    return Plane(pts).spread_m
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from pipelines.angles import wrap_rad
 from pipelines.messages import CameraIntrinsics
-from pipelines.read.s1_points import column_means
+from pipelines.read.s1_points import Plane
 from pipelines.read.s2_people import HEAD_SPAN_M, Person, extent
 
 HSS_SLICES = 10
@@ -82,8 +82,8 @@ def head_index(person: Person) -> NDArray[np.intp]:
 def face_plane(head: NDArray[np.float32]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The PCA plane of the head cloud: its centre, and its axes as rows (first two in the plane,
     the third its normal, turned towards the sensor)."""
-    c = column_means(head)
-    _, _, vt = np.linalg.svd(head.astype(np.float64) - c, full_matrices=False)
+    plane = Plane(head)
+    c, vt = plane.centre, plane.axes.copy()
     if vt[2] @ -c < 0:  # the sensor is at the origin
         vt[2] = -vt[2]
     return c, vt
