@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python benchmar
 
 from benchmarks._common import Row, one_core
 from pipelines.angles import circular_error_rad, wrap_rad
-from woz.hye_cmd import DEFAULT_MODEL, _load
+from pipelines.read.model import DEFAULT_MODEL, load
 
 
 def sklearn_predict(model: Any, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -88,7 +88,7 @@ def measure(model: Any, n: int) -> dict[str, float]:
 
 
 def gps(model_path: Path) -> dict[str, Any]:
-    fusion, _fine, _card = _load(model_path)
+    fusion, _fine, _card = load(model_path)
     out = {"24-D GP (no θ_fine)": fusion.gp24_}
     if fusion.gp25_ is not None:
         out["25-D GP (with θ_fine)"] = fusion.gp25_

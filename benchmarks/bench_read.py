@@ -27,11 +27,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python benchmar
 
 from benchmarks._common import Row, one_core
 from pipelines.angles import circular_error_rad
+from pipelines.read.model import DEFAULT_MODEL, load
 from pipelines.read.pipeline import Models, State, step
 from pipelines.read.s1_points import deproject
 from pipelines.read.s5_fusion import YawTrack, filter_yaw
 from pipelines.sim.run import SimConfig, Simulation
-from woz.hye_cmd import DEFAULT_MODEL, _load
 
 
 def walk_frames(seconds: float) -> list[tuple]:
@@ -136,7 +136,7 @@ def real_data(models: Models, shared: Path) -> None:
 
 def rows(seconds: float = 8.0, model: Path = DEFAULT_MODEL) -> list[Row]:
     """The pipeline per frame (background model on and off) next to deprojecting the same frame, one core."""
-    fusion, fine, _card = _load(model)
+    fusion, fine, _card = load(model)
     models = Models(fusion=fusion, fine=fine)
     out = []
     with one_core():
@@ -167,7 +167,7 @@ def main() -> None:
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    model, fine, _card = _load(args.model)
+    model, fine, _card = load(args.model)
     models = Models(fusion=model, fine=fine)
     print(f"# Read pipeline, model {args.model.name}, pinned to one core\n")
     variants = {"background model on (default)": models, "background model off": replace(models, background=False)}

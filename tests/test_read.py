@@ -10,7 +10,7 @@ from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from pipelines.angles import circular_error_rad
 from pipelines.messages import CameraIntrinsics, DepthFrame, PersonTruth, Transform
-from pipelines.read.pipeline import Models, State, run, step
+from pipelines.read.pipeline import Models, State, step
 from pipelines.read.s1_points import to_sensor
 from pipelines.read.s2_people import Person, Tracks, find_people, track
 from pipelines.read.s3_head import fpye_rad, head, hss
@@ -212,23 +212,6 @@ def test_looking_probability_and_target() -> None:
     assert gaze_target(head_m, 0.0, {}) == ""
 
 
-def test_live_and_offline_agree(walk_frames: list, shipped: tuple) -> None:
-    fusion, fine, _card = shipped
-    models = Models(fusion=fusion, fine=fine, temporal_filter=True)
-    frames = [(d, Transform(d.t_ns, "base_link", d.frame_id, pose)) for d, pose, _ in walk_frames[::2]]
-    offline = list(run(iter(frames), models))
-    state, live = State(), []
-    for d, tf in frames:  # one frame at a time, as the console calls it
-        state, out = step(models, state, d, tf.T_parent_child)
-        live += out
-    assert len(live) == len(offline) > 0
-    for a, b in zip(live, offline, strict=True):
-        assert (a.frame, a.person, a.x_m, a.fpye_rad, a.hss) == (b.frame, b.person, b.x_m, b.fpye_rad, b.hss)
-        assert (a.fine_rad, a.yaw_rad, a.yaw_std_rad) == (b.fine_rad, b.yaw_rad, b.yaw_std_rad)
-        assert a.p_looking == b.p_looking
-    assert any(e.yaw_rad is not None for e in live)
-
-
 def test_nobody_and_empty_frames_give_nothing() -> None:
     k = CameraIntrinsics.kinect_v1()
     for depth in (np.zeros((480, 640), np.uint16), np.full((480, 640), 3000, np.uint16)):
@@ -284,9 +267,9 @@ def test_patch_features_are_rectangle_depth_differences() -> None:
 
 @pytest.fixture(scope="module")
 def shipped() -> tuple:
-    from woz.hye_cmd import _load
+    from pipelines.read.model import load
 
-    return _load(None)
+    return load(None)
 
 
 def test_fine_estimator_operates_near_and_says_not_operating_far(shipped: tuple) -> None:

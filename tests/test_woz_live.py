@@ -8,7 +8,7 @@ import dataclasses
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -25,9 +25,9 @@ from pipelines.messages import (
 )
 from pipelines.session import Session
 from pipelines.study.cues import GateConfig
-from viewer.frame import PersonView, SceneFrame
-from woz.perception import Perceived, Presence, TruthPerception, aim, perceive
-from woz.sources import SensorFrame
+from viewer.frame import PersonView, SceneFrame, SceneLayout
+from woz.perception import Perceived, Presence, ReadPipeline, TruthPerception, aim, perceive
+from woz.sources import ReplaySource, SensorFrame
 
 from .woz_helpers import check_ja_motion, cue_record, free_protocol, live_loop, read, wait_until
 
@@ -213,6 +213,94 @@ def test_a_recorded_session_replays_as_if_live(tmp_path: Path) -> None:
         assert depth.t_ns[0] >= t0 and 1.6 <= span_s < 4.0  # paced as recorded (1.9 s): never faster
         assert s.metadata.source == f"replay:{rec.name}"
         assert "/gazewoz/sim/truth" in s.topics and "/joint_states" in s.topics
+
+
+class Lockstep:
+    """Frames handed over one at a time: the replay gives the next only once the pipeline has run on
+    the last (the console on a machine fast enough for every frame, so live and offline see the same)."""
+
+    def __init__(self) -> None:
+        self.ran: list[int] = []
+        self._cv = threading.Condition()
+
+    def done(self, index: int) -> None:
+        with self._cv:
+            self.ran.append(index)
+            self._cv.notify_all()
+
+    def wait(self, index: int, stop: threading.Event) -> None:
+        with self._cv:
+            self._cv.wait_for(lambda: index in self.ran or stop.is_set(), 60)
+
+
+class LockstepPipeline(ReadPipeline):
+    """The console's own Read pipeline (the shipped model), saying when it has run on a frame."""
+
+    def __init__(self, layout: SceneLayout, turns: Lockstep) -> None:
+        super().__init__(layout)
+        self.turns = turns
+
+    def __call__(self, f: SensorFrame) -> tuple[Perceived, list] | None:
+        out = super().__call__(f)
+        self.turns.done(f.index)
+        return out
+
+
+class LockstepReplay(ReplaySource):
+    def __init__(self, path: Path, turns: Lockstep) -> None:
+        super().__init__(path)
+        self.turns = turns
+
+    def frames(self, stop: threading.Event) -> Iterator[SensorFrame]:
+        for f in super().frames(stop):
+            yield f
+            self.turns.wait(f.index, stop)
+
+
+def test_the_console_live_estimates_equal_hye_estimate_on_the_session_it_recorded(tmp_path: Path) -> None:
+    """What the console computes live on a sensor stream, and records of it (``/gazewoz/head_yaw``,
+    method ``live``), equals frame for frame what ``gazewoz hye estimate`` computes offline on the
+    session the console recorded: the same people, θ, σ and Looking in every frame."""
+    from gazewoz import main
+    from pipelines.messages import HeadYawEstimate
+    from pipelines.read.estimates import read_estimates
+    from pipelines.sim.run import SimConfig, record
+    from pipelines.study.protocol import load_protocol, protocol_cues
+    from woz.live import LiveConfig, LiveLoop
+    from woz.robot import SimulatedRobot
+
+    rec = tmp_path / "walk.mcap"  # one walker in front of a fixed sensor, head in view throughout
+    n = record(SimConfig("hye-eval-walk", seconds=3.0, seed=11, rate_hz=10.0), rec)
+    turns = Lockstep()
+    src = LockstepReplay(rec, turns)
+    p = load_protocol(free_protocol(tmp_path))
+    cfg = LiveConfig(p, protocol_cues(p), "JA", tmp_path / "out")
+    loop = LiveLoop(cfg, src, SimulatedRobot(mute=True), LockstepPipeline(src.layout, turns))
+    loop.start()
+    try:
+        wait_until(lambda: loop.status().source_finished and turns.ran[-1:] == [n - 1], 120, "the replay to end")
+    finally:
+        loop.stop()
+    assert turns.ran == list(range(n))  # the console's pipeline ran on every frame, in order
+    session = loop.session_path
+    with Session.open(session) as s:
+        depth_t = s.depth("sensor1").t_ns
+        assert len(depth_t) == n
+    # a frame's estimates are recorded once the pipeline has returned: those of every frame before
+    # the last surely are by the time it ran on the last (which the console may still be writing)
+    live = [m for m in read(session, ["/gazewoz/head_yaw"]) if isinstance(m, HeadYawEstimate) and m.t_ns < depth_t[-1]]
+    assert all(m.method == "live" for m in live) and len(live) > n / 2
+
+    out = tmp_path / "offline.csv"
+    assert main(["hye", "estimate", str(session), "--out", str(out)]) == 0
+    offline = [r for r in read_estimates(out) if r.yaw_deg is not None and r.t_ns < depth_t[-1]]
+
+    def deg(rad: float) -> float:  # as the CSV writes it
+        return float(format(np.degrees(rad), ".2f"))
+
+    got = [(m.t_ns, m.person_id, deg(m.yaw_rad), deg(m.sigma_rad), m.looking) for m in live]
+    want = [(r.t_ns, r.person, r.yaw_deg, r.yaw_std_deg, r.looking) for r in offline]
+    assert got == want
 
 
 def test_presence_turns_tracks_into_entered_in_zone_and_left() -> None:
@@ -662,8 +750,8 @@ def pipeline_view(pan_deg: float) -> PersonView:
     """The participant as the Read pipeline (shipped model) reports them, facing the robot (Looking),
     with the robot's head turned ``pan_deg`` away: at -28° their head is cut by the image's left edge
     (the estimator made that a confident !L, p 0.00, θ off by 28°)."""
+    from pipelines.read.model import load_models
     from pipelines.read.pipeline import Models, State, step
-    from woz.perception import load_models
 
     from .synthetic import person_in_view
 

@@ -6,22 +6,31 @@ Everything is in the robot's base frame (REP-103: x ahead, y left, z up, floor a
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from pipelines.read.perception import LEVEL_SENSOR, T_base_sensor
 from pipelines.session.metadata import SceneLayout
+from pipelines.sim.layout import session_layout
 
 if TYPE_CHECKING:
     from pipelines.messages import DepthFrame
 
-__all__ = ["LEVEL_SENSOR", "PersonView", "SceneFrame", "SceneLayout", "layout_of", "session_layout", "view_cloud"]
-
-LEVEL_SENSOR = np.eye(4)
-LEVEL_SENSOR[2, 3] = 1.25
-"""T_base_sensor without a camera pose: a level camera at the simulated head's height."""
+__all__ = [
+    "LEVEL_SENSOR",
+    "PersonView",
+    "SceneFrame",
+    "SceneLayout",
+    "layout_of",
+    "person_views",
+    "session_layout",
+    "view_cloud",
+]
 
 
 @dataclass(frozen=True)
@@ -77,32 +86,45 @@ def view_cloud(depth: DepthFrame, T_base_optical: np.ndarray | None, stride: int
     return (cloud.xyz_m.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
 
 
+def person_views(
+    people: Sequence[Any], T_base_optical: np.ndarray | None, participant: int | None
+) -> tuple[PersonView, ...]:
+    """A frame's people as the views draw them, in the base frame. ``people`` are in the sensor frame
+    (``pipelines.read.pipeline.Estimate``, or anything with its fields); ``participant`` is the track id
+    ``pipelines.read.perception.participant`` chose."""
+    from pipelines.study.zones import interaction_zone
+
+    T = T_base_sensor(T_base_optical)
+    psi = math.atan2(T[1, 0], T[0, 0])  # the sensor frame's heading in the base frame
+    out = []
+    for e in people:
+        base = T @ np.array([e.x_m, e.y_m, 0.0, 1.0])
+        head = facing = None
+        if e.head_m is not None:
+            h = T @ np.array([*e.head_m, 1.0])
+            head = (float(h[0]), float(h[1]), float(h[2]))
+        if e.yaw_rad is not None:
+            hx, hy = (e.head_m[0], e.head_m[1]) if e.head_m is not None else (e.x_m, e.y_m)
+            facing = math.atan2(-hy, -hx) + e.yaw_rad + psi  # θ = 0 faces the sensor
+        x, y = float(base[0]), float(base[1])
+        out.append(
+            PersonView(
+                int(e.person),
+                x,
+                y,
+                head,
+                facing,
+                e.yaw_std_rad,
+                e.p_looking,
+                e.looking,
+                interaction_zone(x, y),
+                participant=int(e.person) == participant,
+                head_status=getattr(e, "head_status", ""),  # a head cut by the image's edge: Looking unknown
+            )
+        )
+    return tuple(out)
+
+
 def layout_of(scn: Any) -> SceneLayout:
     """The objects and robot of a scenario of the synthetic world (``pipelines.sim.scenarios``)."""
     return scn.layout()
-
-
-def session_layout(session: Any) -> tuple[SceneLayout, str | None]:
-    """The scene (objects, robot) and condition of a recording: its ``landmarks`` where the session
-    holds them; an empty layout for other recordings (their objects are not known)."""
-    cfg = (session.config or {}).get("sim")
-    sim = cfg if isinstance(cfg, dict) and "scenario" in cfg else None
-    if session.metadata.landmarks is not None:
-        return session.metadata.landmarks, None if sim is None else sim.get("condition")
-    if sim is None:
-        return SceneLayout(), None
-    return _rebuilt_sim_layout(sim)
-
-
-def _rebuilt_sim_layout(cfg: dict[str, Any]) -> tuple[SceneLayout, str | None]:
-    """Fallback for simulated sessions recorded before sessions held their landmarks: rebuild the
-    scenario from the recorded configuration (same scenario, seed and people: same places)."""
-    from pipelines.sim.people import population
-    from pipelines.sim.scenarios import SCENARIOS
-
-    try:
-        cls = SCENARIOS[cfg["scenario"]]
-        scn = cls(population(cfg.get("population", "test")), int(cfg.get("seed", 0)), 1.0, cfg.get("people"))
-    except (KeyError, ValueError, TypeError):
-        return SceneLayout(), None
-    return scn.layout(), cfg.get("condition")

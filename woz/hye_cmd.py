@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
-import json
 import os
 import tempfile
 from collections.abc import Iterator
@@ -13,24 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from pipelines.cli import UserError, add_command, add_group, add_population
-
-DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "pipelines" / "read" / "models" / "hye.joblib"
-CSV_COLUMNS = [
-    "t_ns",
-    "frame",
-    "person",
-    "x_m",
-    "y_m",
-    "yaw_deg",
-    "yaw_std_deg",
-    "looking",
-    "p_looking",
-    "target",
-    "fine_deg",
-    "fpye_deg",
-    "fpye_prime_deg",
-    "head_status",
-]
+from pipelines.read.model import DEFAULT_MODEL, fine_sha256, load
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -132,33 +114,6 @@ def _input_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--depth-info-topic", help="for bags: its CameraInfo (default: same frame_id)")
 
 
-def _load(path: Path | None) -> tuple[Any, Any, dict[str, Any]]:
-    """(fusion, fine forest, card) of a model file; either estimator may be None."""
-    from pipelines.read.s4_fine import FEATURE_BANK
-    from pipelines.read.s5_fusion import FEATURES_25
-    from pipelines.session.model_io import load_model
-
-    path = path or DEFAULT_MODEL
-    model, card = load_model(path, None)
-    kind = card.get("kind", "")
-    if kind == "FineForest":
-        if card.get("features") != FEATURE_BANK:
-            raise UserError(f"{path}: a fine forest on other depth features than this gazewoz computes; retrain it")
-        return None, model, card
-    if card.get("features") != list(FEATURES_25) or not isinstance(model, dict):
-        raise UserError(f"{path}: the model expects other features than this gazewoz computes; retrain it")
-    if model.get("fine") is not None and card.get("fine_features") != FEATURE_BANK:
-        raise UserError(f"{path}: its fine forest uses other depth features than this gazewoz computes; retrain it")
-    return model.get("fusion"), model.get("fine"), card
-
-
-def _fine_sha256(path: Path, card: dict[str, Any]) -> str:
-    """Which forest a file holds: a forest file's own sha256, or the one a model card records."""
-    from pipelines.session.model_io import file_sha256
-
-    return file_sha256(path) if card.get("kind") == "FineForest" else str(card.get("fine_sha256", ""))
-
-
 def _fine_for_collect(args: argparse.Namespace) -> tuple[Any, str]:
     """The forest θ_fine is collected with, and its record "<sha256> <path>" ("" for none)."""
     if args.no_fine:
@@ -166,10 +121,10 @@ def _fine_for_collect(args: argparse.Namespace) -> tuple[Any, str]:
     path = args.fine or DEFAULT_MODEL
     if args.fine is None and not DEFAULT_MODEL.exists():
         return None, ""
-    _fusion, fine, card = _load(path)
+    _fusion, fine, card = load(path)
     if fine is None:
         raise UserError(f"{path}: holds no fine forest (use --no-fine, or a `hye train-fine` file)")
-    return fine, f"{_fine_sha256(path, card)} {path}"
+    return fine, f"{fine_sha256(path, card)} {path}"
 
 
 def collect(args: argparse.Namespace) -> int:
@@ -284,8 +239,8 @@ def train(args: argparse.Namespace) -> int:
         path = args.fine or Path(recorded)
         if not path.exists():
             raise UserError(f"{path}: no such file (the fine forest the datasets were collected with; give --fine)")
-        _f, fine, card = _load(path)
-        if _fine_sha256(path, card) != sha:
+        _f, fine, card = load(path)
+        if fine_sha256(path, card) != sha:
             raise UserError(f"{path}: not the fine forest the datasets were collected with (sha256 differs)")
     near = args.near_yaw_deg if args.near_yaw_deg > 0 else None
     model = fit_fusion(
@@ -334,57 +289,6 @@ def _simulated(scenario: str, seconds: float, seed: int, population: str, fine: 
     return collect_frames(frames, fine, seed=seed)
 
 
-def _heatmap_png(grid: Any, beta_edges: Any, x_edges: Any, title: str, path: Path, vmax: float = 30.0) -> None:
-    """A Fig. 5.16-style heatmap: β across, x_person down, colour = MAE (0 to vmax °), grey = no estimate."""
-    import cv2
-    import numpy as np
-
-    cw, ch, left, top = 48, 36, 70, 50
-    h, w = grid.shape
-    img = np.full((top + h * ch + 60, left + w * cw + 20, 3), 255, np.uint8)
-    vals = np.clip(np.nan_to_num(grid, nan=0) / vmax * 255, 0, 255).astype(np.uint8)
-    colours = cv2.applyColorMap(vals.reshape(-1, 1), cv2.COLORMAP_TURBO).reshape(h, w, 3)
-    for i in range(h):
-        for j in range(w):
-            y0, x0 = top + i * ch, left + j * cw
-            c = (200, 200, 200) if np.isnan(grid[i, j]) else tuple(int(v) for v in colours[i, j])
-            cv2.rectangle(img, (x0, y0), (x0 + cw - 1, y0 + ch - 1), c, -1)
-            if not np.isnan(grid[i, j]):
-                cv2.putText(img, f"{grid[i, j]:.0f}", (x0 + 8, y0 + 24), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
-        x_mid = (x_edges[i] + x_edges[i + 1]) / 2
-        cv2.putText(img, f"{x_mid:.2f}", (8, top + i * ch + 24), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1)
-    for j in range(w):
-        cv2.putText(
-            img,
-            f"{beta_edges[j]:+.0f}",
-            (left + j * cw + 4, top + h * ch + 18),
-            cv2.FONT_HERSHEY_SIMPLEX,
-            0.4,
-            (0, 0, 0),
-            1,
-        )
-    cv2.putText(
-        img,
-        f"{title}: MAE deg (0-{vmax:.0f}), grey = no estimate",
-        (8, 22),
-        cv2.FONT_HERSHEY_SIMPLEX,
-        0.5,
-        (0, 0, 0),
-        1,
-    )
-    cv2.putText(
-        img,
-        "beta (deg) ->   rows: x_person (m)",
-        (left, top + h * ch + 44),
-        cv2.FONT_HERSHEY_SIMPLEX,
-        0.45,
-        (0, 0, 0),
-        1,
-    )
-    if not cv2.imwrite(str(path), img):
-        raise UserError(f"{path}: cannot write")
-
-
 def evaluate(args: argparse.Namespace) -> int:
     """Reproduce thesis Table 5.1 and Table 5.2 and the error heatmaps on held-out synthetic people.
 
@@ -401,8 +305,9 @@ def evaluate(args: argparse.Namespace) -> int:
     from pipelines.read.evaluation import band_table, cv_rms, heatmap
     from pipelines.read.training import Dataset
     from pipelines.session.model_io import load_dataset
+    from viewer.figures import yaw_error_heatmap_png
 
-    model, fine, card = _load(args.model)
+    model, fine, card = load(args.model)
     if model is None:
         raise UserError(f"{args.model}: a fine forest alone; evaluate a model from `gazewoz hye train`")
     sha = card.get("fine_sha256", "")
@@ -472,7 +377,7 @@ def evaluate(args: argparse.Namespace) -> int:
     for name, est in methods.items():
         err = np.degrees(circular_error_rad(est, eval_ds.yaw_rad))
         slug = name.lower().replace("'", "_prime").replace(" ", "_")
-        _heatmap_png(
+        yaw_error_heatmap_png(
             heatmap(err, eval_ds.beta_rad, eval_ds.x_m, beta_edges, x_edges),
             beta_edges,
             x_edges,
@@ -502,10 +407,6 @@ def _session(args: argparse.Namespace) -> Iterator[Any]:
             yield s
 
 
-def _cell(v: Any, fmt: str) -> str:
-    return "" if v is None else format(v, fmt)
-
-
 def _camera(args: argparse.Namespace, session: Any) -> str:
     cameras = session.cameras()
     if not cameras:
@@ -514,20 +415,6 @@ def _camera(args: argparse.Namespace, session: Any) -> str:
     if camera not in cameras:
         raise UserError(f"{args.input}: no camera {camera!r} (has {', '.join(cameras)})")
     return camera
-
-
-def debug_frames(session: Any, camera: str, models: Any, max_frames: int | None = None) -> Iterator[Any]:
-    """(depth, scene points, estimates, truths) per frame, for ``log_debug`` (``hye debug``, ``batch debug``)."""
-    from pipelines.read.pipeline import State, step
-    from pipelines.read.s1_points import to_sensor
-    from pipelines.read.training import session_frames
-
-    state = State()
-    for i, (depth, pose, truths) in enumerate(session_frames(session, [camera])):
-        if max_frames is not None and i >= max_frames:
-            return
-        state, est = step(models, state, depth, pose)
-        yield depth, to_sensor(depth, pose, stride=4).xyz_m, est, truths
 
 
 def debug(args: argparse.Namespace) -> int:
@@ -539,11 +426,12 @@ def debug(args: argparse.Namespace) -> int:
     """
     from tqdm import tqdm
 
+    from pipelines.read.perception import debug_frames
     from pipelines.read.pipeline import Models
     from viewer.rerun_log import log_debug
 
     with _session(args) as s:
-        model, fine, _card = _load(args.model)
+        model, fine, _card = load(args.model)
         camera = _camera(args, s)
         models = Models(fusion=model, fine=fine)
         total = len(s.depth(camera)) if args.max_frames is None else min(args.max_frames, len(s.depth(camera)))
@@ -554,52 +442,6 @@ def debug(args: argparse.Namespace) -> int:
         )
     print(f"logged {n} frames of {args.input} ({camera}) -> {args.out}; open it with: rerun {args.out}")
     return 0
-
-
-def read_landmarks(path: Path | None) -> dict[str, tuple[float, float, float]]:
-    """A landmarks JSON file ({"robot": [x, y, z], ...}, sensor frame) as a dict; {} for None."""
-    if path is None:
-        return {}
-    try:
-        return {str(k): tuple(float(x) for x in v) for k, v in json.loads(path.read_text()).items()}
-    except (OSError, ValueError, TypeError, AttributeError) as e:
-        raise UserError(f"{path}: not a landmarks JSON file ({e})") from None
-
-
-def write_estimates(f: Any, frames: Any, models: Any) -> int:
-    """The estimates CSV (``CSV_COLUMNS``) of a stream of (depth, pose) into the text file ``f``; the rows.
-
-    The one writer of the format, so that ``hye estimate`` and ``batch estimate`` cannot differ.
-    """
-    import numpy as np
-
-    from pipelines.read.pipeline import run
-
-    deg = np.degrees
-    w = csv.writer(f)
-    w.writerow(CSV_COLUMNS)
-    rows = 0
-    for e in run(frames, models):
-        w.writerow(
-            [
-                e.t_ns,
-                e.frame,
-                e.person,
-                f"{e.x_m:.3f}",
-                f"{e.y_m:.3f}",
-                _cell(None if e.yaw_rad is None else deg(e.yaw_rad), ".2f"),
-                _cell(None if e.yaw_std_rad is None else deg(e.yaw_std_rad), ".2f"),
-                "" if e.looking is None else int(e.looking),
-                _cell(e.p_looking, ".3f"),
-                e.target,
-                _cell(None if e.fine_rad is None else deg(e.fine_rad), ".2f"),
-                _cell(None if e.fpye_rad is None else deg(e.fpye_rad), ".2f"),
-                _cell(None if e.fpye_prime_rad is None else deg(e.fpye_prime_rad), ".2f"),
-                e.head_status,
-            ]
-        )
-        rows += 1
-    return rows
 
 
 def estimate(args: argparse.Namespace) -> int:
@@ -614,12 +456,13 @@ def estimate(args: argparse.Namespace) -> int:
     """
     from tqdm import tqdm
 
+    from pipelines.read.estimates import read_landmarks, write_estimates
     from pipelines.read.pipeline import Models
 
     landmarks = read_landmarks(args.landmarks)
     tmp = args.out.with_name(f".{args.out.name}.partial")
     with _session(args) as s:
-        model, fine, _card = _load(args.model)
+        model, fine, _card = load(args.model)
         camera = _camera(args, s)
         frames = tqdm(s.depth_with_pose(camera), total=len(s.depth(camera)), unit="frame", leave=False, disable=None)
         try:

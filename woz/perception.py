@@ -1,6 +1,6 @@
 """Perception for the live console: who is where, facing where, and Looking, in the robot's base frame.
 
-``ReadPipeline`` runs the Read pipeline (``pipelines.read.pipeline.step``) with the shipped head-yaw
+``ReadPipeline`` runs the Read pipeline (``pipelines.read.perception.ReadLoop``) with the shipped head-yaw
 model; ``TruthPerception`` reads the simulator's ground truth instead. ``perceive`` puts either's
 people into the base frame and picks the participant; ``Presence`` turns that into the protocol's
 ``entered`` / ``in_zone`` / ``left`` events.
@@ -8,10 +8,10 @@ people into the base frame and picks the participant; ``Presence`` turns that in
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,10 +19,10 @@ from typing import Any
 import numpy as np
 
 from pipelines.messages import HeadYawEstimate, Message, PersonTruth
+from pipelines.read.model import load_models
+from pipelines.read.perception import ReadLoop, landmarks, participant
 from pipelines.robot_model import aim as aim  # re-exported: the head is aimed by the robot model
-from pipelines.robot_model import sensor_frame
-from pipelines.study.zones import interaction_zone
-from viewer.frame import LEVEL_SENSOR, PersonView, SceneLayout
+from viewer.frame import PersonView, SceneLayout, person_views
 
 from .sources import SensorFrame
 
@@ -40,40 +40,11 @@ class Perceived:
         return next((p for p in self.people if p.participant), None)
 
 
-def perceive(estimates: list[Any], T_base_optical: np.ndarray | None, t_ns: int, frame: int) -> Perceived:
-    """Pipeline estimates (sensor frame) as people in the base frame; the nearest is the participant."""
-    T = sensor_frame(T_base_optical) if T_base_optical is not None else LEVEL_SENSOR
-    psi = math.atan2(T[1, 0], T[0, 0])  # the sensor frame's heading in the base frame
-    people = []
-    for e in estimates:
-        base = T @ np.array([e.x_m, e.y_m, 0.0, 1.0])
-        head = None
-        facing = None
-        if e.head_m is not None:
-            h = T @ np.array([*e.head_m, 1.0])
-            head = (float(h[0]), float(h[1]), float(h[2]))
-        if e.yaw_rad is not None:
-            hx, hy = (e.head_m[0], e.head_m[1]) if e.head_m is not None else (e.x_m, e.y_m)
-            facing = math.atan2(-hy, -hx) + e.yaw_rad + psi  # θ = 0 faces the sensor
-        x, y = float(base[0]), float(base[1])
-        people.append(
-            PersonView(
-                int(e.person),
-                x,
-                y,
-                head,
-                facing,
-                e.yaw_std_rad,
-                e.p_looking,
-                e.looking,
-                interaction_zone(x, y),
-                head_status=getattr(e, "head_status", ""),  # a head cut by the image's edge: Looking unknown
-            )
-        )
-    if people:
-        nearest = min(people, key=lambda p: (math.hypot(p.x_m, p.y_m), p.person_id))
-        people = [dataclasses.replace(p, participant=p is nearest) for p in people]
-    return Perceived(t_ns, frame, tuple(people))
+def perceive(people: Sequence[Any], T_base_optical: np.ndarray | None, t_ns: int, frame: int) -> Perceived:
+    """People as a perception reports them (sensor frame) in the base frame, the participant marked by
+    the one rule (``pipelines.read.perception.participant``: the person nearest the robot)."""
+    chosen = participant(people, T_base_optical)
+    return Perceived(t_ns, frame, person_views(people, T_base_optical, None if chosen is None else chosen.person))
 
 
 @dataclass
@@ -133,36 +104,38 @@ class Perception(ABC):
 
 
 class ReadPipeline(Perception):
-    """The Read pipeline (``pipelines.read.pipeline.step``), one frame at a time, with the shipped
-    head-yaw model; without a model it still tracks people, and retries loading it every 10 s."""
+    """The Read pipeline (``pipelines.read.perception.ReadLoop``), one frame at a time, with the shipped
+    head-yaw model; without a model it still tracks people, and retries loading it every 10 s.
+
+    What it records of each frame: a ``HeadYawEstimate`` (method ``live``) for every person it
+    estimated θ of, stamped with the frame's time, so that a session holds what the console saw."""
 
     def __init__(self, layout: SceneLayout, model: Path | None = None) -> None:
-        from pipelines.read.pipeline import Models, State
+        from pipelines.read.pipeline import Models
 
         self.layout, self.model = layout, model
         fusion, fine, self.status = load_models(model)
-        self._models = Models(fusion=fusion, fine=fine)
-        self._state = State()
+        self._loop = ReadLoop(Models(fusion=fusion, fine=fine), lambda T: landmarks(layout, T))
         self._last_try = time.monotonic()
 
     def __call__(self, f: SensorFrame) -> tuple[Perceived, list[Message]] | None:
-        from pipelines.read.pipeline import Models, step
+        from pipelines.read.pipeline import Models
 
-        if self._models.fusion is None and time.monotonic() - self._last_try > 10.0:  # the model may appear later
+        if self._loop.models.fusion is None and time.monotonic() - self._last_try > 10.0:  # the model may appear later
             self._last_try = time.monotonic()
             fusion, fine, status = load_models(self.model)
             if fusion is not None:
-                self._models, self.status = Models(fusion=fusion, fine=fine), f"{status} (loaded while running)"
+                self._loop.models, self.status = Models(fusion=fusion, fine=fine), f"{status} (loaded while running)"
         if f.depth is None:
             return None
-        models = dataclasses.replace(self._models, landmarks_m=landmarks(self.layout, f.T_base_optical))
-        self._state, estimates = step(models, self._state, f.depth, f.T_base_optical)
+        r = self._loop(f.depth, f.T_base_optical)
         records: list[Message] = [
             HeadYawEstimate(f.t_ns, e.person, e.yaw_rad, e.yaw_std_rad or 0.0, e.looking, "live", f.depth.camera)
-            for e in estimates
+            for e in r.estimates
             if e.yaw_rad is not None
         ]
-        return perceive(estimates, f.T_base_optical, f.t_ns, f.index), records
+        who = None if r.participant is None else r.participant.person
+        return Perceived(f.t_ns, f.index, person_views(r.estimates, f.T_base_optical, who)), records
 
 
 @dataclass(frozen=True)
@@ -213,32 +186,3 @@ class TruthPerception(Perception):
 
     def __call__(self, f: SensorFrame) -> tuple[Perceived, list[Message]] | None:
         return perceive(self.seen(f), f.T_base_optical, f.t_ns, f.index), []
-
-
-def landmarks(layout: SceneLayout, T_base_optical: np.ndarray | None) -> dict[str, tuple[float, float, float]]:
-    """The gaze targets (the robot, or the arrows device, and the objects) in a frame's sensor frame."""
-    T = sensor_frame(T_base_optical) if T_base_optical is not None else LEVEL_SENSOR
-    inv = np.linalg.inv(T)
-    pts = {"robot": layout.device_m or layout.robot_head_m, **layout.objects}
-    out = {}
-    for name, xyz in pts.items():
-        p = inv @ np.array([*xyz, 1.0])
-        out[name] = (float(p[0]), float(p[1]), float(p[2]))
-    return out
-
-
-def load_models(path: Path | None = None) -> tuple[Any, Any, str]:
-    """(fusion, fine, status) of the head-yaw model; (None, None, why) if it cannot be loaded
-    (the pipeline then runs without it: people are tracked, Looking is unknown)."""
-    from .hye_cmd import DEFAULT_MODEL, _load
-
-    p = path or DEFAULT_MODEL
-    if not p.exists():
-        return None, None, f"no head-yaw model at {p}: Looking unavailable"
-    try:
-        fusion, fine, _card = _load(path)
-    except Exception as e:  # a model of another version, a file being replaced: run without it
-        return None, None, f"head-yaw model not usable ({str(e).splitlines()[0] if str(e) else type(e).__name__})"
-    if fusion is None:
-        return None, fine, f"{p.name} holds no fusion estimator: Looking unavailable"
-    return fusion, fine, f"head-yaw model {p.name}"

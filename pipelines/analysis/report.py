@@ -59,14 +59,15 @@ def analyze_one(path: Path, out: Path, source: str, min_dwell_s: float, window_s
 def estimate_codes(path: Path, model: Path | None, camera: str | None) -> np.ndarray:
     """Per-frame gaze codes proposed by the Read pipeline (as the coding workstation's prefill)."""
     from pipelines.annotation.codes import UNCODED, load_scheme
-    from pipelines.annotation.prefill import compute_prefill
+    from pipelines.read.prefill import compute_prefill
     from pipelines.session import Session
     from pipelines.session.timeline import open_timeline
+    from pipelines.sim.layout import session_layout
 
     scheme = load_scheme("thesis")
     with Session.open(path) as s:
         tl = open_timeline(s, camera)
-        pre, _people = compute_prefill(s, tl, scheme, model)
+        pre = compute_prefill(s, tl, scheme, session_layout(s)[0], model)
     names = np.array([*scheme.group(pre.group).names, None], dtype=object)
     return names[np.where(pre.code == UNCODED, -1, pre.code)]
 

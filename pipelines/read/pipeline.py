@@ -1,17 +1,16 @@
 """The Read pipeline spelled out once: depth frame -> people -> head -> features -> fusion -> L/!L.
 
-``step(models, state, frame)`` is pure and serves both the live console (one frame at a
-time) and offline processing (``run`` folds it over a session), so the two cannot disagree.
+``step(models, state, frame)`` is pure; the one loop around it, which the live console and all
+offline processing share, is ``pipelines.read.perception``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipelines.messages import DepthFrame, Transform
+from pipelines.messages import DepthFrame
 from pipelines.read.s1_points import Background, learn_background, pose_key, static_pixels, to_sensor
 from pipelines.read.s2_people import SegmentConfig, Tracks, find_people, track
 from pipelines.read.s3_head import head, sensor_field, unseen
@@ -143,10 +142,3 @@ def step(
         )
     return State(tracks, state.frame + 1, yaw_tracks, background), out
 
-
-def run(frames: Iterator[tuple[DepthFrame, Transform | None]], models: Models) -> Iterator[Estimate]:
-    """Fold ``step`` over a stream of (depth frame, camera pose or None)."""
-    state = State()
-    for depth, pose in frames:
-        state, estimates = step(models, state, depth, None if pose is None else pose.T_parent_child)
-        yield from estimates

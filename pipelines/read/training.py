@@ -17,7 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pipelines.messages import DepthFrame, PersonTruth
-from pipelines.read.pipeline import Models, State, step
+from pipelines.read.perception import ReadLoop
+from pipelines.read.pipeline import Models
 from pipelines.read.s4_fine import N_FEATURES, FineForest, training_patches
 from pipelines.read.s5_fusion import FEATURES_25, HyeFusion, features
 from pipelines.session import Session
@@ -82,13 +83,14 @@ def samples(frames: Iterable[Frame], fine: FineForest | None = None, seed: int =
     """(features, truth, patch features, patch labels) for every detected person that matches a
     ground-truth person, with θ_fine from ``fine`` when given."""
     models = Models(fine=fine)
-    states: dict[str, State] = {}
+    loops: dict[str, ReadLoop] = {}  # one per camera: each has its own tracks and background
     rng = np.random.default_rng(seed)
     for depth, pose, truths in frames:
-        state, estimates = step(models, states.get(depth.camera, State()), depth, pose)
-        states[depth.camera] = state
+        if depth.camera not in loops:
+            loops[depth.camera] = ReadLoop(models)
+        reading = loops[depth.camera](depth, pose)
         here = [t for t in truths if t.in_view]
-        for e in estimates:
+        for e in reading.estimates:
             if e.fpye_rad is None or e.hss is None or not here:
                 continue
             t = min(here, key=lambda t: np.hypot(t.x_m - e.x_m, t.y_m - e.y_m))

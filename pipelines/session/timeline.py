@@ -12,7 +12,6 @@ JA cues (the thesis ch.6 window mode) are the cues whose name starts with ``ja_`
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -146,13 +145,13 @@ def open_timeline(s: Session, camera: str | None = None) -> Timeline:
 
 
 def robot_look(s: Session, t_ns: int) -> tuple[float, float] | None:
-    """The robot head's (pan, tilt) in degrees at ``t_ns`` (None: no joint states)."""
+    """The robot head's (pan, tilt) in radians at ``t_ns`` (None: no joint states)."""
     if "/joint_states" not in s.topics:
         return None
     m = s.stream("/joint_states").sample(t_ns, "before")
     if not isinstance(m, RobotState):
         return None
     try:
-        return math.degrees(m.position_rad("head_pan")), math.degrees(m.position_rad("head_tilt"))
+        return m.position_rad("head_pan"), m.position_rad("head_tilt")
     except ValueError:
         return None

@@ -1,0 +1,61 @@
+"""Prefilled codes from the Read pipeline: the session's depth run through ``pipelines.read.perception``.
+
+The proposals of a depth frame come from its participant (the person nearest the robot, the
+rule of ``pipelines.read.perception``). Their P(Looking) gives the looking group's proposal;
+their gaze target (when the session's scene is known, as for the synthetic world's recordings)
+says which Not Looking code. A participant whose head the camera does not see whole (cut by the
+image's edge, too few points) gets no proposal for that frame: it stays uncoded, not Not Looking.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from tqdm import tqdm
+
+from pipelines.annotation.codes import Prefill, Scheme, prefill_codes
+from pipelines.read.model import load_models
+from pipelines.read.perception import Reading, ReadLoop, landmarks
+from pipelines.read.pipeline import Models
+
+if TYPE_CHECKING:
+    from pipelines.session import Session
+    from pipelines.session.metadata import SceneLayout
+    from pipelines.session.timeline import Timeline
+
+
+def compute_prefill(
+    s: Session,
+    tl: Timeline,
+    scheme: Scheme,
+    layout: SceneLayout,
+    model: Path | None = None,
+    on_frame: Callable[[Reading], None] | None = None,
+) -> Prefill:
+    """The proposals for the timeline's frames. ``layout`` is the session's scene (its objects give
+    the gaze targets; none known: no targets); ``on_frame`` sees each depth frame's ``Reading`` (the
+    coding page keeps its people for the 3D view). Without a usable model: ``ValueError``."""
+    fusion, fine, status = load_models(model)
+    if fusion is None:
+        raise ValueError(f"--prefill needs the head-yaw model: {status}")
+    targets = (lambda T: landmarks(layout, T)) if layout.objects else None
+    loop = ReadLoop(Models(fusion=fusion, fine=fine), targets)
+    t, p, target, yaw = [], [], [], []
+    n = len(s.depth(tl.camera))
+    frames = tqdm(s.depth_with_pose(tl.camera), total=n, unit="frame", desc="prefill", disable=None)
+    for depth, pose in frames:
+        r = loop(depth, pose.T_parent_child if pose is not None else None)
+        if on_frame is not None:
+            on_frame(r)
+        e = r.participant
+        if e is None:
+            continue
+        t.append(depth.t_ns)
+        # unknown (NaN) rather than left out: a neighbouring frame's estimate must not stand in for it
+        p.append(np.nan if e.p_looking is None else e.p_looking)
+        target.append(e.target)
+        yaw.append(np.degrees(e.yaw_rad) if e.yaw_rad is not None else np.nan)
+    return prefill_codes(scheme, tl.t_ns, np.array(t, np.int64), np.array(p, float), target, np.array(yaw, float))
