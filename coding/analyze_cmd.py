@@ -15,7 +15,7 @@ from viewer.figures import FIGURES, analysis_figures
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from pipelines.analysis.inputs import SOURCES, WINDOW_S
+    from pipelines.analysis.inputs import GAZE_SOURCES, WINDOW_S
     from pipelines.analysis.measures import MIN_DWELL_S
 
     p = add_command(sub, "analyze", analyze)
@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="folder for the tables, figures and report.html")
     p.add_argument(
         "--source",
-        choices=SOURCES,
+        choices=GAZE_SOURCES,
         default="codes",
         help="gaze per frame: the coders' consensus (default), the simulator's ground truth, or the Read "
         "pipeline's estimates",

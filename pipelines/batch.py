@@ -250,10 +250,10 @@ def _estimate(session: Path, out: Path, params: Mapping[str, Any]) -> int:
 
 
 def _analyze_args(p: argparse.ArgumentParser) -> None:
-    from pipelines.analysis.inputs import SOURCES, WINDOW_S
+    from pipelines.analysis.inputs import GAZE_SOURCES, WINDOW_S
     from pipelines.analysis.measures import MIN_DWELL_S
 
-    p.add_argument("--source", choices=SOURCES, default="codes", help="gaze per frame (as `gazewoz analyze`)")
+    p.add_argument("--source", choices=GAZE_SOURCES, default="codes", help="gaze per frame (as `gazewoz analyze`)")
     p.add_argument("--min-dwell", type=float, default=MIN_DWELL_S, help=f"fixation minimum (s, default {MIN_DWELL_S})")
     p.add_argument(
         "--window", type=float, default=WINDOW_S, help=f"L/!L window before a JA cue (s, default {WINDOW_S})"

@@ -42,7 +42,7 @@ from pipelines.session.sidecar import find_sidecars, load_codes
 from pipelines.session.timeline import WINDOW_S, CueMark, Timeline, open_timeline
 
 Source = Literal["codes", "truth", "estimates"]
-SOURCES: tuple[Source, ...] = ("codes", "truth", "estimates")
+GAZE_SOURCES: tuple[Source, ...] = ("codes", "truth", "estimates")  # where the analysis takes gaze per frame from
 BOXES = {"box1": "right_object", "box2": "left_object"}
 CUE_OBJECT = {"ja_left": "left_object", "ja_right": "right_object"}
 NOTE_RE = re.compile(r"^person(\d+) (entry|pass|final)_y_m=([-+0-9.eE]+)$")
@@ -208,8 +208,8 @@ def load_study_session(
     camera: str | None = None,
 ) -> StudySession:
     """The participants of one session (see the module's docstring)."""
-    if source not in SOURCES:
-        raise ValueError(f"source must be one of {', '.join(SOURCES)}, not {source!r}")
+    if source not in GAZE_SOURCES:
+        raise ValueError(f"source must be one of {', '.join(GAZE_SOURCES)}, not {source!r}")
     with Session.open(path) as s:
         tl = open_timeline(s, camera)
         events = _events(s, tl)

@@ -49,7 +49,7 @@ import numpy as np
 
 MIN_DWELL_S = 0.1
 OBJECTS = ("left_object", "right_object")
-LOOKING_CODES = ("robot",)
+ROBOT_GAZE_CODES = ("robot",)  # the gaze codes that count as Looking at the robot
 STAGE_GROUPS: Mapping[str, tuple[str, ...]] = {"pre": ("IS", "IW"), "cue-issuing": ("GL", "PG"), "post": ("AC",)}
 """Thesis §4.3.7: pre cue-issuing (IS & IW), cue-issuing (GL & PG), post cue-issuing (AC)."""
 GROUP_CONTRAST = (-0.5, 1.0, -0.5)
@@ -241,7 +241,7 @@ def look_stats(
     code: np.ndarray,
     t_s: np.ndarray,
     min_dwell_s: float = MIN_DWELL_S,
-    looking_codes: Sequence[str] = LOOKING_CODES,
+    looking_codes: Sequence[str] = ROBOT_GAZE_CODES,
 ) -> LookStats:
     """Looks at the robot (fixations on a Looking code) and the % of coded time Looking."""
     code = np.asarray(code, dtype=object)
@@ -290,7 +290,9 @@ def summarize_looks(stats: Sequence[LookStats]) -> LookSummary:
 
 
 def looking_over_time(
-    tracks: Sequence[tuple[np.ndarray, np.ndarray]], step_s: float = 0.5, looking_codes: Sequence[str] = LOOKING_CODES
+    tracks: Sequence[tuple[np.ndarray, np.ndarray]],
+    step_s: float = 0.5,
+    looking_codes: Sequence[str] = ROBOT_GAZE_CODES,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fig. 5.6: at each time since each participant's start, how many are Looking and how many
     are still interacting. ``tracks``: (t_s, code) per participant; a participant is interacting

@@ -37,7 +37,8 @@ from pipelines._toml import IDENT_RE, SLUG_RE, Table, builtin_files, read_toml, 
 SOURCES = ("manual", "prefill_confirmed", "prefill_changed")
 """Where a stored code came from: typed by the coder, or a pipeline prefill they confirmed or changed."""
 UNCODED = -1
-HOTKEYS = "abcdefghijklmnopqrstuvwxyz0123456789"
+CODE_HOTKEYS = "abcdefghijklmnopqrstuvwxyz0123456789"
+"""Keys a scheme may bind a code to on the coding page."""
 Scope = Literal["frame", "session"]
 
 
@@ -159,7 +160,7 @@ def parse_scheme(data: Mapping[str, Any], source: str) -> Scheme:
             cname = c.text("name", pattern=IDENT_RE)
             c.where = f"{t.where}: code '{cname}'"
             hotkey = c.text("hotkey", "")
-            if hotkey and (len(hotkey) != 1 or hotkey not in HOTKEYS):
+            if hotkey and (len(hotkey) != 1 or hotkey not in CODE_HOTKEYS):
                 c.fail(f"hotkey {hotkey!r} must be one key, a-z or 0-9")
             if not hotkey and scope == "frame":
                 c.fail("frame codes need a hotkey")

@@ -62,7 +62,7 @@ PI_MODES = ("static", "dynamic", "responsive")
 SIDES = ("left", "right")
 JA_LOWER_RANGE_DEG = (20.0, 30.0)  # thesis §2.2.2: "lowering the 'eyes' around 20°-30°"
 _MAX_SPEED_DEG_S = math.degrees(MAX_HEAD_SPEED_RAD_S)
-HOTKEYS = "abcdefghijklmnopqrstuvwxyz0123456789"  # space, enter and arrows stay with the console
+CUE_HOTKEYS = "abcdefghijklmnopqrstuvwxyz0123456789"  # space, enter and arrows stay with the console
 
 _REQUIRED = object()
 # kind -> parameter -> (type, default); numbers are checked further in _check_params
@@ -228,7 +228,7 @@ class Cue:
             raise ValueError(f"cue name {self.name!r} must be a lower-case identifier")
         if not self.label.strip():
             raise ValueError(f"cue '{self.name}': label is empty")
-        if len(self.hotkey) != 1 or self.hotkey.lower() not in HOTKEYS:
+        if len(self.hotkey) != 1 or self.hotkey.lower() not in CUE_HOTKEYS:
             raise ValueError(f"cue '{self.name}': hotkey {self.hotkey!r} must be one key, a-z or 0-9")
         object.__setattr__(self, "hotkey", self.hotkey.lower())
         if self.kind not in KINDS:
