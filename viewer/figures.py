@@ -119,29 +119,32 @@ def analysis_figures(out: Path, res: Any, rates: Sequence[Any]) -> list[str]:
 
 def yaw_error_heatmap_png(grid: Any, beta_edges: Any, x_edges: Any, title: str, path: Path, vmax: float = 30.0) -> None:
     """A Fig. 5.16-style heatmap (``hye evaluate``): β across, x_person down, colour = MAE (0 to vmax °),
-    grey = no estimate."""
-    import cv2
+    each cell's MAE written in it, grey = no estimate."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
 
     from pipelines.errors import UserError
 
-    cw, ch, left, top = 48, 36, 70, 50
     h, w = grid.shape
-    img = np.full((top + h * ch + 60, left + w * cw + 20, 3), 255, np.uint8)
-    vals = np.clip(np.nan_to_num(grid, nan=0) / vmax * 255, 0, 255).astype(np.uint8)
-    colours = cv2.applyColorMap(vals.reshape(-1, 1), cv2.COLORMAP_TURBO).reshape(h, w, 3)
-    font, black = cv2.FONT_HERSHEY_SIMPLEX, (0, 0, 0)
-    for i in range(h):
-        for j in range(w):
-            y0, x0 = top + i * ch, left + j * cw
-            c = (200, 200, 200) if np.isnan(grid[i, j]) else tuple(int(v) for v in colours[i, j])
-            cv2.rectangle(img, (x0, y0), (x0 + cw - 1, y0 + ch - 1), c, -1)
-            if not np.isnan(grid[i, j]):
-                cv2.putText(img, f"{grid[i, j]:.0f}", (x0 + 8, y0 + 24), font, 0.45, black, 1)
-        x_mid = (x_edges[i] + x_edges[i + 1]) / 2
-        cv2.putText(img, f"{x_mid:.2f}", (8, top + i * ch + 24), font, 0.4, black, 1)
-    for j in range(w):
-        cv2.putText(img, f"{beta_edges[j]:+.0f}", (left + j * cw + 4, top + h * ch + 18), font, 0.4, black, 1)
-    cv2.putText(img, f"{title}: MAE deg (0-{vmax:.0f}), grey = no estimate", (8, 22), font, 0.5, black, 1)
-    cv2.putText(img, "beta (deg) ->   rows: x_person (m)", (left, top + h * ch + 44), font, 0.45, black, 1)
-    if not cv2.imwrite(str(path), img):
-        raise UserError(f"{path}: cannot write")
+    fig, ax = plt.subplots(figsize=(1.6 + 0.5 * w, 1.4 + 0.4 * h))
+    cmap = plt.get_cmap("turbo").with_extremes(bad=(0.78, 0.78, 0.78))
+    im = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=0, vmax=vmax, aspect="auto")
+    for i, j in zip(*np.nonzero(np.isfinite(grid)), strict=True):
+        r, g, b, _ = cmap(min(grid[i, j] / vmax, 1.0))
+        dark = 0.299 * r + 0.587 * g + 0.114 * b < 0.5
+        ax.text(j, i, f"{grid[i, j]:.0f}", ha="center", va="center", fontsize=8, color="white" if dark else "black")
+    ax.set_xticks(np.arange(w), [f"{b:+.0f}" for b in beta_edges[:w]])
+    ax.set_yticks(np.arange(h), [f"{(x_edges[i] + x_edges[i + 1]) / 2:.2f}" for i in range(h)])
+    ax.set_xlabel("β (°), lower edge of the bin")
+    ax.set_ylabel("x_person (m)")
+    ax.set_title(f"{title}: MAE (°), grey = no estimate", fontsize=10)
+    fig.colorbar(im, ax=ax, label="MAE (°)")
+    fig.tight_layout()
+    try:
+        fig.savefig(path, format="png", dpi=100)
+    except OSError:
+        raise UserError(f"{path}: cannot write") from None
+    finally:
+        plt.close(fig)
