@@ -12,6 +12,7 @@ from types import FrameType
 from typing import Any
 
 from pipelines.cli import UserError, add_command, add_group
+from pipelines.errors import SessionError
 
 DEFAULT_PORT = 8081
 COMMANDS = ("open", "import-csv", "import-eaf", "export", "agreement")
@@ -95,11 +96,9 @@ def open_(args: argparse.Namespace) -> int:
     Ctrl-C (or --seconds) stops.
     """
     from pipelines.annotation.codes import load_scheme
-    from pipelines.session import SessionError
     from viewer.access import Access
-    from viewer.scene import console_url, start_server, stop_server
+    from viewer.scene import stop_server
 
-    from .app import CodingApp
     from .workstation import BLIND_PREFILL, Workstation
 
     if args.blind and args.prefill:
@@ -117,44 +116,10 @@ def open_(args: argparse.Namespace) -> int:
     previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         if args.prefill:
-            from .prefill import compute_prefill
-
-            try:
-                ws.prefill, ws.people = compute_prefill(ws.session, ws.timeline, scheme, args.model)
-            except ValueError as e:
-                raise UserError(str(e)) from None
-            ws.review_how = args.review
-        mode = args.rerun or ("native" if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") else "none")
-        if mode != "none" or args.rrd is not None:
-            from viewer.rerun_log import CodingReplay
-
-            try:
-                # the web page shares the coding page's token: with one, it is served on --host behind it
-                token = access.token if access.required else None
-                replay = CodingReplay(ws, mode, args.rrd, port=args.rerun_port, host=args.host, token=token)
-            except Exception as e:  # no viewer binary, no graphics: say so, and code without Rerun
-                raise UserError(f"cannot start the Rerun viewer ({mode}): {str(e).splitlines()[0]}") from None
-            replay.start()
-        try:
-            server = start_server(args.host, args.port, label="gazewoz coding")
-        except OSError as e:
-            raise UserError(f"cannot serve on {args.host}:{args.port}: {e.strerror or e}") from None
-        app = CodingApp(server, ws, access, replay.url if replay else "", scene=args.scene)
-        app.start()
-        port = server.get_port()
-        print(f"gazewoz coding: {console_url(args.host, port, access.token)}")
-        if access.required:
-            print(f"  access token: {access.token}")
-        tl = ws.timeline
-        print(f"  {args.session.name}: {tl.n_frames} frames of {tl.ref.frame_topic}, coder {ws.coder}")
-        print(f"  codes: {ws.sidecar}")
-        print(f"  Rerun: {replay.url if replay and replay.url else 'not started (--rerun native|web)'}")
-        if args.rrd:
-            print(f"  Rerun recording: {args.rrd}")
-        print("  Ctrl-C stops" + (f" (or after {args.seconds:g} s)" if args.seconds else ""), flush=True)
-        t_end = None if args.seconds is None else time.monotonic() + args.seconds
-        while t_end is None or time.monotonic() < t_end:
-            time.sleep(0.2 if t_end is None else max(0.0, min(0.2, t_end - time.monotonic())))
+            _prefill(ws, scheme, args)
+        replay = _start_replay(ws, access, args)
+        server, app = _serve(ws, access, replay, args)
+        _wait(args.seconds)
         app.stop()
     except KeyboardInterrupt:
         print("gazewoz: stopping", file=sys.stderr)
@@ -175,6 +140,71 @@ def open_(args: argparse.Namespace) -> int:
     coded = {g: int((t.code >= 0).sum()) for g, t in ws.tracks.items()}
     print(f"codes: {ws.sidecar} ({', '.join(f'{g} {n}' for g, n in coded.items())} frames coded)")
     return 0
+
+
+def _prefill(ws: Any, scheme: Any, args: argparse.Namespace) -> None:
+    """The Read pipeline's proposals, to confirm or correct, in the order ``--review`` asks."""
+    from .prefill import compute_prefill
+
+    try:
+        ws.prefill, ws.people = compute_prefill(ws.session, ws.timeline, scheme, args.model)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    ws.review_how = args.review
+
+
+def _start_replay(ws: Any, access: Any, args: argparse.Namespace) -> Any:
+    """The Rerun replay (``--rerun`` native, web or headless; ``--rrd``), or None without one."""
+    mode = args.rerun or ("native" if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") else "none")
+    if mode == "none" and args.rrd is None:
+        return None
+    from viewer.rerun_log import CodingReplay
+
+    try:
+        # the web page shares the coding page's token: with one, it is served on --host behind it
+        token = access.token if access.required else None
+        replay = CodingReplay(ws, mode, args.rrd, port=args.rerun_port, host=args.host, token=token)
+    except Exception as e:  # no viewer binary, no graphics: say so, and code without Rerun
+        raise UserError(f"cannot start the Rerun viewer ({mode}): {str(e).splitlines()[0]}") from None
+    replay.start()
+    return replay
+
+
+def _serve(ws: Any, access: Any, replay: Any, args: argparse.Namespace) -> tuple[Any, Any]:
+    """The coding page on ``--host``/``--port``, and where everything is, printed for the coder."""
+    from viewer.scene import console_url, start_server, stop_server
+
+    from .app import CodingApp
+
+    try:
+        server = start_server(args.host, args.port, label="gazewoz coding")
+    except OSError as e:
+        raise UserError(f"cannot serve on {args.host}:{args.port}: {e.strerror or e}") from None
+    try:
+        app = CodingApp(server, ws, access, replay.url if replay else "", scene=args.scene)
+        app.start()
+    except BaseException:
+        stop_server(server)  # the caller has no server to stop yet
+        raise
+    port = server.get_port()
+    print(f"gazewoz coding: {console_url(args.host, port, access.token)}")
+    if access.required:
+        print(f"  access token: {access.token}")
+    tl = ws.timeline
+    print(f"  {args.session.name}: {tl.n_frames} frames of {tl.ref.frame_topic}, coder {ws.coder}")
+    print(f"  codes: {ws.sidecar}")
+    print(f"  Rerun: {replay.url if replay and replay.url else 'not started (--rerun native|web)'}")
+    if args.rrd:
+        print(f"  Rerun recording: {args.rrd}")
+    print("  Ctrl-C stops" + (f" (or after {args.seconds:g} s)" if args.seconds else ""), flush=True)
+    return server, app
+
+
+def _wait(seconds: float | None) -> None:
+    """Until Ctrl-C (a KeyboardInterrupt), or ``seconds`` when given."""
+    t_end = None if seconds is None else time.monotonic() + seconds
+    while t_end is None or time.monotonic() < t_end:
+        time.sleep(0.2 if t_end is None else max(0.0, min(0.2, t_end - time.monotonic())))
 
 
 def _interrupt(_signum: int, _frame: FrameType | None) -> None:
