@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import csv
 import os
 import tempfile
 from collections.abc import Iterator
@@ -302,7 +301,7 @@ def evaluate(args: argparse.Namespace) -> int:
     import numpy as np
 
     from pipelines.angles import circular_error_rad
-    from pipelines.read.evaluation import band_table, cv_rms, heatmap
+    from pipelines.read.evaluation import band_table, cv_rms, heatmap, tables_markdown, write_tables
     from pipelines.read.training import Dataset
     from pipelines.session.model_io import load_dataset
     from viewer.figures import yaw_error_heatmap_png
@@ -338,41 +337,14 @@ def evaluate(args: argparse.Namespace) -> int:
         "GP fusion": fused["gp"][0],
     }
     rows = band_table(eval_ds.yaw_rad, eval_ds.y_m, methods)
-    with open(args.out_dir / "table51.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["features", "cv_rms_deg"])
-        w.writerows([k, f"{v:.2f}"] for k, v in t51.items())
-    with open(args.out_dir / "table52.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["method", "offset_m", "band", "n", "mae_deg"])
-        w.writerows([r.method, r.offset_m, r.band, r.n, f"{r.mae_deg:.2f}"] for r in rows)
-    bands = list(dict.fromkeys(r.band for r in rows))
-    md = [
-        "# Head-yaw evaluation",
-        "",
+    write_tables(args.out_dir, t51, rows)
+    summary = (
         f"Training set: {len(train_ds)} samples of "
         f"{len(np.unique(train_ds.identity))} identities; evaluation: {len(eval_ds)} samples of "
         f"{len(np.unique(eval_ds.identity))} held-out identities; θ_fine operated in "
-        f"{np.isfinite(eval_ds.X[:, 0]).mean():.0%} of them; model: {card.get('kind', '')}.",
-        "",
-        "## Table 5.1: 5-fold CV RMS (°), folds grouped by person, samples with θ_fine",
-        "",
-        "| features | RMS ° |",
-        "|---|---|",
-    ]
-    md += [f"| {k} | {v:.1f} |" for k, v in t51.items()]
-    md += [
-        "",
-        "## Table 5.2: MAE (°) by lateral offset and θ band",
-        "",
-        "| offset | band | " + " | ".join(methods) + " | n |",
-        "|---|---|" + "---|" * (len(methods) + 1),
-    ]
-    for off in sorted({r.offset_m for r in rows}):
-        for band in bands:
-            cells = {r.method: r for r in rows if r.offset_m == off and r.band == band}
-            vals = " | ".join("–" if np.isnan(cells[m].mae_deg) else f"{cells[m].mae_deg:.1f}" for m in methods)
-            md.append(f"| {off:.1f} m | {band} | {vals} | {max(c.n for c in cells.values())} |")
+        f"{np.isfinite(eval_ds.X[:, 0]).mean():.0%} of them; model: {card.get('kind', '')}."
+    )
+    md = tables_markdown(summary, t51, rows, list(methods))
     beta_edges, x_edges = np.arange(-37.5, 40, 5.0), np.arange(1.0, 3.26, 0.25)
     for name, est in methods.items():
         err = np.degrees(circular_error_rad(est, eval_ds.yaw_rad))

@@ -6,6 +6,7 @@
   (θ = 0, -10..0, 0..10, -10..10°) for each method. Table 5.2.
 - ``heatmap``: error by β (x) and the person's distance x_person (y); NaN where a method did not
   operate or no sample fell. Figs. 5.16/5.18.
+- ``write_tables`` / ``tables_markdown``: Tables 5.1 and 5.2 as CSV files and as markdown.
 
 Errors are circular (degrees). Where a method did not operate (θ_fine beyond its range) its
 estimate is NaN and it is left out of the cell, never filled in.
@@ -13,7 +14,10 @@ estimate is NaN and it is left out of the cell, never filled in.
 
 from __future__ import annotations
 
+import csv
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -101,3 +105,46 @@ def heatmap(
     for i, j in set(zip(xi[ok].tolist(), bi[ok].tolist(), strict=True)):
         grid[i, j] = err_deg[ok & (xi == i) & (bi == j)].mean()
     return grid
+
+
+def write_tables(out_dir: Path, t51: Mapping[str, float], rows: Sequence[BandRow]) -> None:
+    """table51.csv (features, cv_rms_deg) and table52.csv (method, offset_m, band, n, mae_deg)."""
+    with open(out_dir / "table51.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["features", "cv_rms_deg"])
+        w.writerows([k, f"{v:.2f}"] for k, v in t51.items())
+    with open(out_dir / "table52.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["method", "offset_m", "band", "n", "mae_deg"])
+        w.writerows([r.method, r.offset_m, r.band, r.n, f"{r.mae_deg:.2f}"] for r in rows)
+
+
+def tables_markdown(
+    summary: str, t51: Mapping[str, float], rows: Sequence[BandRow], methods: Sequence[str]
+) -> list[str]:
+    """Tables 5.1 and 5.2 as markdown lines, under a title and the one-line ``summary`` of the data."""
+    md = [
+        "# Head-yaw evaluation",
+        "",
+        summary,
+        "",
+        "## Table 5.1: 5-fold CV RMS (°), folds grouped by person, samples with θ_fine",
+        "",
+        "| features | RMS ° |",
+        "|---|---|",
+    ]
+    md += [f"| {k} | {v:.1f} |" for k, v in t51.items()]
+    md += [
+        "",
+        "## Table 5.2: MAE (°) by lateral offset and θ band",
+        "",
+        "| offset | band | " + " | ".join(methods) + " | n |",
+        "|---|---|" + "---|" * (len(methods) + 1),
+    ]
+    bands = list(dict.fromkeys(r.band for r in rows))
+    for off in sorted({r.offset_m for r in rows}):
+        for band in bands:
+            cells = {r.method: r for r in rows if r.offset_m == off and r.band == band}
+            vals = " | ".join("–" if np.isnan(cells[m].mae_deg) else f"{cells[m].mae_deg:.1f}" for m in methods)
+            md.append(f"| {off:.1f} m | {band} | {vals} | {max(c.n for c in cells.values())} |")
+    return md
