@@ -21,6 +21,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "head-yaw estimation (Read): datasets, models, estimates",
         "The thesis' head-yaw estimation framework: person and head segmentation, FPYE, HSS, fusion.",
     )
+    _add_collect(s)
+    _add_training(s)
+    _add_evaluate(s)
+    _add_estimates(s)
+
+
+def _add_collect(s: argparse._SubParsersAction) -> None:
+    """``hye collect``: training data from sessions with ground truth, or simulated."""
     p = add_command(s, "collect", collect)
     p.add_argument("inputs", metavar="SESSION", nargs="*", type=Path, help="sessions with ground truth (.mcap)")
     p.add_argument("--simulate", metavar="SCENARIO", help="simulate this scenario instead of reading sessions")
@@ -36,6 +44,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-fine", action="store_true", help="leave θ_fine out (NaN) instead")
     p.add_argument("--out", required=True, type=Path, help="dataset file to write (.npz)")
 
+
+def _add_training(s: argparse._SubParsersAction) -> None:
+    """``hye train-fine`` and ``hye train``: the fine forest and the fusion."""
     p = add_command(s, "train-fine", train_fine)
     p.add_argument(
         "datasets", metavar="DATASET", type=Path, nargs="+", help="datasets from `gazewoz hye collect` (.npz)"
@@ -72,6 +83,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--no-mirror", action="store_true", help="train the near-frontal twins without their samples' mirror images"
     )
 
+
+def _add_evaluate(s: argparse._SubParsersAction) -> None:
+    """``hye evaluate``: Tables 5.1 and 5.2 and the heatmaps."""
     p = add_command(s, "evaluate", evaluate)
     p.add_argument(
         "--train",
@@ -87,6 +101,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", type=Path, default=None, help="model for the GP column (default: the one shipped)")
     p.add_argument("--out-dir", required=True, type=Path, help="folder for the CSV, markdown and PNG files")
 
+
+def _add_estimates(s: argparse._SubParsersAction) -> None:
+    """``hye debug`` and ``hye estimate``: a session or bag through the pipeline."""
     p = add_command(s, "debug", debug)
     _input_args(p)
     p.add_argument("--out", required=True, type=Path, help="Rerun recording to write (.rrd); open it with `rerun`")
