@@ -195,7 +195,6 @@ def write_report(
     sessions: Sequence[str],
 ) -> None:
     """report.html in ``out``: the tables, and the PNG figures there ({file name: caption}) embedded."""
-    from pipelines.analysis.measures import summarize_looks
     from pipelines.session.atomic import atomic_write
 
     parts = [
@@ -207,63 +206,86 @@ def write_report(
         f"{len(res.units)} participants. Definitions: docs/analysis.md.</p>",
     ]
     if res.looks:
-        s = summarize_looks(res.looks)
-        parts.append("<h2>Looks at the robot (§5.1)</h2>")
-        parts.append(
-            _table(
-                ("participants", "looks x̄", "looks σ", "look length x̄ (s)", "σ (s)", "% Looking x̄", "σ"),
-                [
-                    (
-                        s.n_participants,
-                        s.looks_mean,
-                        s.looks_sd,
-                        s.length_mean_s,
-                        s.length_sd_s,
-                        s.percent_mean,
-                        s.percent_sd,
-                    )
-                ],
-            )
-        )
+        parts += _looks_section(res.looks)
     if rates:
-        parts.append("<h2>Influence (§6.2)</h2>")
-        parts.append(
-            _table(
-                (
-                    "group",
-                    "n",
-                    "Positive",
-                    "Reverse",
-                    "Ignore",
-                    "Reinforce",
-                    "Choice 1 = JA %",
-                    "Positive %",
-                    "Reverse %",
-                ),
-                [
-                    (
-                        r.group,
-                        r.n,
-                        *(r.counts[o] for o in ("Positive", "Reverse", "Ignore", "Reinforce")),
-                        r.first_ja_pct,
-                        r.positive_pct,
-                        r.reverse_pct,
-                    )
-                    for r in rates
-                ],
-            )
-        )
+        parts += _influence_section(rates)
     if res.tests:
-        parts.append("<h2>Statistics</h2>")
-        parts.append(
-            _table(
-                ("family", "effect", "result", "n", "mean difference"),
-                [(f, t.effect, t.report(), t.n, t.mean_difference) for f, t in res.tests],
-            )
-        )
+        parts += _tests_section(res.tests)
     for name, caption in figures.items():
         data = base64.b64encode((out / name).read_bytes()).decode("ascii")
         parts.append(f"<h3>{html.escape(caption)}</h3><img alt='{name}' src='data:image/png;base64,{data}'>")
     parts.append("</body></html>")
     text = "\n".join(parts).encode("utf-8")
     atomic_write(out / "report.html", lambda f: f.write(text))
+
+
+def _looks_section(looks: Sequence[Any]) -> list[str]:
+    """Looks at the robot (thesis §5.1): how many, how long, % Looking, over participants."""
+    from pipelines.analysis.measures import summarize_looks
+
+    out: list[str] = []
+    s = summarize_looks(looks)
+    out.append("<h2>Looks at the robot (§5.1)</h2>")
+    out.append(
+        _table(
+            ("participants", "looks x̄", "looks σ", "look length x̄ (s)", "σ (s)", "% Looking x̄", "σ"),
+            [
+                (
+                    s.n_participants,
+                    s.looks_mean,
+                    s.looks_sd,
+                    s.length_mean_s,
+                    s.length_sd_s,
+                    s.percent_mean,
+                    s.percent_sd,
+                )
+            ],
+        )
+    )
+    return out
+
+
+def _influence_section(rates: Sequence[Any]) -> list[str]:
+    """Influence (thesis §6.2): each group's outcomes."""
+    out: list[str] = []
+    out.append("<h2>Influence (§6.2)</h2>")
+    out.append(
+        _table(
+            (
+                "group",
+                "n",
+                "Positive",
+                "Reverse",
+                "Ignore",
+                "Reinforce",
+                "Choice 1 = JA %",
+                "Positive %",
+                "Reverse %",
+            ),
+            [
+                (
+                    r.group,
+                    r.n,
+                    *(r.counts[o] for o in ("Positive", "Reverse", "Ignore", "Reinforce")),
+                    r.first_ja_pct,
+                    r.positive_pct,
+                    r.reverse_pct,
+                )
+                for r in rates
+            ],
+        )
+    )
+    return out
+
+
+def _tests_section(tests: Sequence[Any]) -> list[str]:
+    """The statistics: each test's effect and result."""
+    out: list[str] = []
+    out.append("<h2>Statistics</h2>")
+    out.append(
+        _table(
+            ("family", "effect", "result", "n", "mean difference"),
+            [(f, t.effect, t.report(), t.n, t.mean_difference) for f, t in tests],
+        )
+    )
+    return out
