@@ -330,7 +330,7 @@ def test_refused_keys_are_said_to_that_wizard_logged_and_recorded(browser: Any, 
             w2, _ = _open(browser, f"http://127.0.0.1:{port}/")
             w2.get_by_text("Not in control").wait_for(timeout=UI_TIMEOUT_MS)
             key(w2, "j")
-            w2.get_by_text("not in control (W1 is): take control first").wait_for(timeout=UI_TIMEOUT_MS)
+            w2.get_by_text("not in control (W1 is): take control first").first.wait_for(timeout=UI_TIMEOUT_MS)
             w2.close()
             key(w1, "PageDown")
             wait_until(lambda: loop.status().stage_id == "after", 30, "the stage 'after'")
