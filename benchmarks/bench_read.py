@@ -106,8 +106,8 @@ def real_data(models: Models, shared: Path) -> None:
 
     bags = {
         "2019-05-03-12-42-18.bag": "frontal (~0°)",
-        "2019-05-03-12-42-30.bag": "turned ~20-40° to his left (θ > 0)",
-        "2019-05-03-12-41-38.bag": "near profile, ~70-90° to his left",
+        "2019-05-03-12-42-30.bag": "turned ~20-40° to his right (θ < 0)",
+        "2019-05-03-12-41-38.bag": "near profile, ~70-90° to his right (θ < 0)",
     }
     frames = []
     with tempfile.TemporaryDirectory() as tmp:
