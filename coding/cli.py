@@ -84,6 +84,15 @@ def _register_code(sub: argparse._SubParsersAction) -> None:
     p = add_command(group, "agreement", agreement)
     p.add_argument("sessions", type=Path, nargs="+", metavar="SESSION")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    p.add_argument(
+        "--estimator",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="MODEL",
+        help="add the head-yaw estimator as coder 'estimator' (its Looking and gaze target per frame; "
+        "MODEL: a model file, default the shipped one)",
+    )
 
 
 def open_(args: argparse.Namespace) -> int:
@@ -295,6 +304,21 @@ def _coders(session: Path, only: list[str] | None) -> list[Any]:
     return [tl, [load_codes(p, tl.ref) for p in found.values()]]
 
 
+def _estimator(path: Path, tl: Any, coders: list[Any], model: Path | None) -> Any:
+    """The head-yaw estimator's codes of ``path`` in the coders' scheme, as coder ``estimator``."""
+    from pipelines.read.prefill import ESTIMATOR, estimator_coder
+    from pipelines.session import Session
+    from pipelines.sim.layout import session_layout
+
+    if any(c.coder == ESTIMATOR for c in coders):
+        raise UserError(f"{path}: a coder is named {ESTIMATOR!r}, the name the estimator's codes go by")
+    with Session.open(path) as s:
+        try:
+            return estimator_coder(s, tl, coders[0].scheme, session_layout(s)[0], model)
+        except ValueError as e:
+            raise UserError(f"{path}: {e}") from None
+
+
 def export(args: argparse.Namespace) -> int:
     """Export coders' codes: tidy CSV, ELAN .eaf (one tier per code group per coder), or BORIS events.
 
@@ -335,6 +359,10 @@ def agreement(args: argparse.Namespace) -> int:
     for Looking / Not Looking; overall, per stage and per condition, with percent agreement and
     confusion matrices. Several sessions pool their frames. --json prints one object whose
     `pairwise` list has {coders, group, scope, kappa, percent_agreement, n_frames, confusion}.
+    --estimator adds the head-yaw estimator as one more coder, "estimator": the Read pipeline's
+    proposals of the coding page's --prefill (Looking, or where else the participant looks when the
+    session's scene is known) on every frame it has an estimate for, so its κ with each coder is
+    reported beside theirs with each other.
     """
     from pipelines.annotation.agreement import agreement_report
     from pipelines.session.sidecar import refuse_repeats, session_id
@@ -346,6 +374,8 @@ def agreement(args: argparse.Namespace) -> int:
     per_session, strata = [], []
     for path in args.sessions:
         tl, coders = _coders(path, None)
+        if args.estimator is not None:
+            coders.append(_estimator(path, tl, coders, Path(args.estimator) if args.estimator else None))
         per_session.append(coders)
         strata.append({"stage": tl.stage_labels(), "condition": tl.condition})
     names = {c.coder for cs in per_session for c in cs}

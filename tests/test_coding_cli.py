@@ -175,3 +175,34 @@ def test_sessions_and_sidecars_from_before_session_ids(tmp_path: Path, monkeypat
         ws.hotkey("a")
         ws.close()
         assert json.loads(path.read_text())["session"]["session_id"] == new_id
+
+
+def test_agreement_counts_the_estimator_as_one_more_coder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pipelines.read.prefill import compute_prefill
+    from pipelines.session import Session
+    from pipelines.session.timeline import open_timeline
+    from pipelines.sim.layout import session_layout
+
+    s = tmp_path / "drinks.mcap"
+    assert main(["sim", "record", "ja-drinks", "--seconds", "3", "--seed", "2", "--out", str(s)]) == 0
+    with Session.open(s) as ss:
+        tl = open_timeline(ss)
+        pre = compute_prefill(ss, tl, SCHEME, session_layout(ss)[0])
+    _code(s, "ann", [("s", tl.n_frames - 1)])  # ann: the robot, every frame
+    capsys.readouterr()
+    assert main(["code", "agreement", str(s)]) == 2  # one coder alone has nobody to agree with
+    assert main(["code", "agreement", str(s), "--estimator", "--json"]) == 0
+    rows = {(tuple(r["coders"]), r["group"], r["scope"]): r for r in json.loads(capsys.readouterr().out)["pairwise"]}
+    row = rows[(("ann", "estimator"), pre.group, "all")]
+    # the estimator's codes are the prefill's proposals, on the frames it has an estimate for
+    proposed = pre.code != -1
+    robot = SCHEME.group(pre.group).names.index("robot")
+    assert 0 < proposed.sum() and row["n_frames"] == int(proposed.sum())
+    assert row["percent_agreement"] == pytest.approx(100 * float(np.mean(pre.code[proposed] == robot)))
+    assert (("ann", "estimator"), "looking", "all") in rows
+    (tmp_path / "junk.joblib").write_bytes(b"junk")
+    assert main(["code", "agreement", str(s), "--estimator", str(tmp_path / "junk.joblib")]) == 2
+    assert "not a gazewoz model" in capsys.readouterr().err
+    _code(s, "estimator", [("s", 1)])
+    assert main(["code", "agreement", str(s), "--estimator"]) == 2
+    assert "the name the estimator's codes go by" in capsys.readouterr().err

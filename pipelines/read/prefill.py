@@ -5,6 +5,9 @@ rule of ``pipelines.read.perception``). Their P(Looking) gives the looking group
 their gaze target (when the session's scene is known, as for the synthetic world's recordings)
 says which Not Looking code. A participant whose head the camera does not see whole (cut by the
 image's edge, too few points) gets no proposal for that frame: it stays uncoded, not Not Looking.
+
+``estimator_coder`` gives the same proposals as one more coder (``ESTIMATOR``), so that agreement
+measures the estimator against the coders the way it measures coders against each other.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from tqdm import tqdm
 
-from pipelines.annotation.codes import Prefill, Scheme, prefill_codes
+from pipelines.annotation.codes import CoderCodes, Prefill, Scheme, Track, prefill_codes
 from pipelines.read.model import load_models
 from pipelines.read.perception import Reading, ReadLoop, landmarks
 from pipelines.read.pipeline import Models
@@ -25,6 +28,9 @@ if TYPE_CHECKING:
     from pipelines.session import Session
     from pipelines.session.metadata import SceneLayout
     from pipelines.session.timeline import Timeline
+
+ESTIMATOR = "estimator"
+"""The coder name the Read pipeline's codes go by in agreement."""
 
 
 def compute_prefill(
@@ -40,7 +46,7 @@ def compute_prefill(
     coding page keeps its people for the 3D view). Without a usable model: ``ValueError``."""
     fusion, fine, status = load_models(model)
     if fusion is None:
-        raise ValueError(f"--prefill needs the head-yaw model: {status}")
+        raise ValueError(f"the Read pipeline needs the head-yaw model: {status}")
     targets = (lambda T: landmarks(layout, T)) if layout.objects else None
     loop = ReadLoop(Models(fusion=fusion, fine=fine), targets)
     t, p, target, yaw = [], [], [], []
@@ -59,3 +65,15 @@ def compute_prefill(
         target.append(e.target)
         yaw.append(np.degrees(e.yaw_rad) if e.yaw_rad is not None else np.nan)
     return prefill_codes(scheme, tl.t_ns, np.array(t, np.int64), np.array(p, float), target, np.array(yaw, float))
+
+
+def estimator_coder(
+    s: Session, tl: Timeline, scheme: Scheme, layout: SceneLayout, model: Path | None = None, name: str = ESTIMATOR
+) -> CoderCodes:
+    """The Read pipeline as a coder of the timeline's frames: the looking group coded with its
+    proposals (Looking, or which Not Looking code), uncoded where it has no estimate; the scheme's
+    other frame groups uncoded. Without a usable model: ``ValueError``."""
+    pre = compute_prefill(s, tl, scheme, layout, model)
+    codes = CoderCodes.empty(name, scheme, tl.n_frames)
+    track = Track(pre.code.astype(np.int16), np.zeros(tl.n_frames, np.int8))
+    return CoderCodes(name, scheme, tl.n_frames, {**codes.tracks, pre.group: track})
