@@ -269,3 +269,65 @@ def test_debug_logs_the_pipeline_to_rerun(model: Path, tmp_path: Path) -> None:
         "/signals/person1/truth",
     ):
         assert p in paths, (p, sorted(paths))
+
+
+def _truth_coder(session: Path, coder: str, flip: float, seed: int) -> np.ndarray:
+    """A coder who codes the participant's simulated Looking (robot / other), a share ``flip`` of frames
+    the other way; their Looking per frame (1, 0, -1) is returned."""
+    from pipelines.annotation.codes import CoderCodes, Track, load_scheme
+    from pipelines.session import Session
+    from pipelines.session.sidecar import save_codes, sidecar_path
+    from pipelines.session.timeline import open_timeline
+
+    scheme = load_scheme()
+    g = scheme.looking_group
+    with Session.open(session) as s:
+        tl = open_timeline(s)
+        looking = np.full(tl.n_frames, -1)
+        for m in s.messages(["/gazewoz/sim/truth"]):
+            if m.role == "participant" and m.camera == tl.camera:
+                f = int(np.searchsorted(tl.t_ns, m.t_ns))
+                if f < tl.n_frames and tl.t_ns[f] == m.t_ns:
+                    looking[f] = int(m.looking)
+    flipped = np.random.default_rng(seed).random(tl.n_frames) < flip
+    looking = np.where((looking >= 0) & flipped, 1 - looking, looking)
+    code = np.where(looking < 0, -1, np.where(looking == 1, g.names.index("robot"), g.names.index("other")))
+    empty = CoderCodes.empty(coder, scheme, tl.n_frames)
+    track = Track(code.astype(np.int16), np.zeros(tl.n_frames, np.int8))
+    save_codes(
+        sidecar_path(session, coder), CoderCodes(coder, scheme, tl.n_frames, {**empty.tracks, g.name: track}), tl.ref
+    )
+    return looking
+
+
+def test_evaluate_against_the_coders(tmp_path: Path) -> None:
+    from pipelines.annotation.codes import load_scheme
+    from pipelines.read.prefill import compute_prefill
+    from pipelines.session import Session
+    from pipelines.session.timeline import open_timeline
+    from pipelines.sim.layout import session_layout
+
+    s = tmp_path / "box.mcap"
+    assert gazewoz("sim", "record", "box-choice", "--seconds", "8", "--seed", "3", "--out", str(s)).returncode == 0
+    r = gazewoz("hye", "evaluate", "--codes", str(s), "--out-dir", str(tmp_path / "ev"))
+    assert r.returncode == 2 and "nobody has coded it yet" in r.stderr and len(r.stderr.splitlines()) == 1
+    ann, bob = _truth_coder(s, "ann", 0.0, 1), _truth_coder(s, "bob", 0.08, 2)
+    r = gazewoz("hye", "evaluate", "--codes", str(s), "--out-dir", str(tmp_path / "ev"))
+    assert r.returncode == 0, r.stderr
+    with open(tmp_path / "ev" / "codes_agreement.csv", newline="") as f:
+        rows = {row["session"]: row for row in csv.DictReader(f)}
+    assert rows["all"]["n_frames"] == rows["box.mcap"]["n_frames"] and rows["box.mcap"]["coders"] == "ann+bob"
+    # against an independent count: the prefill's decisions, on frames where the two coders agree
+    with Session.open(s) as ss:
+        tl = open_timeline(ss)
+        pre = compute_prefill(ss, tl, load_scheme(), session_layout(ss)[0])
+    consensus = np.where(ann == bob, ann, -1)
+    both = (pre.code >= 0) & (consensus >= 0)
+    decided = pre.code == load_scheme().looking_group.names.index("robot")
+    row = rows["all"]
+    assert int(row["n_frames"]) == int(both.sum()) > 50
+    assert float(row["percent"]) == pytest.approx(
+        100 * np.mean(decided[both] == consensus[both].astype(bool)), abs=1e-3
+    )
+    assert 0.5 < float(row["auc"]) <= 1 and float(row["best_kappa"]) >= float(row["kappa"]) - 1e-9
+    assert (tmp_path / "ev" / "roc.png").stat().st_size > 1000 and "ROC AUC" in r.stdout

@@ -177,3 +177,30 @@ def yaw_error_heatmap_png(grid: Any, beta_edges: Any, x_edges: Any, title: str, 
         raise UserError(f"{path}: cannot write") from None
     finally:
         plt.close(fig)
+
+
+def roc_png(fpr: Any, tpr: Any, auc: float, best: tuple[float, float, float], path: Path) -> None:
+    """The ROC of P(Looking) against the coders (``hye evaluate --codes``), with the threshold that
+    agrees best with them marked: ``best`` is (its false-positive rate, its true-positive rate, it)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pipelines.session.atomic import atomic_write
+
+    fig, ax = plt.subplots(figsize=(4.2, 4.2))
+    ax.plot([0, 1], [0, 1], color="0.7", lw=1, ls="--")
+    ax.plot(fpr, tpr, color="k", lw=1.5, label=f"P(Looking), AUC {auc:.3f}")
+    ax.plot([best[0]], [best[1]], "o", color="tab:red", label=f"best κ at P ≥ {best[2]:.2f}")
+    ax.set_xlabel("Not Looking (coders) estimated Looking")
+    ax.set_ylabel("Looking (coders) estimated Looking")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1.01)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    data = buf.getvalue()
+    atomic_write(path, lambda f: f.write(data))

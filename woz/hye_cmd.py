@@ -100,6 +100,14 @@ def _add_evaluate(s: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", type=float, default=90.0, help="simulated seconds of the default evaluation walk")
     p.add_argument("--model", type=Path, default=None, help="model for the GP column (default: the one shipped)")
     p.add_argument("--out-dir", required=True, type=Path, help="folder for the CSV, markdown and PNG files")
+    p.add_argument(
+        "--codes",
+        type=Path,
+        nargs="+",
+        metavar="SESSION",
+        default=None,
+        help="instead: the estimator's Looking against these coded sessions' coders (their consensus)",
+    )
 
 
 def _add_estimates(s: argparse._SubParsersAction) -> None:
@@ -314,6 +322,12 @@ def evaluate(args: argparse.Namespace) -> int:
     estimator, FPYE, FPYE', Bayesian and GP fusion, on identities the model never saw ("–"
     where a method did not operate). Heatmaps: β across, x_person down, grey where a method did
     not operate. Writes table51.csv, table52.csv, tables.md and heatmap_*.png into --out-dir.
+
+    --codes SESSION... instead measures the estimator against human coders on coded sessions:
+    per frame that both the estimator and the coders (their consensus; one coder's codes when
+    only one coded it) have, L/!L agreement and Cohen's κ, the ROC of P(Looking) against the
+    coders and the threshold whose κ with them is highest. Writes codes_agreement.csv (pooled
+    and per session), roc.csv and roc.png into --out-dir.
     """
     import numpy as np
 
@@ -323,6 +337,8 @@ def evaluate(args: argparse.Namespace) -> int:
     from pipelines.session.model_io import load_dataset
     from viewer.figures import yaw_error_heatmap_png
 
+    if args.codes is not None:
+        return _evaluate_codes(args)
     model, fine, card = load(args.model)
     if model is None:
         raise UserError(f"{args.model}: a fine forest alone; evaluate a model from `gazewoz hye train`")
@@ -376,6 +392,50 @@ def evaluate(args: argparse.Namespace) -> int:
         md.append(f"\n![{name}](heatmap_{slug}.png)")
     (args.out_dir / "tables.md").write_text("\n".join(md) + "\n")
     print("\n".join(md[4:]))
+    return 0
+
+
+def _evaluate_codes(args: argparse.Namespace) -> int:
+    """``hye evaluate --codes``: the estimator's Looking against the coders'."""
+    import numpy as np
+
+    from pipelines.read.evaluation import codes_agreement, write_codes_agreement
+    from pipelines.read.prefill import looking_against_codes
+    from pipelines.session.sidecar import refuse_repeats, session_id
+    from viewer.figures import roc_png
+
+    for path in args.codes:
+        if not path.is_file():
+            raise UserError(f"{path}: no such file")
+    refuse_repeats([(path, session_id(path)) for path in args.codes])
+    rows, pooled = [], []
+    for path in args.codes:
+        try:
+            p, decided, coded, coders = looking_against_codes(path, args.model)
+            a = codes_agreement(p, coded, decided)
+        except ValueError as e:
+            raise UserError(str(e) if str(e).startswith(str(path)) else f"{path}: {e}") from None
+        rows.append((path.name, "+".join(coders), a))
+        pooled.append((p, decided, coded))
+    p, decided, coded = (np.concatenate(x) for x in zip(*pooled, strict=True))
+    a = codes_agreement(p, coded, decided)
+    rows.insert(0, ("all", "", a))
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    write_codes_agreement(args.out_dir, rows)
+    print(
+        f"{len(args.codes)} sessions, {a.n_frames} frames with an estimate and the coders' code ({a.n_looking} Looking)"
+    )
+    print(f"L/!L agreement {a.percent:.1f} %, Cohen's κ {a.kappa:.3f} (P(Looking) >= 0.5)")
+    if np.isfinite(a.auc):
+        k = int(np.argmin(np.abs(a.thresholds - a.best_threshold)))
+        roc_png(a.fpr, a.tpr, a.auc, (float(a.fpr[k]), float(a.tpr[k]), a.best_threshold), args.out_dir / "roc.png")
+        print(
+            f"ROC AUC {a.auc:.3f}; best κ {a.best_kappa:.3f} at P(Looking) >= {a.best_threshold:.2f} "
+            f"(agreement {a.best_percent:.1f} %)"
+        )
+    else:
+        print("the coders used one class only (Looking or Not Looking): no ROC, no threshold to choose")
+    print(f"-> {args.out_dir}")
     return 0
 
 

@@ -7,6 +7,8 @@
 - ``heatmap``: error by β (x) and the person's distance x_person (y); NaN where a method did not
   operate or no sample fell. Figs. 5.16/5.18.
 - ``write_tables`` / ``tables_markdown``: Tables 5.1 and 5.2 as CSV files and as markdown.
+- ``codes_agreement``: the estimator's L/!L against human coders' (their consensus), κ, the ROC of
+  P(Looking) against it and the threshold that agrees best with them.
 
 Errors are circular (degrees). Where a method did not operate (θ_fine beyond its range) its
 estimate is NaN and it is left out of the cell, never filled in.
@@ -148,3 +150,89 @@ def tables_markdown(
             vals = " | ".join("–" if np.isnan(cells[m].mae_deg) else f"{cells[m].mae_deg:.1f}" for m in methods)
             md.append(f"| {off:.1f} m | {band} | {vals} | {max(c.n for c in cells.values())} |")
     return md
+
+
+@dataclass(frozen=True)
+class CodesAgreement:
+    """The estimator's Looking against coders' Looking, over the frames both have."""
+
+    n_frames: int
+    n_looking: int
+    """Of them, the frames the coders coded Looking."""
+    percent: float
+    """L/!L agreement of the estimator's decisions (P(Looking) ≥ 0.5), %."""
+    kappa: float
+    auc: float
+    """Area under the ROC of P(Looking) against the coders; NaN when they used one class only."""
+    best_threshold: float
+    """The P(Looking) threshold with the highest κ against the coders (NaN with one class)."""
+    best_percent: float
+    best_kappa: float
+    fpr: NDArray[np.float64]
+    tpr: NDArray[np.float64]
+    thresholds: NDArray[np.float64]
+
+
+def _kappa_2x2(tp: np.ndarray, fp: np.ndarray, fn: np.ndarray, tn: np.ndarray) -> np.ndarray:
+    n = tp + fp + fn + tn
+    po = (tp + tn) / n
+    pe = ((tp + fp) * (tp + fn) + (fn + tn) * (fp + tn)) / n**2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(pe < 1, (po - pe) / (1 - pe), np.nan)
+
+
+def codes_agreement(
+    p_looking: np.ndarray, coded: np.ndarray, decided: np.ndarray | None = None, threshold: float = 0.5
+) -> CodesAgreement:
+    """``p_looking`` per frame (NaN: no estimate) against ``coded`` (1 Looking, 0 Not Looking, -1 not
+    coded); frames lacking either are left out. Agreement and κ of the estimator's decisions
+    (``decided``, as the estimator made them; default ``p_looking >= threshold``); the ROC over all
+    thresholds, and the one whose κ with the coders is highest."""
+    from sklearn.metrics import roc_auc_score, roc_curve
+
+    both = np.isfinite(p_looking) & (coded >= 0)
+    p, y = p_looking[both], coded[both].astype(bool)
+    n, pos = len(p), int(y.sum())
+    if n == 0:
+        raise ValueError("no frame has both an estimate and a coder's Looking code")
+    est = (p >= threshold) if decided is None else decided[both].astype(bool)
+    tp, fp = float(np.sum(est & y)), float(np.sum(est & ~y))
+    fn, tn = float(np.sum(~est & y)), float(np.sum(~est & ~y))
+    kappa = float(_kappa_2x2(np.array(tp), np.array(fp), np.array(fn), np.array(tn)))
+    nan = float("nan")
+    if 0 < pos < n:
+        fpr, tpr, thr = roc_curve(y, p)
+        auc = float(roc_auc_score(y, p))
+        tps, fps = tpr * pos, fpr * (n - pos)
+        kappas = _kappa_2x2(tps, fps, pos - tps, (n - pos) - fps)
+        k = int(np.nanargmax(kappas))
+        best = (float(min(thr[k], 1.0)), 100 * float(tps[k] + (n - pos) - fps[k]) / n, float(kappas[k]))
+    else:  # one class only: no ROC, no threshold to choose
+        fpr = tpr = thr = np.array([], float)
+        auc, best = nan, (nan, nan, nan)
+    return CodesAgreement(n, pos, 100 * (tp + tn) / n, kappa, auc, *best, fpr, tpr, thr)
+
+
+CODES_COLUMNS = (
+    *("session", "coders", "n_frames", "n_looking", "percent", "kappa", "auc"),
+    *("best_threshold", "best_percent", "best_kappa"),
+)
+"""codes_agreement.csv of ``hye evaluate --codes``: one row for all sessions pooled, then one per session."""
+
+
+def write_codes_agreement(out_dir: Path, rows: Sequence[tuple[str, str, CodesAgreement]]) -> None:
+    """codes_agreement.csv (one row per (session, coders, result), the pooled one first) and roc.csv
+    (the first row's ROC: threshold, false- and true-positive rate)."""
+    with open(out_dir / "codes_agreement.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(CODES_COLUMNS)
+        for name, who, r in rows:
+            vals = (r.percent, r.kappa, r.auc, r.best_threshold, r.best_percent, r.best_kappa)
+            w.writerow([name, who, r.n_frames, r.n_looking, *(f"{v:.4f}" for v in vals)])
+    a = rows[0][2]
+    with open(out_dir / "roc.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["threshold", "fpr", "tpr"])
+        w.writerows(
+            [f"{min(t, 1.0):.6f}", f"{x:.6f}", f"{y:.6f}"] for t, x, y in zip(a.thresholds, a.fpr, a.tpr, strict=True)
+        )

@@ -141,4 +141,3 @@ def step(
             )
         )
     return State(tracks, state.frame + 1, yaw_tracks, background), out
-

@@ -77,3 +77,33 @@ def estimator_coder(
     codes = CoderCodes.empty(name, scheme, tl.n_frames)
     track = Track(pre.code.astype(np.int16), np.zeros(tl.n_frames, np.int8))
     return CoderCodes(name, scheme, tl.n_frames, {**codes.tracks, pre.group: track})
+
+
+def looking_against_codes(
+    path: Path, model: Path | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    """Per frame of a coded session: the estimator's P(Looking) (NaN: no estimate) and its decision
+    (the prefill's), the coders' Looking (their consensus when several coded it, ties not coded:
+    1, 0, -1), and who coded it. No coder's sidecar, or no usable model: ``ValueError``."""
+    from pipelines.annotation.agreement import consensus_codes
+    from pipelines.session import Session
+    from pipelines.session.metadata import SceneLayout
+    from pipelines.session.sidecar import find_sidecars, load_codes
+    from pipelines.session.timeline import open_timeline
+
+    found = find_sidecars(path)
+    if not found:
+        raise ValueError(f"{path}: nobody has coded it yet (no {path.stem}.codes.*.json)")
+    with Session.open(path) as s:
+        tl = open_timeline(s)
+        coders = [load_codes(p, tl.ref) for p in found.values()]
+        ref = consensus_codes(coders) if len(coders) > 1 else coders[0]
+        scheme = coders[0].scheme
+        # Looking or not is all that is compared: where else the participant looks is not needed
+        pre = compute_prefill(s, tl, scheme, SceneLayout(), model)
+    looking = np.array([c.looking is True for c in scheme.group(pre.group).codes])
+    has = pre.code >= 0
+    is_looking = np.zeros(len(pre.code), bool)
+    is_looking[has] = looking[pre.code[has]]
+    p_looking = np.where(has, np.where(is_looking, pre.confidence, 1.0 - pre.confidence), np.nan)
+    return p_looking.astype(float), is_looking, ref.looking(), list(found)
