@@ -125,7 +125,7 @@ class CodingApp:
         self._player = threading.Thread(target=self._play_loop, name="coding-play", daemon=True)
         self._scene_wanted = threading.Event()  # the 3D view is drawn after the image, newest cursor only
         self._scene_thread = threading.Thread(target=self._scene_loop, name="coding-scene", daemon=True)
-        from viewer.frame import session_layout
+        from pipelines.sim.layout import session_layout
 
         self.layout = session_layout(ws.session)[0]
         self.shown: dict[int, tuple[int, float]] = {}

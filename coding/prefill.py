@@ -12,7 +12,8 @@ from pipelines.read.perception import Reading
 from pipelines.read.prefill import compute_prefill as proposals
 from pipelines.session import Session
 from pipelines.session.timeline import Timeline
-from viewer.frame import PersonView, person_views, session_layout
+from pipelines.sim.layout import session_layout
+from viewer.frame import PersonView, person_views
 
 
 def compute_prefill(

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipelines.sim.robot import PAN_LIMITS_RAD, TILT_LIMITS_RAD
+from pipelines.robot_model import PAN_LIMITS_RAD, TILT_LIMITS_RAD
 from pipelines.study.cues import (
     KINDS,
     MAX_HEAD_SPEED_RAD_S,

@@ -310,8 +310,8 @@ def test_a_recording_holds_its_landmarks_and_older_ones_are_rebuilt_from_their_c
 
     from pipelines.session import SessionWriter
     from pipelines.session.metadata import SceneLayout
+    from pipelines.sim.layout import session_layout
     from pipelines.sim.run import record
-    from viewer.frame import session_layout
 
     cfg = SimConfig(scenario, seconds=0.2, seed=5)
     record(cfg, tmp_path / "new.mcap")

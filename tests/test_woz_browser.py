@@ -25,7 +25,7 @@ from typing import Any
 import pytest
 
 from pipelines.messages import CueCommand, CueEvent
-from woz.perception import aim
+from pipelines.robot_model import aim
 
 from .conftest import ROOT
 from .woz_helpers import banner, check_ja_motion, free_protocol, live_loop, read, stop, url_in, wait_until

@@ -23,10 +23,12 @@ from pipelines.messages import (
     ProtocolEvent,
     RobotState,
 )
+from pipelines.robot_model import aim
 from pipelines.session import Session
+from pipelines.session.metadata import SceneLayout
 from pipelines.study.cues import GateConfig
-from viewer.frame import PersonView, SceneFrame, SceneLayout
-from woz.perception import Perceived, Presence, ReadPipeline, TruthPerception, aim, perceive
+from viewer.frame import PersonView, SceneFrame
+from woz.perception import Perceived, Presence, ReadPipeline, TruthPerception, perceive
 from woz.sources import ReplaySource, SensorFrame
 
 from .woz_helpers import check_ja_motion, cue_record, free_protocol, live_loop, read, wait_until

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from pipelines.sim.robot import PAN_LIMITS_RAD, TILT_LIMITS_RAD
+from pipelines.robot_model import PAN_LIMITS_RAD, TILT_LIMITS_RAD
 from pipelines.study.cues import MAX_HEAD_SPEED_RAD_S, CuePlan, HeadGoal, load_cues, plan_cue
 from woz.robot import RobotEvent, RobotUnavailableError, SimulatedRobot, Speech, clamp_goal
 

@@ -24,8 +24,8 @@ import pytest
 pytest.importorskip("roslibpy")
 
 from pipelines.messages import CueCommand, DepthFrame, RobotState
+from pipelines.robot_model import PAN_LIMITS_RAD, TILT_LIMITS_RAD
 from pipelines.session import Session
-from pipelines.sim.robot import PAN_LIMITS_RAD, TILT_LIMITS_RAD
 from pipelines.study.cues import MAX_HEAD_SPEED_RAD_S, CuePlan, HeadGoal, load_cues, plan_cue
 from woz.robot import RobotEvent, RobotHealth, RobotUnavailableError, Speech
 from woz.rosbridge import (

@@ -15,22 +15,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pipelines.read.perception import LEVEL_SENSOR, T_base_sensor
-from pipelines.session.metadata import SceneLayout
-from pipelines.sim.layout import session_layout
 
 if TYPE_CHECKING:
     from pipelines.messages import DepthFrame
 
-__all__ = [
-    "LEVEL_SENSOR",
-    "PersonView",
-    "SceneFrame",
-    "SceneLayout",
-    "layout_of",
-    "person_views",
-    "session_layout",
-    "view_cloud",
-]
+__all__ = ["PersonView", "SceneFrame", "person_views", "view_cloud"]
 
 
 @dataclass(frozen=True)
@@ -123,8 +112,3 @@ def person_views(
             )
         )
     return tuple(out)
-
-
-def layout_of(scn: Any) -> SceneLayout:
-    """The objects and robot of a scenario of the synthetic world (``pipelines.sim.scenarios``)."""
-    return scn.layout()

@@ -26,8 +26,9 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
+from pipelines.session.metadata import SceneLayout
 from pipelines.study.zones import INTERACTION_ZONES, PROXEMIC_ZONES
-from viewer.frame import PersonView, SceneFrame, SceneLayout
+from viewer.frame import PersonView, SceneFrame
 
 Server = viser.ViserServer
 Client = viser.ClientHandle

@@ -21,8 +21,8 @@ import numpy as np
 from pipelines.messages import HeadYawEstimate, Message, PersonTruth
 from pipelines.read.model import load_models
 from pipelines.read.perception import ReadLoop, landmarks, participant
-from pipelines.robot_model import aim as aim  # re-exported: the head is aimed by the robot model
-from viewer.frame import PersonView, SceneLayout, person_views
+from pipelines.session.metadata import SceneLayout
+from viewer.frame import PersonView, person_views
 
 from .sources import SensorFrame
 

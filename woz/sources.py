@@ -20,9 +20,10 @@ import numpy as np
 
 from pipelines.messages import ColorFrame, DepthFrame, Message, PersonTruth, ProtocolEvent, RobotState, Transform
 from pipelines.session import Session, SessionError
+from pipelines.session.metadata import SceneLayout
 from pipelines.session.poses import CameraPoses
+from pipelines.sim.layout import session_layout
 from pipelines.sim.run import SimConfig, Simulation
-from viewer.frame import SceneLayout, layout_of, session_layout
 
 from .robot import SimulatedRobot
 
@@ -100,7 +101,7 @@ class SimSource(Source):
         self.robot = SimulatedRobot(self.sim, mute=mute)
         self.rate_hz = rate_hz
         self.label = f"sim:{scenario}"
-        self.layout = layout_of(self.sim.scenario)
+        self.layout = self.sim.scenario.layout()
         self.condition = self.sim.scenario.condition
 
     def config(self) -> dict[str, Any]:

@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipelines.robot_model import JOINTS, MAX_HEAD_SPEED_RAD_S, PAN_LIMITS_RAD, TILT_LIMITS_RAD, clamp_pan_tilt
+from pipelines.robot_model import MAX_HEAD_SPEED_RAD_S, clamp_pan_tilt
 
-__all__ = ["JOINTS", "PAN_LIMITS_RAD", "TILT_LIMITS_RAD", "Move", "SimRobot"]
+__all__ = ["Move", "SimRobot"]
 
 
 @dataclass

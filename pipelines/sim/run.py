@@ -28,16 +28,16 @@ from pipelines.messages import (
     RobotState,
     Transform,
 )
-from pipelines.robot_model import sensor_frame
+from pipelines.robot_model import JOINTS, sensor_frame
 from pipelines.session import SessionMetadata, SessionWriter
 from pipelines.sim.behaviour import Agent
 from pipelines.sim.camera import NoisePool, SensorModel
 from pipelines.sim.people import PersonPose, Split, anatomy, population
-from pipelines.sim.robot import JOINTS, Move
+from pipelines.sim.robot import Move
 from pipelines.sim.scenarios import MATERIALS, SCENARIOS, Scenario
 from pipelines.sim.world import CameraRig, World
 
-__all__ = ["T0_NS", "SimConfig", "SimStep", "Simulation", "record", "sensor_frame", "truth"]
+__all__ = ["T0_NS", "SimConfig", "SimStep", "Simulation", "record", "truth"]
 
 T0_NS = 1_767_225_600_000_000_000  # 2026-01-01 00:00 UTC: simulated sessions share one clock
 

@@ -14,10 +14,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from pipelines.messages import CueCommand, CueEvent
+from pipelines.session.metadata import SceneLayout
 from pipelines.study.cues import Cue, CueError, CueLibrary, GateConfig, GateDecision
 from pipelines.study.cues import plan_cue as _plan_cue
 from pipelines.study.protocol_run import ProtocolRun, allowed_cues
-from viewer.frame import PersonView, SceneLayout
+from viewer.frame import PersonView
 
 from ..perception import aim
 from ..robot import Robot, RobotEvent, RobotUnavailableError
