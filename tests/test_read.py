@@ -517,3 +517,26 @@ def test_too_few_head_points_for_its_range_is_unknown() -> None:
     assert h is not None and visible_area_m2(h, k, 2) < MIN_HEAD_AREA_M2
     assert unseen(p, h, k, 2, None) == "too few head points"
     assert unseen(p, None, k, 2, None) == "too few head points"
+
+
+def test_codes_agreement_against_sklearn_and_every_threshold() -> None:
+    from sklearn.metrics import cohen_kappa_score, roc_auc_score
+
+    from pipelines.read.evaluation import codes_agreement
+
+    rng = np.random.default_rng(0)
+    coded = (rng.random(500) < 0.6).astype(int)
+    p = np.clip(coded * 0.5 + rng.random(500) * 0.6, 0, 1)
+    p[:20], coded[20:40] = np.nan, -1  # no estimate; not coded
+    a = codes_agreement(p, coded)
+    m = np.isfinite(p) & (coded >= 0)
+    assert a.n_frames == m.sum() == 460 and a.n_looking == coded[m].sum()
+    assert a.percent == pytest.approx(100 * np.mean((p[m] >= 0.5) == coded[m]))
+    assert a.kappa == pytest.approx(cohen_kappa_score(coded[m], (p[m] >= 0.5).astype(int)))
+    assert a.auc == pytest.approx(roc_auc_score(coded[m], p[m]))
+    kappas = {t: cohen_kappa_score(coded[m], (p[m] >= t).astype(int)) for t in np.unique(p[m])}
+    assert a.best_kappa == pytest.approx(max(kappas.values())) and kappas[a.best_threshold] == pytest.approx(
+        a.best_kappa
+    )
+    one_class = codes_agreement(p, np.where(coded >= 0, 1, -1))
+    assert np.isnan(one_class.auc) and np.isnan(one_class.best_threshold) and len(one_class.fpr) == 0

@@ -99,7 +99,7 @@ def confusion_matrix(a: np.ndarray, b: np.ndarray, n_codes: int) -> np.ndarray:
     return _confusions(x[0], x[1], n_codes, None, 1)[0]
 
 
-def _kappa_from_confusions(conf: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def kappa_from_confusions(conf: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cohen's κ, percent agreement and n per (..., k, k) confusion matrix.
 
     κ = (n·Σ C_ii − Σ r_c·c_c) / (n² − Σ r_c·c_c) with row sums r and column sums c: the usual
@@ -118,7 +118,7 @@ def _kappa_from_confusions(conf: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
 
 def cohen_kappa(a: np.ndarray, b: np.ndarray, n_codes: int) -> float:
     """Cohen's κ of two coders over the frames both coded; NaN with no frame or zero variance."""
-    kappa, _, _ = _kappa_from_confusions(confusion_matrix(a, b, n_codes))
+    kappa, _, _ = kappa_from_confusions(confusion_matrix(a, b, n_codes))
     return float(kappa)
 
 
@@ -549,7 +549,7 @@ def agreement_report(
         k = len(codes)
         for i, j in pairs:
             conf = np.tensordot(member.astype(np.int64), _confusions(x[i], x[j], k, cell, n_cells), axes=1)
-            kappa, pa, nn = _kappa_from_confusions(conf)
+            kappa, pa, nn = kappa_from_confusions(conf)
             for s, scope in enumerate(scopes):
                 confusion = tuple(tuple(int(v) for v in row) for row in conf[s])
                 pairwise.append(

@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from sklearn.model_selection import GroupKFold
 
 from pipelines.angles import circular_error_rad
+from pipelines.annotation.agreement import kappa_from_confusions
 from pipelines.read.s5_fusion import NOISE_FLOOR, GPFusion
 
 OFFSETS_M = (0.0, 0.5, 1.0)
@@ -173,12 +174,9 @@ class CodesAgreement:
     thresholds: NDArray[np.float64]
 
 
-def _kappa_2x2(tp: np.ndarray, fp: np.ndarray, fn: np.ndarray, tn: np.ndarray) -> np.ndarray:
-    n = tp + fp + fn + tn
-    po = (tp + tn) / n
-    pe = ((tp + fp) * (tp + fn) + (fn + tn) * (fp + tn)) / n**2
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(pe < 1, (po - pe) / (1 - pe), np.nan)
+def _confusions(tp: np.ndarray, fp: np.ndarray, fn: np.ndarray, tn: np.ndarray) -> np.ndarray:
+    """(..., 2, 2) confusion matrices, rows the coders (Not Looking, Looking), columns the estimator."""
+    return np.stack([np.stack([tn, fp], -1), np.stack([fn, tp], -1)], -2).astype(np.int64)
 
 
 def codes_agreement(
@@ -196,21 +194,21 @@ def codes_agreement(
     if n == 0:
         raise ValueError("no frame has both an estimate and a coder's Looking code")
     est = (p >= threshold) if decided is None else decided[both].astype(bool)
-    tp, fp = float(np.sum(est & y)), float(np.sum(est & ~y))
-    fn, tn = float(np.sum(~est & y)), float(np.sum(~est & ~y))
-    kappa = float(_kappa_2x2(np.array(tp), np.array(fp), np.array(fn), np.array(tn)))
+    counts = [np.sum(est & y), np.sum(est & ~y), np.sum(~est & y), np.sum(~est & ~y)]  # tp, fp, fn, tn
+    kappa, percent, _ = (float(v) for v in kappa_from_confusions(_confusions(*map(np.asarray, counts))))
     nan = float("nan")
     if 0 < pos < n:
         fpr, tpr, thr = roc_curve(y, p)
         auc = float(roc_auc_score(y, p))
-        tps, fps = tpr * pos, fpr * (n - pos)
-        kappas = _kappa_2x2(tps, fps, pos - tps, (n - pos) - fps)
+        # each threshold's confusion from its rates: counts of frames, so whole numbers
+        tps, fps = np.rint(tpr * pos).astype(np.int64), np.rint(fpr * (n - pos)).astype(np.int64)
+        kappas, percents, _ = kappa_from_confusions(_confusions(tps, fps, pos - tps, (n - pos) - fps))
         k = int(np.nanargmax(kappas))
-        best = (float(min(thr[k], 1.0)), 100 * float(tps[k] + (n - pos) - fps[k]) / n, float(kappas[k]))
+        best = (float(min(thr[k], 1.0)), float(percents[k]), float(kappas[k]))
     else:  # one class only: no ROC, no threshold to choose
         fpr = tpr = thr = np.array([], float)
         auc, best = nan, (nan, nan, nan)
-    return CodesAgreement(n, pos, 100 * (tp + tn) / n, kappa, auc, *best, fpr, tpr, thr)
+    return CodesAgreement(n, pos, percent, kappa, auc, *best, fpr, tpr, thr)
 
 
 CODES_COLUMNS = (

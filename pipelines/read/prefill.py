@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from pipelines.annotation.codes import CoderCodes, Prefill, Scheme, Track, prefill_codes
 from pipelines.read.model import load_models
-from pipelines.read.perception import Reading, ReadLoop, landmarks
+from pipelines.read.perception import Reading, landmarks, read
 from pipelines.read.pipeline import Models
 
 if TYPE_CHECKING:
@@ -48,18 +48,16 @@ def compute_prefill(
     if fusion is None:
         raise ValueError(f"the Read pipeline needs the head-yaw model: {status}")
     targets = (lambda T: landmarks(layout, T)) if layout.objects else None
-    loop = ReadLoop(Models(fusion=fusion, fine=fine), targets)
     t, p, target, yaw = [], [], [], []
     n = len(s.depth(tl.camera))
     frames = tqdm(s.depth_with_pose(tl.camera), total=n, unit="frame", desc="prefill", disable=None)
-    for depth, pose in frames:
-        r = loop(depth, pose.T_parent_child if pose is not None else None)
+    for r in read(frames, Models(fusion=fusion, fine=fine), targets):
         if on_frame is not None:
             on_frame(r)
         e = r.participant
         if e is None:
             continue
-        t.append(depth.t_ns)
+        t.append(r.t_ns)
         # unknown (NaN) rather than left out: a neighbouring frame's estimate must not stand in for it
         p.append(np.nan if e.p_looking is None else e.p_looking)
         target.append(e.target)
