@@ -83,9 +83,10 @@ def robot(bridge: FakeRosbridge) -> Iterator[RosbridgeRobot]:
 def test_ja_left_moves_the_fake_robots_head_as_prescribed_and_its_timing_comes_back_in_order(
     tmp_path: Path, bridge: FakeRosbridge
 ) -> None:
+    from pipelines.robot_model import aim
     from pipelines.study.protocol import load_protocol, protocol_cues
     from woz.live import LiveConfig, LiveLoop
-    from woz.perception import TruthPerception, aim
+    from woz.perception import TruthPerception
     from woz.sources import SimSource
 
     p = load_protocol(free_protocol(tmp_path))

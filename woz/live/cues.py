@@ -14,13 +14,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from pipelines.messages import CueCommand, CueEvent
+from pipelines.robot_model import aim
 from pipelines.session.metadata import SceneLayout
 from pipelines.study.cues import Cue, CueError, CueLibrary, GateConfig, GateDecision
 from pipelines.study.cues import plan_cue as _plan_cue
 from pipelines.study.protocol_run import ProtocolRun, allowed_cues
 from viewer.frame import PersonView
 
-from ..perception import aim
 from ..robot import Robot, RobotEvent, RobotUnavailableError
 from .config import SAFE_KINDS, TIMINGS_SHOWN
 from .gate import Gate, TimedOut, decision_words, gate_words
