@@ -211,7 +211,10 @@ class _Link:
 
     @property
     def connected(self) -> bool:
-        return bool(self.ros.is_connected) and not self.closed
+        up = bool(self.ros.is_connected) and not self.closed
+        if up:  # seen connected: a later loss is "link lost", whether or not roslibpy's "ready" came first
+            self.ever_connected.set()
+        return up
 
     def _ready(self, proto: Any) -> None:
         if self.closed:  # a retry that was already under way when we closed
