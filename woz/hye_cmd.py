@@ -12,6 +12,7 @@ from typing import Any
 
 from pipelines.cli import UserError, add_command, add_group, add_population
 from pipelines.read.model import DEFAULT_MODEL, fine_sha256, load
+from woz.hye_codes_cmd import add_adapt, add_coder_choice, collect_codes, evaluate_codes
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -23,6 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     _add_collect(s)
     _add_training(s)
+    add_adapt(s)
     _add_evaluate(s)
     _add_estimates(s)
 
@@ -30,7 +32,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _add_collect(s: argparse._SubParsersAction) -> None:
     """``hye collect``: training data from sessions with ground truth, or simulated."""
     p = add_command(s, "collect", collect)
-    p.add_argument("inputs", metavar="SESSION", nargs="*", type=Path, help="sessions with ground truth (.mcap)")
+    p.add_argument(
+        "inputs", metavar="SESSION", nargs="*", type=Path, help="sessions with ground truth, or coded ones (.mcap)"
+    )
+    p.add_argument(
+        "--labels",
+        choices=("truth", "codes"),
+        default="truth",
+        help="truth: the simulator's ground truth (default); codes: the sessions' coders' codes",
+    )
+    p.add_argument("--model", type=Path, help="with --labels codes: the model whose answers to keep (default: shipped)")
+    add_coder_choice(p)
     p.add_argument("--simulate", metavar="SCENARIO", help="simulate this scenario instead of reading sessions")
     p.add_argument("--seconds", type=float, default=60.0, help="with --simulate: seconds per seed (default 60)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0], help="with --simulate: seeds (default 0)")
@@ -154,6 +166,9 @@ def _fine_for_collect(args: argparse.Namespace) -> tuple[Any, str]:
 def collect(args: argparse.Namespace) -> int:
     """Build a training set: pipeline features of every detected person paired with ground truth.
 
+    With --labels codes, the labels are instead the coded sessions' codes (their coders' consensus,
+    or --coder's): a dataset for `hye adapt` (see its help), with the features and answers of --model.
+
     Reads sessions that carry ground truth (/gazewoz/sim/truth), or simulates a scenario in
     memory with --simulate (the thesis' training acquisition is `hye-training`). Each row keeps
     the person's identity, so that evaluation can be done on people the model never saw. θ_fine
@@ -169,6 +184,12 @@ def collect(args: argparse.Namespace) -> int:
     from pipelines.session.model_io import save_dataset
     from pipelines.sim.run import SimConfig, Simulation
 
+    if args.labels == "codes":
+        if args.simulate or not args.inputs:
+            raise UserError("--labels codes reads coded sessions: give them (not --simulate)")
+        return collect_codes(args)
+    if args.coder or args.consensus:
+        raise UserError("--coder and --consensus choose whose codes are the labels: they need --labels codes")
     if bool(args.simulate) == bool(args.inputs):
         raise UserError("give sessions or --simulate SCENARIO (one of the two)")
     fine, fine_record = _fine_for_collect(args)
@@ -338,7 +359,7 @@ def evaluate(args: argparse.Namespace) -> int:
     from viewer.figures import yaw_error_heatmap_png
 
     if args.codes is not None:
-        return _evaluate_codes(args)
+        return evaluate_codes(args)
     model, fine, card = load(args.model)
     if model is None:
         raise UserError(f"{args.model}: a fine forest alone; evaluate a model from `gazewoz hye train`")
@@ -392,50 +413,6 @@ def evaluate(args: argparse.Namespace) -> int:
         md.append(f"\n![{name}](heatmap_{slug}.png)")
     (args.out_dir / "tables.md").write_text("\n".join(md) + "\n")
     print("\n".join(md[4:]))
-    return 0
-
-
-def _evaluate_codes(args: argparse.Namespace) -> int:
-    """``hye evaluate --codes``: the estimator's Looking against the coders'."""
-    import numpy as np
-
-    from pipelines.read.evaluation import codes_agreement, write_codes_agreement
-    from pipelines.read.prefill import looking_against_codes
-    from pipelines.session.sidecar import refuse_repeats, session_id
-    from viewer.figures import roc_png
-
-    for path in args.codes:
-        if not path.is_file():
-            raise UserError(f"{path}: no such file")
-    refuse_repeats([(path, session_id(path)) for path in args.codes])
-    rows, pooled = [], []
-    for path in args.codes:
-        try:
-            p, decided, coded, coders = looking_against_codes(path, args.model)
-            a = codes_agreement(p, coded, decided)
-        except ValueError as e:
-            raise UserError(str(e) if str(e).startswith(str(path)) else f"{path}: {e}") from None
-        rows.append((path.name, "+".join(coders), a))
-        pooled.append((p, decided, coded))
-    p, decided, coded = (np.concatenate(x) for x in zip(*pooled, strict=True))
-    a = codes_agreement(p, coded, decided)
-    rows.insert(0, ("all", "", a))
-    args.out_dir.mkdir(parents=True, exist_ok=True)
-    write_codes_agreement(args.out_dir, rows)
-    print(
-        f"{len(args.codes)} sessions, {a.n_frames} frames with an estimate and the coders' code ({a.n_looking} Looking)"
-    )
-    print(f"L/!L agreement {a.percent:.1f} %, Cohen's κ {a.kappa:.3f} (P(Looking) >= 0.5)")
-    if np.isfinite(a.auc):
-        k = int(np.argmin(np.abs(a.thresholds - a.best_threshold)))
-        roc_png(a.fpr, a.tpr, a.auc, (float(a.fpr[k]), float(a.tpr[k]), a.best_threshold), args.out_dir / "roc.png")
-        print(
-            f"ROC AUC {a.auc:.3f}; best κ {a.best_kappa:.3f} at P(Looking) >= {a.best_threshold:.2f} "
-            f"(agreement {a.best_percent:.1f} %)"
-        )
-    else:
-        print("the coders used one class only (Looking or Not Looking): no ROC, no threshold to choose")
-    print(f"-> {args.out_dir}")
     return 0
 
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipelines.messages import DepthFrame
+from pipelines.read.adapt import AdaptedFusion
 from pipelines.read.s1_points import Background, learn_background, pose_key, static_pixels, to_sensor
 from pipelines.read.s2_people import SegmentConfig, Tracks, find_people, track
 from pipelines.read.s3_head import head, sensor_field, unseen
@@ -23,7 +24,8 @@ from pipelines.read.s6_look import LookConfig, gaze_target, p_looking
 class Models:
     """What the pipeline needs besides the frames: the fitted estimators and their configuration."""
 
-    fusion: HyeFusion | None = None
+    fusion: HyeFusion | AdaptedFusion | None = None
+    """The fusion, or one adapted to a lab's coders (``adapt``: its own θ correction and P(Looking))."""
     fine: FineForest | None = None
     fine_cfg: FineConfig = field(default_factory=FineConfig)
     segment: SegmentConfig = field(default_factory=SegmentConfig)
@@ -106,13 +108,17 @@ def step(
             fine = fine_yaw(models.fine, depth, p.cloud, p.pixel, p.top_z_m, h.centre_m, models.fine_cfg)
         if h is not None and not why and models.fusion is not None:
             g = features(fine.yaw_rad, h.fpye_rad, p.x_m, p.y_m, h.hss)[None, :]
-            mean, sd = models.fusion.predict(g, return_std=True)
+            calibrated = None  # an adapted model's P(Looking), from its lab's coders
+            if isinstance(models.fusion, AdaptedFusion):
+                mean, sd, calibrated = models.fusion.estimate(g)
+            else:
+                mean, sd = models.fusion.predict(g, return_std=True)
             yaw, std = float(mean[0]), float(sd[0])
             if models.temporal_filter:
                 yt = filter_yaw(yaw_tracks.get(p.track_id), depth.t_ns, yaw, std)
                 yaw_tracks[p.track_id] = yt
                 yaw, std = yt.yaw_rad, yt.std_rad
-            pl = p_looking(yaw, std, models.look)
+            pl = p_looking(yaw, std, models.look) if calibrated is None else float(calibrated[0])
             looking = pl >= models.look.threshold
             target = gaze_target(h.centre_m, yaw, models.landmarks_m, models.look)
         out.append(

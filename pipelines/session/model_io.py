@@ -15,7 +15,10 @@ import numpy as np
 from pipelines.session.errors import SessionError
 from pipelines.session.metadata import software_version
 
-MODEL_FORMAT = 1
+MODEL_FORMAT = 2
+"""The model files this gazewoz writes: 2 may hold a fusion adapted to a lab's coders (``hye adapt``)."""
+READABLE_FORMATS = (1, 2)
+"""1: a fusion and a fine forest, as ``hye train`` wrote them before adapted models."""
 
 
 def save_dataset(data: Any, path: Path) -> None:
@@ -112,10 +115,10 @@ def load_model(path: Path, feature_names: list[str] | None) -> tuple[Any, dict[s
     except Exception as e:
         raise SessionError(f"{path}: not a gazewoz model ({type(e).__name__})") from None
     fmt = blob.get("format", "?") if isinstance(blob, dict) else "?"
-    if fmt != MODEL_FORMAT or "model" not in blob:
+    if fmt not in READABLE_FORMATS or "model" not in blob:
         raise SessionError(
             f"{path}: a model of another gazewoz version (format {fmt}, this one reads "
-            f"{MODEL_FORMAT}); retrain it with `gazewoz hye train`"
+            f"{' and '.join(map(str, READABLE_FORMATS))}); retrain it with `gazewoz hye train`"
         )
     card = blob.get("card", {})
     if feature_names is not None and card.get("features") != feature_names:
