@@ -25,8 +25,8 @@ from pipelines.read.labels import (
     CodedDataset,
     code_kinds,
     frame_labels,
-    object_direction_rad,
 )
+from pipelines.read.perception import facing_yaw_rad
 from pipelines.read.s6_look import gaze_target
 
 
@@ -75,7 +75,7 @@ def test_a_head_facing_an_object_by_its_direction_has_that_object_as_its_gaze_ta
     head, obj = (hx, hy, 1.6), (ox, oy, 0.8)
     if np.hypot(ox - hx, oy - hy) < 0.3:
         return
-    yaw = object_direction_rad(head, obj)
+    yaw = facing_yaw_rad(head, obj)
     assert -np.pi <= yaw <= np.pi
     assert gaze_target(np.array(head), yaw, {"box": obj}) == "box"
 

@@ -20,7 +20,7 @@ are known (box-choice, training identities; ``python benchmarks/bench_adapt.py -
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -29,10 +29,9 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from pipelines.angles import wrap_rad
 from pipelines.annotation.codes import CoderCodes, Scheme
-from pipelines.read.perception import Landmarks, read
-from pipelines.read.s5_fusion import FEATURES_25, features
+from pipelines.read.perception import ParticipantRows
+from pipelines.read.s5_fusion import FEATURES_25
 
 if TYPE_CHECKING:
     from pipelines.read.pipeline import Models
@@ -152,70 +151,39 @@ def code_kinds(scheme: Scheme) -> tuple[NDArray[np.int8], tuple[str, ...]]:
     return np.array(kinds, np.int8), g.names
 
 
-def object_direction_rad(head_m: tuple[float, float, float], obj_m: tuple[float, float, float]) -> float:
-    """θ of a head facing ``obj_m`` squarely (sensor frame; 0 = facing the sensor, + = to its left),
-    as ``s6_look.gaze_target`` measures facing."""
-    to_sensor = np.arctan2(-head_m[1], -head_m[0])
-    return float(wrap_rad(np.arctan2(obj_m[1] - head_m[1], obj_m[0] - head_m[0]) - to_sensor))
-
-
-def coded_samples(
-    frames: Iterable[tuple[object, object]],
-    t_ns: NDArray[np.int64],
-    code: NDArray[np.int16],
-    scheme: Scheme,
-    models: Models,
-    targets: object = None,
-) -> CodedDataset:
-    """The participant's features and labels for the coded frames of one session. ``frames`` are the
-    timeline camera's (depth, pose) in order, ``t_ns`` the timeline's frame times, ``code`` its
-    looking-group code per frame; ``targets`` gives a frame's landmarks from its camera pose
-    (``pipelines.read.perception.landmarks``; None: objects not placed)."""
+def label_rows(rows: ParticipantRows, t_ns: NDArray[np.int64], code: NDArray[np.int16], scheme: Scheme) -> CodedDataset:
+    """The coded frames of one session as labelled samples: ``rows`` are the participant's estimates
+    (``perception.participant_rows``), ``t_ns`` the timeline's frame times, ``code`` its looking-group
+    code per frame. Object codes take their direction from the rows' landmarks."""
     kinds, names = code_kinds(scheme)
-    rows: list[tuple] = []
-    n_no_estimate = n_unplaced = 0
-    for r in read(frames, models, None):  # type: ignore[arg-type]
-        f = int(np.searchsorted(t_ns, r.t_ns))
-        if f >= len(t_ns) or t_ns[f] != r.t_ns or code[f] < 0:
-            continue
-        e = r.participant
-        if e is None or e.yaw_rad is None or e.head_m is None or e.hss is None or e.fpye_rad is None:
-            n_no_estimate += 1
-            continue
-        kind = int(kinds[code[f]])
-        obj = np.nan
-        if kind == OBJECT:
-            where: Landmarks = targets(r.T_base_optical) if callable(targets) else {}
-            if names[code[f]] in where:
-                obj = object_direction_rad(e.head_m, where[names[code[f]]])
-            else:
-                kind, n_unplaced = OTHER, n_unplaced + 1
-        g = features(e.fine_rad, e.fpye_rad, e.x_m, e.y_m, np.array(e.hss))
-        rows.append((g, e.yaw_rad, e.yaw_std_rad, e.p_looking, kind, obj, r.t_ns))
+    f = np.searchsorted(t_ns, rows.t_ns)
+    on_frame = f < len(t_ns)
+    on_frame[on_frame] = t_ns[f[on_frame]] == rows.t_ns[on_frame]
+    c = np.where(on_frame, code[np.minimum(f, len(t_ns) - 1)], -1)
+    use = (c >= 0) & rows.known
+    kind = kinds[c[use]].copy()
+    obj = np.full(len(kind), np.nan)
+    column = {n: i for i, n in enumerate(rows.landmark_names)}
+    lut = np.array([column.get(n, -1) for n in names])
+    where = lut[c[use]]
+    placed = (kind == OBJECT) & (where >= 0)
+    obj[placed] = rows.landmark_yaw_rad[np.flatnonzero(use)[placed], where[placed]]
+    placed &= np.isfinite(obj)
+    unplaced = (kind == OBJECT) & ~placed
+    kind[unplaced] = OTHER
     n_coded = int(np.sum(code >= 0))
-    if not rows:
-        empty = np.zeros((0, len(FEATURES_25)))
-        z = np.zeros(0)
-        return CodedDataset(
-            empty, z, z, z, z.astype(np.int8), z, z.astype(np.int64), z.astype(np.int64), (), (), n_coded, 0,
-            n_no_estimate, n_unplaced,
-        )  # fmt: skip
-    cols = list(zip(*rows, strict=True))
     return CodedDataset(
-        np.stack(cols[0]),
-        np.array(cols[1], float),
-        np.array(cols[2], float),
-        np.array(cols[3], float),
-        np.array(cols[4], np.int8),
-        np.array(cols[5], float),
-        np.zeros(len(rows), np.int64),
-        np.array(cols[6], np.int64),
-        (),
-        (),
-        n_coded,
-        0,
-        n_no_estimate,
-        n_unplaced,
+        rows.X[use],
+        rows.yaw_rad[use],
+        rows.std_rad[use],
+        rows.p_looking[use],
+        kind.astype(np.int8),
+        obj,
+        np.zeros(int(use.sum()), np.int64),
+        rows.t_ns[use],
+        n_coded=n_coded,
+        n_no_estimate=n_coded - int(use.sum()),
+        n_unplaced=int(unplaced.sum()),
     )
 
 
@@ -225,7 +193,7 @@ def coded_session(
     """``coded_samples`` of one session from its code sidecars (``coder``'s, or the consensus of
     all); ``layout_of`` gives its scene (where its objects are; None: not known). ValueError (the
     message starts with the path): no codes, codes of another scheme version, no such coder."""
-    from pipelines.read.perception import landmarks
+    from pipelines.read.perception import landmarks, participant_rows
     from pipelines.session import Session
     from pipelines.session.sidecar import find_sidecars, load_codes
     from pipelines.session.timeline import open_timeline
@@ -243,5 +211,5 @@ def coded_session(
         layout = layout_of(s) if layout_of is not None else None
         targets = (lambda T: landmarks(layout, T)) if layout is not None and layout.objects else None
         frames = tqdm(s.depth_with_pose(tl.camera), total=tl.n_frames, unit="frame", desc=path.name, disable=None)
-        data = coded_samples(frames, tl.t_ns, code, coders[0].scheme, models, targets)
+        data = label_rows(participant_rows(frames, models, targets), tl.t_ns, code, coders[0].scheme)
     return dataclasses.replace(data, sessions=(str(path),), coders=(who,), n_dropped=dropped)

@@ -147,3 +147,84 @@ def debug_frames(session: Session, camera: str, models: Models, max_frames: int 
         r = loop(depth, pose)
         # the view's own sample: the pipeline drops the learned static scene before deprojecting
         yield depth, to_sensor(depth, pose, stride=4).xyz_m, list(r.estimates), truths
+
+
+@dataclass(frozen=True, eq=False)
+class ParticipantRows:
+    """The participant's estimate in every depth frame it was in, with its features: what the coding
+    prefill proposes from and an adaptation learns on, so that proposing again with an adapted model
+    needs no second pass over the depth. θ is NaN where the head was not seen whole (``known``)."""
+
+    t_ns: np.ndarray  # (N,) int64, increasing
+    X: np.ndarray  # (N, 25) the fusion's features (``s5_fusion.FEATURES_25``); NaN rows where unknown
+    yaw_rad: np.ndarray
+    std_rad: np.ndarray
+    p_looking: np.ndarray
+    target: tuple[str, ...]
+    landmark_names: tuple[str, ...]
+    landmark_yaw_rad: np.ndarray
+    """(N, K) θ of a head facing each landmark squarely (NaN where a frame had no such landmark)."""
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+    @property
+    def known(self) -> np.ndarray:
+        """The rows with θ (and so with all the features)."""
+        return np.isfinite(self.yaw_rad)
+
+
+def facing_yaw_rad(head_m: Sequence[float], point_m: Sequence[float]) -> float:
+    """θ of a head at ``head_m`` facing ``point_m`` squarely (sensor frame; 0 = facing the sensor,
+    + = to its left), as ``s6_look.gaze_target`` measures facing."""
+    to_sensor = math.atan2(-head_m[1], -head_m[0])
+    d = math.atan2(point_m[1] - head_m[1], point_m[0] - head_m[0]) - to_sensor
+    return (d + math.pi) % (2 * math.pi) - math.pi
+
+
+def participant_rows(
+    frames: Iterable[tuple[DepthFrame, Any]],
+    models: Models,
+    targets: Callable[[np.ndarray | None], Landmarks] | None = None,
+    on_frame: Callable[[Reading], None] | None = None,
+) -> ParticipantRows:
+    """``read`` the frames and keep the participant's estimate in each; ``on_frame`` sees every ``Reading``."""
+    from pipelines.read.s5_fusion import FEATURES_25, features
+
+    nan_row = np.full(len(FEATURES_25), np.nan)
+    rows: list[tuple[Any, ...]] = []
+    names: dict[str, int] = {}
+    for r in read(frames, models, targets):
+        if on_frame is not None:
+            on_frame(r)
+        e = r.participant
+        if e is None:
+            continue
+        known = e.yaw_rad is not None and e.head_m is not None and e.hss is not None and e.fpye_rad is not None
+        facing: dict[str, float] = {}
+        g = nan_row
+        if known:
+            assert e.head_m is not None and e.fpye_rad is not None and e.hss is not None
+            marks = targets(r.T_base_optical) if targets is not None else models.landmarks_m
+            facing = {n: facing_yaw_rad(e.head_m, xyz) for n, xyz in marks.items()}
+            g = features(e.fine_rad, e.fpye_rad, e.x_m, e.y_m, np.array(e.hss))
+        for n in facing:
+            names.setdefault(n, len(names))
+        nan = float("nan")
+        yaw, std, p = (nan, nan, nan) if not known else (e.yaw_rad, e.yaw_std_rad, e.p_looking)
+        rows.append((r.t_ns, g, yaw, std, p, e.target if known else "", facing))
+    marks_yaw = np.full((len(rows), len(names)), np.nan)
+    for i, row in enumerate(rows):
+        for n, v in row[6].items():
+            marks_yaw[i, names[n]] = v
+    col = list(zip(*rows, strict=True)) if rows else [()] * 7
+    return ParticipantRows(
+        np.array(col[0], np.int64),
+        np.stack(col[1]) if rows else np.zeros((0, len(FEATURES_25))),
+        np.array(col[2], float),
+        np.array(col[3], float),
+        np.array(col[4], float),
+        tuple(col[5]),
+        tuple(names),
+        marks_yaw,
+    )

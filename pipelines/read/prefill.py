@@ -19,10 +19,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 from tqdm import tqdm
 
+from pipelines.angles import wrap_rad
 from pipelines.annotation.codes import CoderCodes, Prefill, Scheme, Track, prefill_codes
+from pipelines.read.adapt import AdaptedFusion
 from pipelines.read.model import load_models
-from pipelines.read.perception import Reading, landmarks, read
+from pipelines.read.perception import ParticipantRows, Reading, landmarks, participant_rows
 from pipelines.read.pipeline import Models
+from pipelines.read.s5_fusion import HyeFusion
+from pipelines.read.s6_look import LookConfig, p_looking
 
 if TYPE_CHECKING:
     from pipelines.session import Session
@@ -40,29 +44,58 @@ def compute_prefill(
     layout: SceneLayout,
     model: Path | None = None,
     on_frame: Callable[[Reading], None] | None = None,
+    keep_rows: Callable[[ParticipantRows], None] | None = None,
 ) -> Prefill:
     """The proposals for the timeline's frames. ``layout`` is the session's scene (its objects give
     the gaze targets; none known: no targets); ``on_frame`` sees each depth frame's ``Reading`` (the
-    coding page keeps its people for the 3D view). Without a usable model: ``ValueError``."""
+    coding page keeps its people for the 3D view), ``keep_rows`` the participant's rows (the coding
+    page adapts the model on them). Without a usable model: ``ValueError``."""
     fusion, fine, status = load_models(model)
     if fusion is None:
         raise ValueError(f"the Read pipeline needs the head-yaw model: {status}")
     targets = (lambda T: landmarks(layout, T)) if layout.objects else None
-    t, p, target, yaw = [], [], [], []
     n = len(s.depth(tl.camera))
     frames = tqdm(s.depth_with_pose(tl.camera), total=n, unit="frame", desc="prefill", disable=None)
-    for r in read(frames, Models(fusion=fusion, fine=fine), targets):
-        if on_frame is not None:
-            on_frame(r)
-        e = r.participant
-        if e is None:
-            continue
-        t.append(r.t_ns)
-        # unknown (NaN) rather than left out: a neighbouring frame's estimate must not stand in for it
-        p.append(np.nan if e.p_looking is None else e.p_looking)
-        target.append(e.target)
-        yaw.append(np.degrees(e.yaw_rad) if e.yaw_rad is not None else np.nan)
-    return prefill_codes(scheme, tl.t_ns, np.array(t, np.int64), np.array(p, float), target, np.array(yaw, float))
+    rows = participant_rows(frames, Models(fusion=fusion, fine=fine), targets, on_frame)
+    if keep_rows is not None:
+        keep_rows(rows)
+    return proposals(rows, scheme, tl.t_ns)
+
+
+def answers(
+    rows: ParticipantRows, fusion: HyeFusion | AdaptedFusion | None = None, look: LookConfig | None = None
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """(P(Looking), θ, gaze target) of each row: as read (``fusion`` None), or as ``fusion`` (an
+    adapted one, say) answers the same features; NaN and "" where the head was not seen whole."""
+    if fusion is None:
+        return rows.p_looking, rows.yaw_rad, list(rows.target)
+    look = look or LookConfig()
+    known = rows.known
+    p, yaw = np.full(len(rows), np.nan), np.full(len(rows), np.nan)
+    if known.any():
+        if isinstance(fusion, AdaptedFusion):
+            yaw[known], _std, p[known] = fusion.estimate(rows.X[known])
+        else:
+            yaw[known], std = fusion.predict(rows.X[known], return_std=True)
+            p[known] = [p_looking(y, sd, look) for y, sd in zip(yaw[known], std, strict=True)]
+    target = [""] * len(rows)
+    if rows.landmark_names:
+        err = np.abs(wrap_rad(rows.landmark_yaw_rad - yaw[:, None]))
+        best = np.argmin(np.where(np.isfinite(err), err, np.inf), axis=1)
+        for i in np.flatnonzero(known):
+            e = err[i, best[i]]
+            target[i] = rows.landmark_names[best[i]] if e < np.radians(look.target_tolerance_deg) else "other"
+    return p, yaw, target
+
+
+def proposals(
+    rows: ParticipantRows, scheme: Scheme, frame_t_ns: np.ndarray, fusion: HyeFusion | AdaptedFusion | None = None
+) -> Prefill:
+    """The prefill of the frames at ``frame_t_ns`` from the participant's rows, as read or as
+    ``fusion`` answers them (``answers``)."""
+    p, yaw, target = answers(rows, fusion)
+    # unknown (NaN) rather than left out: a neighbouring frame's estimate must not stand in for it
+    return prefill_codes(scheme, frame_t_ns, rows.t_ns, p, target, np.degrees(yaw))
 
 
 def estimator_coder(
