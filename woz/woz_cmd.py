@@ -77,6 +77,9 @@ def _common(p: argparse.ArgumentParser) -> None:
         default="pipeline",
         help="Looking from the Read pipeline (default) or from the simulator's ground truth",
     )
+    p.add_argument(
+        "--model", type=Path, default=None, help="head-yaw model, e.g. one from `hye adapt` (default: the shipped one)"
+    )
     p.add_argument("--gate-ja", action="store_true", help="hold the protocol's JA cues until the participant looks")
     p.add_argument("--sensor-hz", type=float, default=15.0, help="simulated sensor rate (default 15)")
     p.add_argument("--pipeline-hz", type=float, default=8.0, help="most Read pipeline runs per second (default 8)")
@@ -128,6 +131,10 @@ def woz(args: argparse.Namespace) -> int:
     from .live import LiveConfig, LiveLoop, participant_id
 
     _check_numbers(args)
+    if getattr(args, "model", None) is not None:
+        from pipelines.read.model import load
+
+        load(args.model)  # a missing or unusable model: one line and exit 2, before anything starts
     robot_url, sensor_url, ros_robot, ros_sensor = _ros_urls(args)
     live_camera = sensor_url is not None or args.sensor == "realsense"
     scenario = _scenario(args.sensor, live_camera)
@@ -163,6 +170,7 @@ def woz(args: argparse.Namespace) -> int:
         pipeline_hz=args.pipeline_hz,
         gate_entry_cues=args.gate_ja,
         cloud_stride=args.cloud_stride,
+        model=getattr(args, "model", None),
         extra_config={"looking": args.looking, "view_hz": args.view_hz, "host": args.host},
     )
     return _serve(args, LiveLoop(cfg, source, robot, perception), access)

@@ -14,7 +14,8 @@ Uncoded frames carry nothing. Several coders' codes are combined by majority (``
 frames where they tie (two coders who disagree) are dropped, and counted.
 
 ``HEAD_SHARE`` and its spread were measured on the simulator, where both the gaze target and the head
-are known (box-choice, training identities; ``python benchmarks/bench_adapt.py --head-share``).
+are known (box-choice, 120 s of training identities, 1,188 frames with the eyes on an object: 0.593 and
+7.06°; ``python benchmarks/bench_adapt.py --head-share``).
 """
 
 from __future__ import annotations
@@ -38,9 +39,9 @@ if TYPE_CHECKING:
     from pipelines.session import Session
     from pipelines.session.metadata import SceneLayout
 
-HEAD_SHARE = 0.6
+HEAD_SHARE = 0.59
 """θ of a head whose eyes are on an object, as a share of the head-to-object direction."""
-HEAD_SHARE_SPREAD_DEG = 6.0
+HEAD_SHARE_SPREAD_DEG = 7.1
 """The standard deviation of θ about ``HEAD_SHARE`` x the object's direction (degrees)."""
 
 ROBOT, OBJECT, OTHER = 0, 1, 2
