@@ -154,3 +154,16 @@ def test_adapt_starts_again_from_an_adapted_models_base_and_says_why_theta_was_l
     np.testing.assert_array_equal(mu, mu2)  # no θ correction: the base's θ and σ
     np.testing.assert_array_equal(sd, sd2)
     assert np.all((p >= 0) & (p <= 1))
+
+
+def test_the_calibrators_regularisation_is_chosen_on_held_out_sessions_when_there_are_three() -> None:
+    from pipelines.read.adapt import C_GRID, choose_C
+
+    data = _dataset(900, np.random.default_rng(0), band_deg=6.0)
+    F = look_features(data.X, data.yaw_rad, data.std_rad)
+    C, how = choose_C(F, data.looking, np.zeros(900, np.int64))
+    assert C == 1.0 and "too few to cross-validate" in how
+    C, how = choose_C(F, data.looking, np.arange(900) % 3)
+    assert C in C_GRID and "cross-validated over 3 sessions" in how
+    # a sharp edge at 6°: the least regularised fits it best on held-out sessions
+    assert C == max(C_GRID)

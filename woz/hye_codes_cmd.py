@@ -37,7 +37,12 @@ def add_adapt(s: argparse._SubParsersAction) -> None:
     p.add_argument("--model", type=Path, default=None, help="the model to adapt (default: the one shipped)")
     add_coder_choice(p)
     p.add_argument("--no-yaw", action="store_true", help="recalibrate P(Looking) only; leave θ as the model gives it")
-    p.add_argument("--C", type=float, default=1.0, help="inverse regularisation of the Looking calibrator (default 1)")
+    p.add_argument(
+        "--C",
+        type=float,
+        default=None,
+        help="inverse regularisation of the Looking calibrator (default: chosen by cross-validation over sessions)",
+    )
 
 
 def base_models(path: Path | None) -> tuple[Any, Any, dict[str, Any], str]:

@@ -174,14 +174,44 @@ class AdaptedFusion:
         return {k: (self._corrected(X, mu), sd) for k, (mu, sd) in self.base.predict_methods(X).items()}
 
 
+C_GRID = (0.01, 0.1, 1.0, 10.0)
+"""The calibrator's regularisation is chosen from these by cross-validation grouped by session."""
+
+
+def choose_C(F: NDArray[np.float64], y: NDArray[np.bool_], group: NDArray[np.int64]) -> tuple[float, str]:
+    """The ``C_GRID`` value of least log-loss on held-out sessions (folds grouped by session), and how
+    it was chosen; 1.0 with fewer than 3 sessions, or folds of one class (nothing to hold out)."""
+    from sklearn.metrics import log_loss
+    from sklearn.model_selection import GroupKFold
+
+    groups = np.unique(group)
+    if len(groups) < 3:
+        return 1.0, f"default ({len(groups)} session(s): too few to cross-validate)"
+    losses = {}
+    for C in C_GRID:
+        held = []
+        for train, test in GroupKFold(n_splits=min(5, len(groups))).split(F, y, group):
+            if len(np.unique(y[train])) < 2 or min(np.bincount(y[train].astype(int))) < MIN_PER_CLASS:
+                return 1.0, "default (a fold with too few frames of a class)"
+            p = LookingCalibrator(C).fit(F[train], y[train]).predict_proba(F[test])[:, 1]
+            held.append(log_loss(y[test], p, labels=[False, True]) * len(test))
+        losses[C] = sum(held) / len(y)
+    best = min(losses, key=lambda c: losses[c])
+    return best, f"cross-validated over {len(groups)} sessions (log-loss {losses[best]:.3f})"
+
+
 def adapt(
-    base: HyeFusion | AdaptedFusion, data: CodedDataset, yaw: bool = True, C: float = 1.0
+    base: HyeFusion | AdaptedFusion, data: CodedDataset, yaw: bool = True, C: float | None = None
 ) -> tuple[AdaptedFusion, dict[str, object]]:
     """The base fusion (an adapted one's own base: adaptation starts again from it) with a calibrator
-    fitted to ``data``'s Looking codes and, when ``yaw`` and there are ``MIN_YAW_LABELS`` θ labels, a
-    θ correction; and a record of what was fitted on. ValueError: too few frames of a class."""
+    fitted to ``data``'s Looking codes (``C`` None: chosen by ``choose_C``) and, when ``yaw`` and there
+    are ``MIN_YAW_LABELS`` θ labels, a θ correction; and a record of what was fitted on. ValueError:
+    too few frames of a class."""
     fusion = base.base if isinstance(base, AdaptedFusion) else base
-    looking = LookingCalibrator(C).fit(look_features(data.X, data.yaw_rad, data.std_rad), data.looking)
+    F = look_features(data.X, data.yaw_rad, data.std_rad)
+    LookingCalibrator(1.0).fit(F, data.looking)  # too few frames of a class: refused before anything else
+    C, how = (C, "given") if C is not None else choose_C(F, data.looking, data.group)
+    looking = LookingCalibrator(C).fit(F, data.looking)
     rows, r, noise = yaw_labels(data)
     residual = None
     why = ""
@@ -195,7 +225,7 @@ def adapt(
         "frames": data.counts(),
         "sessions": list(data.sessions),
         "coders": list(data.coders),
-        "looking_calibrator": {"C": C, "inputs": looking.n_features_in_},
+        "looking_calibrator": {"C": C, "C_chosen": how, "inputs": looking.n_features_in_},
         "yaw_labels": len(rows),
         "yaw_adapted": residual is not None,
         "yaw_not_adapted_because": why,
