@@ -412,6 +412,8 @@ class DropReport(JsonMessage):
 
 
 GazeTarget = Literal["robot", "left_object", "right_object", "other"]
+Split = Literal["train", "val", "test", "shifted-adapt", "shifted-test"]
+"""The simulator's populations (``pipelines.sim.people.SPLITS``)."""
 
 
 @dataclass(frozen=True)
@@ -428,7 +430,7 @@ class PersonTruth(JsonMessage):
     t_ns: int
     person_id: int
     identity: int
-    split: Literal["train", "val", "test"]
+    split: Split
     camera: str
     x_m: float
     y_m: float

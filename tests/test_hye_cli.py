@@ -273,22 +273,19 @@ def test_debug_logs_the_pipeline_to_rerun(model: Path, tmp_path: Path) -> None:
 
 def _truth_coder(session: Path, coder: str, flip: float, seed: int) -> np.ndarray:
     """A coder who codes the participant's simulated Looking (robot / other), a share ``flip`` of frames
-    the other way; their Looking per frame (1, 0, -1) is returned."""
+    (anywhere) the other way; their Looking per frame (1, 0, -1) is returned."""
     from pipelines.annotation.codes import CoderCodes, Track, load_scheme
     from pipelines.session import Session
     from pipelines.session.sidecar import save_codes, sidecar_path
     from pipelines.session.timeline import open_timeline
+    from pipelines.sim.coders import truth_codes
 
     scheme = load_scheme()
     g = scheme.looking_group
     with Session.open(session) as s:
         tl = open_timeline(s)
-        looking = np.full(tl.n_frames, -1)
-        for m in s.messages(["/gazewoz/sim/truth"]):
-            if m.role == "participant" and m.camera == tl.camera:
-                f = int(np.searchsorted(tl.t_ns, m.t_ns))
-                if f < tl.n_frames and tl.t_ns[f] == m.t_ns:
-                    looking[f] = int(m.looking)
+        truth = truth_codes(s, tl, scheme)
+    looking = np.where(truth < 0, -1, (truth == g.names.index("robot")).astype(int))
     flipped = np.random.default_rng(seed).random(tl.n_frames) < flip
     looking = np.where((looking >= 0) & flipped, 1 - looking, looking)
     code = np.where(looking < 0, -1, np.where(looking == 1, g.names.index("robot"), g.names.index("other")))

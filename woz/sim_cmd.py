@@ -27,6 +27,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--people", type=int, default=None, help="people in the scene at once (default: the scenario's)")
     p.add_argument("--condition", default=None, help="the scenario's condition (default: drawn from the seed)")
     p.add_argument("--participant", default="", help="participant id for the metadata")
+    p = add_command(s, "code", code)
+    p.add_argument("session", metavar="SESSION", type=Path, help="a simulated session (.mcap, from gazewoz sim record)")
+    p.add_argument("--coder", required=True, help="the simulated coder's name (their sidecar's name)")
+    p.add_argument(
+        "--flip", type=float, default=0.03, help="share of frames near a look boundary coded as the other look"
+    )
+    p.add_argument("--jitter", type=int, default=2, help="each boundary moves by up to this many frames (default 2)")
+    p.add_argument("--seed", type=int, default=0, help="the coder's noise: another seed is another coder (default 0)")
+    p.add_argument("--scheme", default="thesis", help="coding scheme: a built-in name or a .toml file (default thesis)")
+    p.add_argument("--force", action="store_true", help="replace that coder's existing codes")
 
 
 def list_(args: argparse.Namespace) -> int:
@@ -69,4 +79,43 @@ def record(args: argparse.Namespace) -> int:
     except ValueError as e:  # a condition the scenario does not have, and the like
         raise UserError(str(e)) from None
     print(f"recorded {n} frames ({args.seconds:g} s) of {args.scenario} -> {args.out}")
+    return 0
+
+
+def code(args: argparse.Namespace) -> int:
+    """Code a simulated session from its ground truth, as a careful human coder would.
+
+    Writes the coder's codes next to the session (SESSION.codes.CODER.json, as the coding page
+    does): per frame, where the participant's eyes are directed (robot, left_object, right_object,
+    other) in the scheme's gaze group; the other groups stay uncoded. Like a person, the simulated
+    coder is not frame-exact: each change of look is coded up to --jitter frames early or late,
+    and a share --flip of the frames near it as the look on the other side. Two coders with
+    different --seed code independently, so their agreement is that of two careful people.
+    """
+    from pipelines.annotation.codes import load_scheme
+    from pipelines.session import Session
+    from pipelines.session.sidecar import check_coder, sidecar_path
+    from pipelines.session.timeline import open_timeline
+    from pipelines.sim.coders import code_from_truth, truth_codes
+
+    if not 0 <= args.flip <= 1 or args.jitter < 0:
+        raise UserError("--flip is a share (0 to 1) and --jitter a number of frames (0 or more)")
+    try:
+        out = sidecar_path(args.session, check_coder(args.coder))
+        scheme = load_scheme(args.scheme)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    if scheme.looking_group is None:
+        raise UserError(f"scheme '{scheme.name}' has no group that says which codes mean Looking: nothing to code")
+    if out.exists() and not args.force:
+        raise UserError(f"{out}: {args.coder} has coded this session already (--force replaces those codes)")
+    codes = code_from_truth(args.session, args.coder, args.scheme, args.flip, args.jitter, args.seed)
+    with Session.open(args.session) as s:
+        truth = truth_codes(s, open_timeline(s), scheme)
+    coded = truth >= 0
+    differ = int((codes.tracks[scheme.looking_group.name].code[coded] != truth[coded]).sum())
+    print(
+        f"{args.coder}: coded {int(coded.sum())} of {len(truth)} frames -> {out}; "
+        f"{differ} ({100 * differ / max(1, int(coded.sum())):.1f} %) differ from the truth"
+    )
     return 0

@@ -6,22 +6,48 @@ slope), torso, arms, legs and height (1.5-1.95 m), and its own way of splitting 
 between head and eyes (thesis §6.2.7: some turn the head ~25-30° of a 35° shift, others
 mainly move their eyes). The population is split by identity into train / val / test so
 that estimators are always evaluated on people they never saw.
+
+Identities from 100 on (``shifted-adapt`` 100-119, ``shifted-test`` 120-139) are a *shifted*
+population, drawn from other ranges than the 60 above, as a new lab's participants would be:
+
+- heads narrower (12.8-13.5 cm) or wider (16.5-17.5 cm), shorter (17-17.5 cm) or longer
+  (20.5-21.5 cm) front to back, 20-26 cm high;
+- faces fully round (flatness 0), or for one in five flat (0.9-1.2: the originals' flattest and
+  flatter);
+  noses 3-4.2 cm, chins 3.5-5 cm;
+- hair with more volume (2.5-4.5 cm; 1.5 cm under a hat), mostly long (length 0.5-1.5), and
+  sparser depth returns (3-10 % of hair pixels);
+- glasses for 60 %, a hat for 30 %;
+- more eye-movers: the head does N(0.5, 0.15) of a gaze shift, clipped to 0.2-0.85
+  (originals: N(0.6, 0.2), 0.2-0.95);
+- heights 1.7-1.95 m (box-choice's robot camera cuts shorter people's shoulders off the image,
+  and Read then gives no estimate: that is framing, not the shift this population is for).
+
+Bodies below the head and clothes come from the original ranges.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from pipelines.messages import Split
 from pipelines.sim.geometry import Box, Ellipsoid, Primitive, rot_x, rot_y, rot_z
 
-Split = Literal["train", "val", "test"]
 Posture = Literal["standing", "walking", "seated"]
 POPULATION_SIZE = 60
-SPLITS: dict[Split, range] = {"train": range(0, 40), "val": range(40, 50), "test": range(50, 60)}
+SHIFTED_FROM = 100
+"""Identities from here on are drawn from the shifted ranges (the module docstring)."""
+SPLITS: dict[Split, range] = {
+    "train": range(0, 40),
+    "val": range(40, 50),
+    "test": range(50, 60),
+    "shifted-adapt": range(100, 120),
+    "shifted-test": range(120, 140),
+}
 
 # Part indices: a person's materials are ``base + part`` (see world.World).
 SKIN, HAIR, SHIRT, TROUSERS, GLASSES, HAT, SHOES = range(7)
@@ -65,6 +91,11 @@ class BodyShape:
 
 def make_body(identity: int, seed: int = 0) -> BodyShape:
     """The body of one identity: the same identity and seed always give the same person."""
+    body = _original_body(identity, seed)
+    return _shifted(body, seed) if identity >= SHIFTED_FROM else body
+
+
+def _original_body(identity: int, seed: int) -> BodyShape:
     rng = np.random.default_rng([seed, identity])
     u = rng.uniform
     height = u(1.5, 1.95)
@@ -101,8 +132,40 @@ def make_body(identity: int, seed: int = 0) -> BodyShape:
     )
 
 
+def _shifted(body: BodyShape, seed: int) -> BodyShape:
+    """The body with head, face, hair, glasses, hat and head/eye split redrawn from the shifted
+    ranges (module docstring); its own stream, so the rest of the body keeps the original draws."""
+    rng = np.random.default_rng([seed, body.identity, 1])
+    u = rng.uniform
+
+    def either(low: tuple[float, float], high: tuple[float, float]) -> float:
+        return float(u(*low) if rng.random() < 0.5 else u(*high))
+
+    hair_len = float(u(0.5, 1.5)) if rng.random() < 0.8 else 0.2
+    volume, glasses, hat = u(0.025, 0.045), bool(rng.random() < 0.6), bool(rng.random() < 0.3)
+    # Box-choice's robot camera, 1.2 m away, cuts the shoulders of people under ~1.7 m off the image (Read
+    # then makes no estimate at all): the shifted people are as tall as that, so the shift is in the head.
+    height = u(1.7, 1.95)
+    return replace(
+        body,
+        height_m=height,
+        head_width_m=either((0.128, 0.135), (0.165, 0.175)),
+        head_depth_m=either((0.17, 0.175), (0.205, 0.215)),
+        head_height_m=u(0.2, 0.26),
+        face_flatness=u(0.9, 1.2) if rng.random() < 0.2 else 0.0,
+        nose_length_m=u(0.03, 0.042),
+        chin_m=u(0.035, 0.05),
+        hair_volume_m=min(volume, 0.015) if hat else volume,  # a hat presses the hair down
+        hair_length=hair_len,
+        hair_return=u(0.03, 0.1),
+        glasses=glasses,
+        hat=hat,
+        head_turn_fraction=float(np.clip(rng.normal(0.5, 0.15), 0.2, 0.85)),
+    )
+
+
 def population(split: Split | Literal["all"] = "all", seed: int = 0) -> list[BodyShape]:
-    """The seeded population (60 identities), or one split of it."""
+    """The seeded population (the 60 original identities), or one split of it."""
     ids = range(POPULATION_SIZE) if split == "all" else SPLITS[split]
     return [make_body(i, seed) for i in ids]
 
