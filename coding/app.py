@@ -13,7 +13,9 @@ uncertainty wedge and Looking — drawn once the cursor has rested 0.4 s, so ste
 
 Keys: the scheme's hotkeys code the frame; → / ← next / previous frame; Shift+→ / Shift+← ±10
 frames; ↓ / ↑ next / previous stage; PageDown / PageUp next / previous cue; Enter next
-disagreement with another coder; Shift+Enter next frame to review (prefill); Space play / pause.
+disagreement with another coder; Shift+Enter next frame to review (prefill); Space play / pause;
+U adapt the prefill to this coder's codes so far (``coding.adapting``; Shift+U where the scheme
+uses U), which refits in the background and proposes again for the frames not yet coded.
 
 Access is ``viewer.access``'s: on another address than 127.0.0.1 a browser without the token is
 sent nothing (participants' images are personal data). A blind coder's browser is never sent the
@@ -47,6 +49,7 @@ log = logging.getLogger("gazewoz.coding")
 IMAGE_WIDTH = 640  # sent at most this wide (a 640x480 frame goes as it is)
 SCENE_SETTLE_S = 0.4  # the 3D view follows once the cursor rests this long: stepping stays quick
 SCENE_STRIDE = 8  # every 8th depth pixel: ~4,800 points
+ADAPT_KEY = "U"
 NO_CANVAS = "<style>canvas { display: none !important; }</style>"
 """Without --scene the page hides viser's (empty) 3D canvas. The viser client applies incoming
 messages only between two renders of that canvas, so in a software-rendered browser every frame
@@ -80,7 +83,14 @@ def codes_markdown(i: FrameInfo) -> str:
         rows.append(f"prefill: {code} (p = {p:.2f}){then}")
     if i.others_disagree:
         rows.append(f"<span style='color:#c00'>differs from {', '.join(i.others_disagree)}</span>")
+    if i.acceptance is not None:
+        rows.append(i.acceptance.line())
     return "  \n".join(rows)
+
+
+def adapt_hotkey(ws: Workstation) -> tuple[str, str | None]:
+    """The adapt command's key and modifier: U, or Shift+U where the scheme codes with U."""
+    return ADAPT_KEY, ("shift" if ws.scheme.by_hotkey(ADAPT_KEY) is not None else None)
 
 
 def problem_line(e: BaseException, path: Any = None) -> str:
@@ -136,6 +146,9 @@ class CodingApp:
         """What of the frame at the cursor could not be read (None: all of it could)."""
         self._frame_shape: tuple[int, ...] = (480, 640, 3)
         self._logged: tuple[int, str] | None = None
+        self.adapt_line = ""
+        """What the last adapt did ("adapting…" while it runs)."""
+        self._adapt_thread: threading.Thread | None = None
         ws.listeners.append(self._changed)
         self._gate = TokenGate(server, access, self._admit, self._lock, "gazewoz coding", self._leave)
 
@@ -143,6 +156,8 @@ class CodingApp:
         self._player.start()
         if self.scene:
             self._scene_thread.start()
+        if self.ws.adapter is not None and not self.ws.blind:  # the first adapt then takes seconds too
+            threading.Thread(target=self._warm, name="coding-adapt-warm", daemon=True).start()
 
     def stop(self) -> None:
         self._stop.set()
@@ -201,6 +216,13 @@ class CodingApp:
             for x in g.codes:
                 cmd = gui.add_command(f"{g.label}: {x.label}", hotkey=x.hotkey.upper(), description=g.name)
                 cmd.on_trigger(self._cb(lambda e, g=g, x=x: ws.label(g.name, x.name)))
+        if ws.prefill is not None and not ws.blind:
+            key, mod = adapt_hotkey(ws)
+            w["adapt_button"] = gui.add_button(f"Adapt to my codes [{'Shift+' if mod else ''}{key}]", color="teal")
+            w["adapt_button"].on_click(self._cb(lambda e: self.start_adapt()))
+            cmd = gui.add_command("Adapt to my codes", hotkey=key, modifier=mod, description="prefill")
+            cmd.on_trigger(self._cb(lambda e: self.start_adapt()))
+            w["adapt"] = gui.add_markdown("")
 
     def _add_navigation(self, c: _Client) -> None:
         """Step, stage, cue, disagreement and review: buttons and hotkeys."""
@@ -330,6 +352,52 @@ class CodingApp:
         self.ws.reload_others()
         self.ws.jump(what, direction)  # type: ignore[arg-type]
 
+    def start_adapt(self) -> None:
+        """Refit the prefill to the codes so far, off the callback thread (``Workstation.adapt``);
+        each page shows "adapting…" and a notification until it is done, then the result line."""
+        if self._adapt_thread is not None and self._adapt_thread.is_alive():
+            raise ValueError("already adapting: wait for it to finish")
+        self.adapt_line = "_adapting to your codes…_"
+        notes = []
+        for c in list(self._clients.values()):
+            try:
+                title, body = "Adapting to your codes…", "refitting the prefill"
+                notes.append(c.client.add_notification(title, body, loading=True, with_close_button=False))
+            except Exception:  # a browser that just left
+                continue
+        self._adapt_thread = threading.Thread(target=self._adapt, args=(notes,), name="coding-adapt", daemon=True)
+        self._adapt_thread.start()
+        self._refresh_all()
+
+    def _adapt(self, notes: list[Any]) -> None:
+        problem = None
+        try:
+            line = self.ws.adapt().line()
+        except Exception as e:  # too few codes of a class, no usable model: said on the page
+            problem, line = problem_line(e, self.ws.path), "not adapted"
+            log.error("adapt: %s", problem, exc_info=not isinstance(e, ValueError))
+        else:
+            log.info("%s", line)
+        with self._lock:
+            self.adapt_line = line
+            if problem is not None:
+                self.action_problem = problem
+            self._refresh_all()
+            for n in notes:  # each page's notification says how it went, then closes
+                try:
+                    n.title, n.body = ("Not adapted", problem) if problem else ("Adapted", line)
+                    n.color = "red" if problem else "green"
+                    n.loading, n.with_close_button, n.auto_close_seconds = False, True, 6.0
+                except Exception:  # a browser that left
+                    continue
+
+    def _warm(self) -> None:
+        try:
+            assert self.ws.adapter is not None
+            self.ws.adapter.warm()
+        except Exception as e:  # no usable model: the first adapt says so on the page
+            log.debug("adapt warm-up: %s", e)
+
     def toggle_play(self) -> None:
         self.playing = not self.playing
         for c in self._clients.values():
@@ -446,6 +514,7 @@ class CodingApp:
             self._logged = (i.frame, i.problem)  # once (not per browser; the image's failure said it already)
             log.error("frame %d: %s", i.frame + 1, i.problem)
         texts["status"] = status_markdown(self.action_problem or self.frame_problem or i.problem)
+        texts["adapt"] = self.adapt_line
         snap_counts = {g: int((t.code >= 0).sum()) for g, t in ws.tracks.items()}
         texts["summary"] = "coded frames: " + ", ".join(f"{g} {n}" for g, n in snap_counts.items())
         if "window" in w and c.window_cue is not None:

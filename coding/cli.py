@@ -153,12 +153,15 @@ def open_(args: argparse.Namespace) -> int:
 
 def _prefill(ws: Any, scheme: Any, args: argparse.Namespace) -> None:
     """The Read pipeline's proposals, to confirm or correct, in the order ``--review`` asks."""
+    from .adapting import Adapter
     from .prefill import compute_prefill
 
+    rows: list[Any] = []
     try:
-        ws.prefill, ws.people = compute_prefill(ws.session, ws.timeline, scheme, args.model)
+        ws.prefill, ws.people = compute_prefill(ws.session, ws.timeline, scheme, args.model, rows.append)
     except ValueError as e:
         raise UserError(str(e)) from None
+    ws.adapter = Adapter(rows[0], args.model)  # the page's "Adapt to my codes" refits on these rows
     ws.review_how = args.review
 
 

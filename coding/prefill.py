@@ -5,10 +5,11 @@ wedge, Looking; the participant marked).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 from pipelines.annotation.codes import Prefill, Scheme
-from pipelines.read.perception import Reading
+from pipelines.read.perception import ParticipantRows, Reading
 from pipelines.read.prefill import compute_prefill as proposals
 from pipelines.session import Session
 from pipelines.session.timeline import Timeline
@@ -17,10 +18,15 @@ from viewer.frame import PersonView, person_views
 
 
 def compute_prefill(
-    s: Session, tl: Timeline, scheme: Scheme, model: Path | None = None
+    s: Session,
+    tl: Timeline,
+    scheme: Scheme,
+    model: Path | None = None,
+    keep_rows: Callable[[ParticipantRows], None] | None = None,
 ) -> tuple[Prefill, dict[int, tuple[PersonView, ...]]]:
     """The proposals, and the people the pipeline saw in each depth frame (by its ``t_ns``, in
-    the robot's base frame, for the page's 3D view)."""
+    the robot's base frame, for the page's 3D view); ``keep_rows`` is given the participant's rows
+    (what "adapt" refits on, ``coding.adapting``)."""
     views: dict[int, tuple[PersonView, ...]] = {}
 
     def keep(r: Reading) -> None:
@@ -28,4 +34,4 @@ def compute_prefill(
         views[r.t_ns] = person_views(r.estimates, r.T_base_optical, who)
 
     layout, _condition = session_layout(s)
-    return proposals(s, tl, scheme, layout, model, keep), views
+    return proposals(s, tl, scheme, layout, model, keep, keep_rows), views

@@ -22,11 +22,12 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import cv2
 import numpy as np
@@ -39,6 +40,11 @@ from pipelines.session.poses import CameraPoses
 from pipelines.session.sidecar import check_coder, find_sidecars, load_codes, save_codes, sidecar_path
 from pipelines.session.timeline import CueMark, Timeline, next_mark, open_timeline, robot_look
 from viewer.frame import PersonView, SceneFrame
+
+from .adapting import Acceptance, Adapter, AdaptResult
+
+if TYPE_CHECKING:
+    from pipelines.read.adapt import AdaptedFusion
 
 MANUAL, CONFIRMED, CHANGED = (SOURCES.index(s) for s in SOURCES)
 SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0)
@@ -72,6 +78,8 @@ class FrameInfo:
     """Other coders whose code of a frame group differs here."""
     problem: str | None = None
     """What of this frame could not be read (a damaged part of the file), in one line."""
+    acceptance: Acceptance | None = None
+    """How many of the proposals this coder decided they confirmed (None: no prefill)."""
 
 
 class Workstation:
@@ -125,6 +133,15 @@ class Workstation:
         self._skipped: set[int] = set()
         """Frames left uncoded by "next to review": offered again only after all the others."""
         self.saves = 0
+        self.adapter: Adapter | None = None
+        """Refits the prefill to this coder's codes (``adapt``); set with the prefill's rows."""
+        self.adapts = 0
+        self.adapted: AdaptedFusion | None = None
+        """The model of the last adapt (an ``AdaptedFusion``), and what it was fitted on."""
+        self.adapt_record: dict[str, object] = {}
+        self._decided_at = np.full(n, -1, np.int32)
+        """Per frame: the number of adapts before the coder last confirmed or changed its proposal."""
+        self._adapting = False
 
     @property
     def prefill(self) -> Prefill | None:
@@ -190,6 +207,7 @@ class Workstation:
                             # frame a was shown with its proposal and left without a code: the coder
                             # accepts it, at a only (the frames stepped over were not seen)
                             t.code[a], t.source[a] = pf.code[a], CONFIRMED
+                            self._decided_at[a] = self.adapts
                             changed = True
                         continue
                     # the coder's code holds onto the uncoded frames stepped over, prefill or not
@@ -271,6 +289,7 @@ class Workstation:
                     proposal = int(self.prefill.code[self.cursor])
                     if proposal != UNCODED:
                         source = CONFIRMED if proposal == k else CHANGED
+                        self._decided_at[self.cursor] = self.adapts
                 t.code[self.cursor], t.source[self.cursor] = k, source
             self.save()
             self._notify("codes")
@@ -292,6 +311,66 @@ class Workstation:
             self.save()
             self._notify("codes")
             return d
+
+    # -- adapting the prefill to this coder ----------------------------------------------------------
+
+    def adapt(self) -> AdaptResult:
+        """Refit the prefill's model to this coder's codes so far in the looking group (however
+        they were made), from the base model, and propose again for the frames not yet coded; coded
+        frames keep their codes and the proposals they were coded against. The fitting runs outside
+        the lock (coding goes on meanwhile). ValueError: no prefill, or too few frames of a class."""
+        with self.lock:
+            if self.blind or self.prefill is None or self.adapter is None:
+                raise ValueError("adapting needs the prefill's estimates: open the session with --prefill")
+            if self._adapting:
+                raise ValueError("already adapting: wait for it to finish")
+            self._adapting = True
+            group = self.prefill.group
+            code = self.tracks[group].code.copy()
+        try:
+            t0 = time.perf_counter()
+            adapted, record, fresh = self.adapter.fit(self.scheme, self.timeline.t_ns, code)
+            with self.lock:
+                old = self.prefill
+                assert old is not None
+                todo = self.tracks[group].code == UNCODED  # as now: frames coded meanwhile are kept too
+                new = Prefill(
+                    group,
+                    np.where(todo, fresh.code, old.code).astype(old.code.dtype),
+                    np.where(todo, fresh.confidence, old.confidence).astype(old.confidence.dtype),
+                    np.where(todo, fresh.yaw_deg, old.yaw_deg).astype(old.yaw_deg.dtype),
+                )
+                frames = record["frames"]
+                assert isinstance(frames, dict)
+                result = AdaptResult(
+                    frames["robot"] + frames["object"] + frames["other"],
+                    frames["robot"],
+                    frames["object"] + frames["other"],
+                    int(np.sum(todo & (new.code != UNCODED))),
+                    int(np.sum(todo & (new.code != old.code))),
+                    time.perf_counter() - t0,
+                    bool(record["yaw_adapted"]),
+                )
+                self._prefill, self.adapted, self.adapt_record = new, adapted, record
+                self.adapts += 1
+                self._notify("prefill")
+                return result
+        finally:
+            with self.lock:
+                self._adapting = False
+
+    def acceptance(self) -> Acceptance | None:
+        """Of the frames coded where a proposal was shown, how many confirmed it and how many changed
+        it, overall and since the last adapt (None: no prefill, or a blind coder)."""
+        with self.lock:
+            if self.prefill is None or self.blind:
+                return None
+            t = self.tracks[self.prefill.group]
+            coded = t.code != UNCODED
+            yes, no = coded & (t.source == CONFIRMED), coded & (t.source == CHANGED)
+            since = self._decided_at == self.adapts if self.adapts else np.zeros_like(coded)
+            n = (int(yes.sum()), int(no.sum()), int((yes & since).sum()), int((no & since).sum()))
+            return Acceptance(*n, adapts=self.adapts)
 
     # -- what is shown -----------------------------------------------------------------------------
 
@@ -347,6 +426,7 @@ class Workstation:
                 proposal,
                 disagree,
                 problem,
+                self.acceptance(),
             )
 
     def stage_name(self, frame: int) -> str:

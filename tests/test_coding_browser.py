@@ -195,3 +195,40 @@ def test_a_damaged_chunk_shows_one_line_and_the_page_goes_on(browser: Any, sessi
     assert proc.returncode == 0, err
     assert err.count("damaged chunk") == 1 and "Traceback" not in err, err  # logged once, in the terminal too
     assert load_codes(sidecar_path(session, "ann")).names("gaze")[31] == "robot"
+
+
+def test_adapt_to_my_codes_by_hotkey_and_button(browser: Any, tmp_path: Path) -> None:  # noqa: F811
+    from .synthetic import person_session
+
+    session = person_session(tmp_path / "p05.mcap", [(2.0, 0.0, 0)] * 50)  # the participant faces the robot
+    proc, url = _start(session, "--coder", "ann", "--prefill", "--rerun", "none")
+    try:
+        page, _ = _open(browser, url)
+        page.get_by_text("frame 1 / 50").wait_for(timeout=UI_TIMEOUT_MS)
+        assert "Adapt to my codes [U]" in page.inner_text("body")
+        page.evaluate("document.activeElement && document.activeElement.blur()")
+        page.keyboard.press("u")  # nothing coded yet: refused, in one line
+        page.get_by_text("⚠ cannot adapt yet: 0 frames coded Looking and 0 Not Looking").wait_for(timeout=UI_TIMEOUT_MS)
+        page.keyboard.press("s")  # robot, as proposed: confirmed
+        page.keyboard.press("Shift+ArrowRight")
+        page.keyboard.press("Shift+ArrowRight")  # held on frames 2-21
+        page.get_by_text("frame 21 / 50").wait_for(timeout=UI_TIMEOUT_MS)
+        page.keyboard.press("f")  # other, where robot is proposed: changed
+        page.keyboard.press("Shift+ArrowRight")
+        page.keyboard.press("Shift+ArrowRight")
+        page.get_by_text("frame 41 / 50").wait_for(timeout=UI_TIMEOUT_MS)
+        page.get_by_text("proposals: 50 % accepted (1 confirmed, 1 changed)").wait_for(timeout=UI_TIMEOUT_MS)
+        page.get_by_role("button", name="Adapt to my codes [U]").click()
+        # the result line in the panel (and, for a few seconds, in a notification)
+        line = page.locator("p", has_text="adapted on 41 frames (L 20 / !L 21); re-proposed 9 uncoded frames")
+        line.wait_for(timeout=UI_TIMEOUT_MS)
+        assert line.inner_text().rstrip().endswith(" s") and "⚠" not in page.inner_text("body")
+        page.get_by_text("since the last adapt: none decided yet").wait_for(timeout=UI_TIMEOUT_MS)
+        page.close()
+    finally:
+        _out, err = stop(proc, 2, timeout_s=90)
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err, err
+    codes = load_codes(sidecar_path(session, "ann"))
+    names = codes.names("gaze")
+    assert list(names[:41]) == ["robot"] * 20 + ["other"] * 21 and all(n is None for n in names[41:])
