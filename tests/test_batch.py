@@ -19,13 +19,10 @@ from pipelines.batch import Task, TaskKind, manifest_path, output_path, run_task
 from pipelines.read.model import DEFAULT_MODEL
 from woz.batch_cmd import TASKS
 
+from .cli import gazewoz
 from .conftest import ROOT
 
 SESSIONS = (("box-choice", "1"), ("box-choice", "2"), ("ja-drinks", "3"))
-
-
-def gazewoz(*args: str | Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "gazewoz", *map(str, args)], cwd=ROOT, capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")

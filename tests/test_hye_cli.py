@@ -4,25 +4,19 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import joblib
 import numpy as np
 import pytest
 
-from .conftest import ROOT
+from .cli import gazewoz
 from .synthetic import make_session
 
 COLUMNS = (
     "t_ns,frame,person,x_m,y_m,yaw_deg,yaw_std_deg,looking,p_looking,target,fine_deg,fpye_deg,fpye_prime_deg,"
     "head_status"
 ).split(",")
-
-
-def gazewoz(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "gazewoz", *args], cwd=ROOT, capture_output=True, text=True)
 
 
 def _collect(out: Path, seed: str, *fine: str) -> None:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +11,7 @@ from hypothesis import strategies as st
 
 from pipelines.sim.coders import NEAR_FRAMES, simulated_coder
 
-from .conftest import ROOT
+from .cli import gazewoz
 from .synthetic import make_session
 
 # codes as runs: (code, length); -1 is "no participant in view"
@@ -74,10 +72,6 @@ def test_the_noise_has_the_size_it_is_given() -> None:
 
 
 # -- gazewoz sim code --------------------------------------------------------------------------
-
-
-def gazewoz(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "gazewoz", *args], cwd=ROOT, capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")
