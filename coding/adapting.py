@@ -115,9 +115,12 @@ class Adapter:
     """Refits the prefill's model to a coder's codes on the prefill's rows.
 
     ``model`` is the model file the prefill came from (None: the shipped one); an adapted model's
-    own base is what each adapt starts from. ``yaw``: adapt θ too when there are enough θ labels."""
+    own base is what each adapt starts from. ``yaw``: adapt θ too when there are enough θ labels (off, as
+    for ``gazewoz hye adapt``: see ``pipelines.read.adapt``)."""
 
-    def __init__(self, rows: ParticipantRows, model: Path | None = None, *, base: Any = None, yaw: bool = True) -> None:
+    def __init__(
+        self, rows: ParticipantRows, model: Path | None = None, *, base: Any = None, yaw: bool = False
+    ) -> None:
         self.rows, self.model, self.yaw = rows, model, yaw
         self._base = base
         self._answered: _Answered | None = None

@@ -145,6 +145,8 @@ def test_adapt_starts_again_from_an_adapted_models_base_and_says_why_theta_was_l
     data = _dataset(600, np.random.default_rng(0), band_deg=8.0)
     adapted, record = adapt(fusion, data)
     assert isinstance(adapted, AdaptedFusion) and adapted.base is fusion
+    assert record["yaw_adapted"] is False and "not asked for" in str(record["yaw_not_adapted_because"])
+    _, record = adapt(fusion, data, yaw=True)  # asked for, but the codes hold no θ label here
     assert record["yaw_adapted"] is False and "θ labels" in str(record["yaw_not_adapted_because"])
     again, _ = adapt(adapted, data, yaw=False)
     assert again.base is fusion and again.yaw is None

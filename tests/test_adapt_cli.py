@@ -43,7 +43,7 @@ def test_an_adapted_model_serves_estimate_evaluate_and_the_prefill_and_its_card_
     from pipelines.sim.layout import session_layout
 
     model = tmp_path / "lab.joblib"
-    r = gazewoz("hye", "adapt", str(coded), "--out", str(model))
+    r = gazewoz("hye", "adapt", str(coded), "--theta", "--out", str(model))
     assert r.returncode == 0, r.stderr
     card = json.loads(model.with_suffix(".json").read_text())
     a = card["adapted"]
@@ -96,6 +96,7 @@ def test_a_dataset_of_collect_labels_codes_adapts_as_its_sessions_do(coded: Path
     a, _, card_a = load(tmp_path / "from_npz.joblib")
     b, _, _ = load(tmp_path / "from_session.joblib")
     assert card_a["adapted"]["coders"] == ["ann"] and card_a["adapted"]["frames"]["dropped_disagreement"] == 0
+    assert card_a["adapted"]["yaw_not_adapted_because"] == "not asked for (--theta)"
     np.testing.assert_allclose(a.looking.logistic_.coef_, b.looking.logistic_.coef_)
     np.testing.assert_allclose(a.looking.scaler_.mean_, b.looking.scaler_.mean_)
 
@@ -186,7 +187,7 @@ def test_a_theta_corrected_model_keeps_the_real_bags_and_the_biwi_head_as_the_sh
     base, fine, _card = load()
     data = coded_session(coded, Models(fusion=base, fine=fine), None, lambda s: session_layout(s)[0])
     monkeypatch.setattr(adapt_module, "MIN_YAW_LABELS", 30)  # 14 s gives too few θ labels for the default
-    adapted, record = adapt_module.adapt(base, data)
+    adapted, record = adapt_module.adapt(base, data, yaw=True)
     assert record["yaw_adapted"] is True and adapted.yaw is not None
 
     def theta_deg(frames: list, fusion: object) -> np.ndarray:

@@ -36,7 +36,11 @@ def add_adapt(s: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, type=Path, help="model file to write (.joblib; a .json card beside it)")
     p.add_argument("--model", type=Path, default=None, help="the model to adapt (default: the one shipped)")
     add_coder_choice(p)
-    p.add_argument("--no-yaw", action="store_true", help="recalibrate P(Looking) only; leave θ as the model gives it")
+    p.add_argument(
+        "--theta",
+        action="store_true",
+        help="also correct θ from the weak labels (off by default: it made θ worse on the adaptation benchmark)",
+    )
     p.add_argument(
         "--C",
         type=float,
@@ -123,9 +127,9 @@ def adapt(args: argparse.Namespace) -> int:
     says the head faces the robot, an object code gives the direction to that object (a weak θ
     label; people also turn their eyes), other says Not Looking. Uncoded frames carry nothing;
     where several coders tie (disagree), the frame is dropped. The model's P(Looking) is
-    recalibrated to the coders (a logistic regression on its θ, σ and the head features), and θ
-    itself is corrected (a Gaussian process on its residuals, each label at its own noise) where
-    there are enough θ labels. The written model serves `hye estimate --model`, the console
+    recalibrated to the coders (a logistic regression on its θ, σ, angle features and position);
+    with --theta, θ itself is corrected too (a Gaussian process on its residuals, each label at its
+    own noise) where there are enough θ labels. The written model serves `hye estimate --model`, the console
     (`woz --model`) and the coding prefill as the shipped one does; its card records what it was
     adapted from (sessions, coders, frames per label, frames dropped).
     """
@@ -134,7 +138,7 @@ def adapt(args: argparse.Namespace) -> int:
 
     data, base, fine, card = coded_dataset(args.inputs, args.model, args.coder)
     try:
-        adapted, record = fit_adapted(base, data, yaw=not args.no_yaw, C=args.C)
+        adapted, record = fit_adapted(base, data, yaw=args.theta, C=args.C)
     except ValueError as e:
         raise UserError(f"{' '.join(map(str, args.inputs))}: cannot recalibrate Looking: {e}") from None
     base_path = args.model or DEFAULT_MODEL

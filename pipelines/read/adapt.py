@@ -3,15 +3,17 @@
 Two corrections on top of a fitted fusion, each learnt from what coders label:
 
 - ``LookingCalibrator``: P(Looking) as this lab's coders mean it. A logistic regression on the base
-  model's answer (θ̂, |θ̂|, σ̂) and the features it came from (θ_fine, FPYE, FPYE', the position and
-  the head-to-shoulder signature), fitted to the coders' Looking / Not Looking. Where the base
-  model's Looking band sits at the wrong place for these people (heads turned 15-20° read as
-  frontal), the calibrator moves it to where the coders put it.
-- ``YawResidual``: θ itself, from the weak labels (``labels``): a Gaussian process on
-  (θ̂, FPYE, FPYE', x, y) of the correction θ - θ̂, each sample at its own noise (an object code's
-  spread, the Looking band's width); where it has seen no such heads the correction falls back
-  to 0, the base model. It is fitted only where there are enough θ labels (object codes, and
-  Looking / Not Looking codes whose θ̂ is on the wrong side of the band).
+  model's answer (θ̂, |θ̂|, σ̂) and the angle features it came from (θ_fine, FPYE, FPYE') and the
+  position, fitted to the coders' Looking / Not Looking. Where the base model's Looking band sits
+  at the wrong place for these people (heads turned 15-20° read as frontal), the calibrator moves
+  it to where the coders put it.
+- ``YawResidual`` (on request, ``yaw=True``): θ itself, from the weak labels (``labels``): a
+  Gaussian process on (θ̂, FPYE, FPYE', x, y) of the correction θ - θ̂, each sample at its own
+  noise (an object code's spread, the Looking band's width), falling back to 0 (the base model)
+  where it has seen no such heads; fitted only where there are ``MIN_YAW_LABELS`` θ labels. Off by
+  default: on the adaptation benchmark (``benchmarks/bench_adapt.py``) it made θ worse, not better
+  (docs/read.md has the figures): the weak labels say where the eyes went, and how much of that the
+  head did differs from person to person more than the base model's errors do.
 
 ``AdaptedFusion`` holds the base fusion and both corrections and answers as the fusion does
 (``predict``, ``predict_methods``), plus the calibrated P(Looking) that ``pipeline.step`` uses
@@ -35,7 +37,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from pipelines.angles import wrap_rad
 from pipelines.read.labels import HEAD_SHARE, HEAD_SHARE_SPREAD_DEG, OBJECT, OTHER, ROBOT, CodedDataset
-from pipelines.read.s5_fusion import N_HSS, HyeFusion
+from pipelines.read.s5_fusion import HyeFusion
 from pipelines.read.s6_look import LookConfig
 
 MIN_YAW_LABELS = 300
@@ -46,14 +48,15 @@ MIN_PER_CLASS = 20
 
 def look_features(X: NDArray[np.float64], yaw_rad: NDArray[np.float64], std_rad: NDArray[np.float64]) -> NDArray:
     """The calibrator's inputs (degrees): θ̂, |θ̂|, θ̂², σ̂, |θ_fine| (|θ̂| where it did not operate)
-    and whether it did, |FPYE|, |FPYE'|, x, y and the head-to-shoulder signature."""
+    and whether it did, |FPYE|, |FPYE'|, x and y. Not the head-to-shoulder signature: with it the
+    calibrator learns the coded people rather than the heads (on the adaptation benchmark it fitted
+    its training people to 97.5 % and held-out ones to 79 %; without it 90 % and 88 %)."""
     X = np.asarray(X, np.float64)
     yaw = np.degrees(np.asarray(yaw_rad, np.float64))
     fine = np.isfinite(X[:, 0])
     fine_abs = np.where(fine, np.abs(np.degrees(np.nan_to_num(X[:, 0]))), np.abs(yaw))
     cols = [yaw, np.abs(yaw), yaw**2 / 10.0, np.degrees(std_rad), fine_abs, fine.astype(float)]
-    cols += [np.abs(np.degrees(X[:, 1])), np.abs(np.degrees(X[:, 2])), X[:, 3], X[:, 4]]
-    return np.column_stack([*cols, X[:, -N_HSS:]])
+    return np.column_stack([*cols, np.abs(np.degrees(X[:, 1])), np.abs(np.degrees(X[:, 2])), X[:, 3], X[:, 4]])
 
 
 class LookingCalibrator(ClassifierMixin, BaseEstimator):
@@ -201,7 +204,7 @@ def choose_C(F: NDArray[np.float64], y: NDArray[np.bool_], group: NDArray[np.int
 
 
 def adapt(
-    base: HyeFusion | AdaptedFusion, data: CodedDataset, yaw: bool = True, C: float | None = None
+    base: HyeFusion | AdaptedFusion, data: CodedDataset, yaw: bool = False, C: float | None = None
 ) -> tuple[AdaptedFusion, dict[str, object]]:
     """The base fusion (an adapted one's own base: adaptation starts again from it) with a calibrator
     fitted to ``data``'s Looking codes (``C`` None: chosen by ``choose_C``) and, when ``yaw`` and there
@@ -216,7 +219,7 @@ def adapt(
     residual = None
     why = ""
     if not yaw:
-        why = "not asked for"
+        why = "not asked for (--theta)"
     elif len(rows) < MIN_YAW_LABELS:
         why = f"{len(rows)} θ labels, fewer than {MIN_YAW_LABELS}"
     else:
