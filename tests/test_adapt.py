@@ -164,7 +164,7 @@ def test_the_calibrators_regularisation_is_chosen_on_held_out_sessions_when_ther
     data = _dataset(900, np.random.default_rng(0), band_deg=6.0)
     F = look_features(data.X, data.yaw_rad, data.std_rad)
     C, how = choose_C(F, data.looking, np.zeros(900, np.int64))
-    assert C == 1.0 and "too few to cross-validate" in how
+    assert C == min(C_GRID) and "too few to cross-validate" in how
     C, how = choose_C(F, data.looking, np.arange(900) % 3)
     assert C in C_GRID and "cross-validated over 3 sessions" in how
     # a sharp edge at 6°: the least regularised fits it best on held-out sessions

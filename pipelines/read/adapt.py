@@ -3,8 +3,8 @@
 Two corrections on top of a fitted fusion, each learnt from what coders label:
 
 - ``LookingCalibrator``: P(Looking) as this lab's coders mean it. A logistic regression on the base
-  model's answer (θ̂, |θ̂|, σ̂) and the angle features it came from (θ_fine, FPYE, FPYE') and the
-  position, fitted to the coders' Looking / Not Looking. Where the base model's Looking band sits
+  model's answer (θ̂, |θ̂|, σ̂) and the angle features it came from (θ_fine, FPYE, FPYE'), fitted to
+  the coders' Looking / Not Looking. Where the base model's Looking band sits
   at the wrong place for these people (heads turned 15-20° read as frontal), the calibrator moves
   it to where the coders put it.
 - ``YawResidual`` (on request, ``yaw=True``): θ itself, from the weak labels (``labels``): a
@@ -48,15 +48,16 @@ MIN_PER_CLASS = 20
 
 def look_features(X: NDArray[np.float64], yaw_rad: NDArray[np.float64], std_rad: NDArray[np.float64]) -> NDArray:
     """The calibrator's inputs (degrees): θ̂, |θ̂|, θ̂², σ̂, |θ_fine| (|θ̂| where it did not operate)
-    and whether it did, |FPYE|, |FPYE'|, x and y. Not the head-to-shoulder signature: with it the
-    calibrator learns the coded people rather than the heads (on the adaptation benchmark it fitted
-    its training people to 97.5 % and held-out ones to 79 %; without it 90 % and 88 %)."""
+    and whether it did, |FPYE| and |FPYE'|. Not the head-to-shoulder signature nor the position:
+    with them the calibrator learns the coded people rather than their heads (on the adaptation
+    benchmark, with the signature: 97.5 % on its training people, 79 % on held-out ones; with the
+    position, adapting on a third of a session made the next third's proposals worse)."""
     X = np.asarray(X, np.float64)
     yaw = np.degrees(np.asarray(yaw_rad, np.float64))
     fine = np.isfinite(X[:, 0])
     fine_abs = np.where(fine, np.abs(np.degrees(np.nan_to_num(X[:, 0]))), np.abs(yaw))
     cols = [yaw, np.abs(yaw), yaw**2 / 10.0, np.degrees(std_rad), fine_abs, fine.astype(float)]
-    return np.column_stack([*cols, np.abs(np.degrees(X[:, 1])), np.abs(np.degrees(X[:, 2])), X[:, 3], X[:, 4]])
+    return np.column_stack([*cols, np.abs(np.degrees(X[:, 1])), np.abs(np.degrees(X[:, 2]))])
 
 
 class LookingCalibrator(ClassifierMixin, BaseEstimator):
@@ -183,19 +184,20 @@ C_GRID = (0.01, 0.1, 1.0, 10.0)
 
 def choose_C(F: NDArray[np.float64], y: NDArray[np.bool_], group: NDArray[np.int64]) -> tuple[float, str]:
     """The ``C_GRID`` value of least log-loss on held-out sessions (folds grouped by session), and how
-    it was chosen; 1.0 with fewer than 3 sessions, or folds of one class (nothing to hold out)."""
+    it was chosen; with fewer than 3 sessions, or a fold with too few frames of a class, the
+    strongest regularisation of the grid (few people: stay near what they share)."""
     from sklearn.metrics import log_loss
     from sklearn.model_selection import GroupKFold
 
     groups = np.unique(group)
     if len(groups) < 3:
-        return 1.0, f"default ({len(groups)} session(s): too few to cross-validate)"
+        return min(C_GRID), f"default ({len(groups)} session(s): too few to cross-validate)"
     losses = {}
     for C in C_GRID:
         held = []
         for train, test in GroupKFold(n_splits=min(5, len(groups))).split(F, y, group):
             if len(np.unique(y[train])) < 2 or min(np.bincount(y[train].astype(int))) < MIN_PER_CLASS:
-                return 1.0, "default (a fold with too few frames of a class)"
+                return min(C_GRID), "default (a fold with too few frames of a class)"
             p = LookingCalibrator(C).fit(F[train], y[train]).predict_proba(F[test])[:, 1]
             held.append(log_loss(y[test], p, labels=[False, True]) * len(test))
         losses[C] = sum(held) / len(y)
