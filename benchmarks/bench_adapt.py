@@ -1,6 +1,6 @@
 """Adapting Read to a shifted population from coded minutes (issue #22).
 
-    .venv/bin/python benchmarks/bench_adapt.py [--minutes 1 3 10] [--cache DIR] [--quick] [--head-share]
+    .venv/bin/python benchmarks/bench_adapt.py [--minutes 1 3 10] [--cache DIR] [--quick] [--head-share] [--workstation]
 
 The shipped model never saw the simulator's ``shifted-*`` people (other head and face shapes,
 hair, glasses, mostly eye-movers; ``pipelines.sim.people``). Box-choice sessions of
@@ -251,6 +251,45 @@ def workstation_loop(rec: Recorded, seed: int, base: object) -> list[tuple[str, 
     return out
 
 
+def workstation_timing(cache: Path, model: Path, n: int = 36_000) -> list[tuple[str, float]]:
+    """Seconds of the coding page's adapt on a 20-minute session (``n`` frames): the shifted sessions'
+    participant rows laid end to end (repeated as needed), each frame coded by a simulated coder; the
+    base model's answer once, then an adapt after 1, 3, 10 and 19 coded minutes
+    (``coding.adapting.Adapter``)."""
+    from coding.adapting import Adapter
+
+    recs = [record("box-choice", "shifted-adapt", 80.0, s, cache, model) for s in range(9)]
+    parts, codes = [], []
+    while sum(len(r.t_ns) for r in parts) < n:
+        for seed, rec in enumerate(recs):
+            code = coders(rec, seed)[0]
+            parts.append(rec.rows)
+            codes.append(code[np.searchsorted(rec.t_ns, rec.rows.t_ns)])  # each row is one frame here
+
+    def joined(name: str) -> np.ndarray:
+        return np.concatenate([getattr(r, name) for r in parts])[:n]
+
+    t_ns = np.arange(n, dtype=np.int64) * 33_333_333
+    rows = ParticipantRows(
+        t_ns, joined("X"), joined("yaw_rad"), joined("std_rad"), joined("p_looking"),
+        tuple(np.concatenate([r.target for r in parts])[:n]), (), np.zeros((n, 0)),
+    )  # fmt: skip
+    code = np.concatenate(codes)[:n]
+    fusion, _fine, _ = load(model)
+    adapter = Adapter(rows, base=fusion)
+    t0 = time.perf_counter()
+    adapter.warm()
+    out = [("base model's answer for the rows, once", time.perf_counter() - t0)]
+    coded = np.flatnonzero(code >= 0)
+    for minutes in (1, 3, 10, 19):
+        so_far = code.copy()
+        so_far[coded[min(len(coded) - 1, minutes * 60 * FPS)] :] = -1
+        t0 = time.perf_counter()
+        adapter.fit(SCHEME, t_ns, so_far)
+        out.append((f"adapt after {minutes} coded min, proposals for all {n} frames", time.perf_counter() - t0))
+    return out
+
+
 def head_share(seconds: float = 120.0) -> tuple[float, float, int]:
     """(share, spread in degrees, frames): least squares θ ≈ share x the head-to-object direction over
     the frames where a training identity's eyes are on an object (box-choice, truth only)."""
@@ -333,10 +372,15 @@ def main() -> None:
     ap.add_argument("--model", type=Path, default=DEFAULT_MODEL)
     ap.add_argument("--quick", action="store_true", help="fewer and shorter sessions (a smoke run, not the figures)")
     ap.add_argument("--head-share", action="store_true", help="measure labels.HEAD_SHARE and its spread")
+    ap.add_argument("--workstation", action="store_true", help="time the coding page's adapt on a 20-minute session")
     args = ap.parse_args()
     if args.head_share:
         s, spread, n = head_share()
         print(f"HEAD_SHARE {s:.3f}, spread {spread:.2f}° over {n} frames (box-choice, training identities)")
+        return
+    if args.workstation:
+        for what, seconds in workstation_timing(args.cache, args.model):
+            print(f"{what:62} {seconds:8.2f} s")
         return
     for r in run(args.minutes, args.cache, args.model, args.quick):
         print(f"{r.measure:62} {r.value_text:>10}  {r.versus:>18}  {r.note}")
