@@ -15,7 +15,10 @@ Keys: the scheme's hotkeys code the frame; → / ← next / previous frame; Shif
 frames; ↓ / ↑ next / previous stage; PageDown / PageUp next / previous cue; Enter next
 disagreement with another coder; Shift+Enter next frame to review (prefill); Space play / pause;
 U adapt the prefill to this coder's codes so far (``coding.adapting``; Shift+U where the scheme
-uses U), which refits in the background and proposes again for the frames not yet coded.
+uses U), which refits in the background and proposes again for the frames not yet coded;
+Ctrl+Z / Ctrl+Shift+Z (or Ctrl+Y) undo / redo the coder's own edits (``coding.history``), M marks
+a frame (Shift+M where the scheme uses M) and Delete / Backspace uncodes the frames from the mark
+to the cursor, or the cursor's frame without a mark, in every frame group.
 
 Access is ``viewer.access``'s: on another address than 127.0.0.1 a browser without the token is
 sent nothing (participants' images are personal data). A blind coder's browser is never sent the
@@ -50,6 +53,7 @@ IMAGE_WIDTH = 640  # sent at most this wide (a 640x480 frame goes as it is)
 SCENE_SETTLE_S = 0.4  # the 3D view follows once the cursor rests this long: stepping stays quick
 SCENE_STRIDE = 8  # every 8th depth pixel: ~4,800 points
 ADAPT_KEY = "U"
+MARK_KEY = "M"
 NO_CANVAS = "<style>canvas { display: none !important; }</style>"
 """Without --scene the page hides viser's (empty) 3D canvas. The viser client applies incoming
 messages only between two renders of that canvas, so in a software-rendered browser every frame
@@ -90,7 +94,21 @@ def codes_markdown(i: FrameInfo) -> str:
 
 def adapt_hotkey(ws: Workstation) -> tuple[str, str | None]:
     """The adapt command's key and modifier: U, or Shift+U where the scheme codes with U."""
-    return ADAPT_KEY, ("shift" if ws.scheme.by_hotkey(ADAPT_KEY) is not None else None)
+    return command_key(ws, ADAPT_KEY)
+
+
+def command_key(ws: Workstation, key: str) -> tuple[str, str | None]:
+    """A page command's key and modifier: the key, or Shift+key where the scheme codes with it."""
+    return key, ("shift" if ws.scheme.by_hotkey(key) is not None else None)
+
+
+def edit_markdown(ws: Workstation, line: str) -> str:
+    """What the last undo, redo or clear did, and the range a clear would uncode while a frame is marked."""
+    if ws.mark is None:
+        return line
+    first, last = ws.selection()
+    marked = f"marked frame {ws.mark + 1}: Clear uncodes frames {first + 1}–{last + 1}"
+    return "  \n".join(x for x in (line, marked) if x)
 
 
 def problem_line(e: BaseException, path: Any = None) -> str:
@@ -149,6 +167,8 @@ class CodingApp:
         self.adapt_line = ""
         """What the last adapt did ("adapting…" while it runs)."""
         self._adapt_thread: threading.Thread | None = None
+        self.edit_line = ws.history_warning or ""
+        """What the last undo, redo or clear did (or why the stored history was set aside)."""
         ws.listeners.append(self._changed)
         self._gate = TokenGate(server, access, self._admit, self._lock, "gazewoz coding", self._leave)
 
@@ -189,6 +209,7 @@ class CodingApp:
         tabs = gui.add_tab_group()
         with tabs.add_tab("Frames"):
             self._add_frame_codes(c)
+            self._add_editing(c)
             self._add_navigation(c)
             self._add_playing(c)
         with tabs.add_tab("Session"):
@@ -223,6 +244,30 @@ class CodingApp:
             cmd = gui.add_command("Adapt to my codes", hotkey=key, modifier=mod, description="prefill")
             cmd.on_trigger(self._cb(lambda e: self.start_adapt()))
             w["adapt"] = gui.add_markdown("")
+
+    def _add_editing(self, c: _Client) -> None:
+        """Undo, redo, mark a range and clear: buttons and hotkeys (viser's cmd/ctrl: Ctrl, or Cmd on a Mac)."""
+        gui, w = c.client.gui, c.widgets
+        mark, mod = command_key(self.ws, MARK_KEY)
+        acts = {
+            "↶ Undo [Ctrl+Z]": lambda: self.undo(),
+            "↷ Redo [Ctrl+Shift+Z]": lambda: self.undo(redo=True),
+            f"Mark [{'Shift+' if mod else ''}{mark}]": lambda: self.ws.toggle_mark(),
+            "Clear [Del]": lambda: self.clear(),
+        }
+        bg = gui.add_button_group("Edit", options=list(acts))
+        bg.on_click(self._cb(lambda e: acts[e.target.value]()))
+        for label, key, modifier, act in [
+            ("Undo", "Z", "cmd/ctrl", acts["↶ Undo [Ctrl+Z]"]),
+            ("Redo", "Z", "cmd/ctrl+shift", acts["↷ Redo [Ctrl+Shift+Z]"]),
+            ("Redo", "Y", "cmd/ctrl", acts["↷ Redo [Ctrl+Shift+Z]"]),
+            ("Mark a range's first frame (again: unmark)", mark, mod, self.ws.toggle_mark),
+            ("Clear the frame's or the marked range's codes", "delete", None, self.clear),
+            ("Clear the frame's or the marked range's codes", "backspace", None, self.clear),
+        ]:
+            cmd = gui.add_command(label, hotkey=key, modifier=modifier, description="edit")
+            cmd.on_trigger(self._cb(lambda e, act=act: act()))
+        w["edit"] = gui.add_markdown("")
 
     def _add_navigation(self, c: _Client) -> None:
         """Step, stage, cue, disagreement and review: buttons and hotkeys."""
@@ -272,6 +317,7 @@ class CodingApp:
             options = ["–", *[x.name for x in g.codes]]
             dd = gui.add_dropdown(g.label, options=options, initial_value=current or "–")
             dd.on_update(self._cb(lambda e, g=g: e.target.value != "–" and ws.label(g.name, e.target.value)))
+            w[f"session:{g.name}"] = dd  # follows undo and redo
         w["summary"] = gui.add_markdown("")
         if self.replay_note:
             gui.add_markdown(f"Rerun: {self.replay_note}")
@@ -351,6 +397,19 @@ class CodingApp:
         }[name]
         self.ws.reload_others()
         self.ws.jump(what, direction)  # type: ignore[arg-type]
+
+    def undo(self, redo: bool = False) -> None:
+        """Undo (or redo) the coder's last edit; the edit line says which."""
+        edit = self.ws.redo() if redo else self.ws.undo()
+        word = "redo" if redo else "undo"
+        self.edit_line = f"{'↷ redone' if redo else '↶ undone'}: {edit.line()}" if edit else f"nothing to {word}"
+        self._refresh_all()
+
+    def clear(self) -> None:
+        """Uncode the marked range (or the cursor's frame) in every frame group."""
+        edit = self.ws.clear()
+        self.edit_line = edit.line() if edit is not None else "nothing to clear: the frames are uncoded"
+        self._refresh_all()
 
     def start_adapt(self) -> None:
         """Refit the prefill to the codes so far, off the callback thread (``Workstation.adapt``);
@@ -515,6 +574,7 @@ class CodingApp:
             log.error("frame %d: %s", i.frame + 1, i.problem)
         texts["status"] = status_markdown(self.action_problem or self.frame_problem or i.problem)
         texts["adapt"] = self.adapt_line
+        texts["edit"] = edit_markdown(ws, self.edit_line)
         snap_counts = {g: int((t.code >= 0).sum()) for g, t in ws.tracks.items()}
         texts["summary"] = "coded frames: " + ", ".join(f"{g} {n}" for g, n in snap_counts.items())
         if "window" in w and c.window_cue is not None:
@@ -529,3 +589,7 @@ class CodingApp:
                 c.last[k] = v
         if int(w["slider"].value) != ws.cursor + 1:
             w["slider"].value = ws.cursor + 1
+        for g in ws.scheme.session_groups:  # after an undo or redo of a session code
+            dd, v = w.get(f"session:{g.name}"), ws.session_codes.get(g.name, "–")
+            if dd is not None and dd.value != v:
+                dd.value = v

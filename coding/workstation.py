@@ -16,6 +16,12 @@ A blind coder is given nothing derived from the condition, the outcomes, the est
 coders: ``info`` leaves out the condition, the stage names (the protocol's stages depend on the
 condition), the cues, the robot's gaze, the choices, the prefill's proposal and other coders'
 disagreements, and a blind workstation takes no prefill.
+
+Every change of the coder's own codes (a label, a forward step's carrying or confirming, a clear, a
+window decision, a session code) is an ``coding.history.Edit``: ``undo`` / ``redo`` put back exactly
+the codes and sources it changed and move the cursor to its first frame, and the history is saved
+after the codes, in a sidecar of its own, so undo survives a restart. ``clear`` uncodes the frame at
+the cursor, or the frames from the mark (``toggle_mark``) to the cursor, in every frame group.
 """
 
 from __future__ import annotations
@@ -42,6 +48,7 @@ from pipelines.session.timeline import CueMark, Timeline, next_mark, open_timeli
 from viewer.frame import PersonView, SceneFrame
 
 from .adapting import Acceptance, Adapter, AdaptResult
+from .history import Edit, State, diff, history_path, load_history, save_history
 
 if TYPE_CHECKING:
     from pipelines.read.adapt import AdaptedFusion
@@ -127,6 +134,13 @@ class Workstation:
         self.tracks = {g: Track(t.code.copy(), t.source.copy()) for g, t in self.codes.tracks.items()}
         self.session_codes = dict(self.codes.session_codes)
         self.windows: list[WindowDecision] = list(self.codes.windows)
+        self.history_file = history_path(self.sidecar)
+        self.history, self.history_warning = load_history(
+            self.history_file, self.timeline.ref, coder, scheme, self._state().digest(scheme)
+        )
+        """This coder's edits (undo / redo); the warning line where a stored history was set aside."""
+        self.mark: int | None = None
+        """One end of the range ``clear`` uncodes (the cursor is the other); None: the cursor's frame only."""
         self.cursor = 0
         self.others: list[CoderCodes] = []
         self.reload_others()
@@ -166,8 +180,22 @@ class Workstation:
             )
 
     def save(self) -> None:
+        """The codes, then the history that ends on them (``coding.history``)."""
         save_codes(self.sidecar, self.snapshot(), self.timeline.ref)
+        digest = self._state().digest(self.scheme)
+        save_history(self.history_file, self.history, self.timeline.ref, self.coder, digest)
         self.saves += 1
+
+    def _state(self) -> State:
+        """The working copy itself (not a copy: ``State.copy`` before an edit)."""
+        return State(self.tracks, self.session_codes, self.windows)
+
+    def _record(self, before: State, what: str) -> Edit | None:
+        """The edit since ``before`` into the history (None: nothing changed)."""
+        edit = diff(before, self._state(), what, self.cursor)
+        if edit is not None:
+            self.history.record(edit)
+        return edit
 
     def reload_others(self) -> None:
         """Other coders' sidecars (for "next disagreement"); a blind coder is not shown them."""
@@ -198,7 +226,7 @@ class Workstation:
         with self.lock:
             a = self.cursor
             b = int(np.clip(a + n, 0, self.timeline.n_frames - 1))
-            changed = False
+            changed, before, did = False, self._state().copy(), set()
             if b > a:
                 pf = self.prefill
                 for g, t in self.tracks.items():
@@ -209,6 +237,7 @@ class Workstation:
                             t.code[a], t.source[a] = pf.code[a], CONFIRMED
                             self._decided_at[a] = self.adapts
                             changed = True
+                            did.add("confirmed the proposal")
                         continue
                     # the coder's code holds onto the uncoded frames stepped over, prefill or not
                     empty = t.code[a + 1 : b + 1] == UNCODED
@@ -216,7 +245,9 @@ class Workstation:
                         t.code[a + 1 : b + 1][empty] = t.code[a]
                         t.source[a + 1 : b + 1][empty] = MANUAL
                         changed = True
+                        did.add("carried the codes on")
             if changed:
+                self._record(before, " and ".join(sorted(did, reverse=True)))
                 self.save()
                 self._notify("codes")
             self.cursor = b
@@ -280,6 +311,7 @@ class Workstation:
         with self.lock:
             g = self.scheme.group(group)
             k = g.index(code)
+            before = self._state().copy()
             if g.scope == "session":
                 self.session_codes[group] = code
             else:
@@ -291,6 +323,7 @@ class Workstation:
                         source = CONFIRMED if proposal == k else CHANGED
                         self._decided_at[self.cursor] = self.adapts
                 t.code[self.cursor], t.source[self.cursor] = k, source
+            self._record(before, f"{'set' if g.scope == 'session' else 'coded'} {group} {code}")
             self.save()
             self._notify("codes")
 
@@ -306,11 +339,68 @@ class Workstation:
         with self.lock:
             first, last = self.timeline.window(cue)
             d = WindowDecision(cue.t_ns, cue.cue if not self.blind else "", looking, first, last)
+            before = self._state().copy()
             self.windows = [w for w in self.windows if w.cue_t_ns != cue.t_ns] + [d]
             self.windows.sort(key=lambda w: w.cue_t_ns)
+            self._record(before, f"decided the window before the cue at frame {cue.frame + 1}")
             self.save()
             self._notify("codes")
             return d
+
+    # -- undo, redo, clear ---------------------------------------------------------------------------
+
+    def undo(self) -> Edit | None:
+        """Undo this coder's last edit (codes and sources as they were); the cursor goes to its first
+        frame. None: nothing to undo."""
+        return self._replay(undo=True)
+
+    def redo(self) -> Edit | None:
+        """Redo the last edit undone (None: none); a new edit after undos drops the ones undone."""
+        return self._replay(undo=False)
+
+    def _replay(self, undo: bool) -> Edit | None:
+        with self.lock:
+            edit = self.history.undo() if undo else self.history.redo()
+            if edit is None:
+                return None
+            state = self._state()
+            edit.apply(state, undo)
+            self.windows = state.windows  # replaced, not changed in place
+            self.save()
+            self._notify("codes")
+            self.goto(edit.frame)
+            return edit
+
+    def toggle_mark(self) -> int | None:
+        """Mark the cursor's frame as one end of the range to clear, or drop the mark (returned)."""
+        with self.lock:
+            self.mark = None if self.mark is not None else self.cursor
+            self._notify("mark")
+            return self.mark
+
+    def selection(self) -> tuple[int, int]:
+        """The frames ``clear`` uncodes: from the mark to the cursor (either way), or the cursor's frame."""
+        m = self.cursor if self.mark is None else self.mark
+        return min(m, self.cursor), max(m, self.cursor)
+
+    def clear(self, first: int | None = None, last: int | None = None) -> Edit | None:
+        """Uncode frames ``first``..``last`` (default: ``selection()``) in every frame group; the mark
+        goes. None: they were uncoded already."""
+        with self.lock:
+            if first is None:
+                first, last = self.selection()
+            last = first if last is None else last
+            first, last = (int(np.clip(f, 0, self.timeline.n_frames - 1)) for f in sorted((first, last)))
+            before = self._state().copy()
+            for t in self.tracks.values():
+                t.code[first : last + 1], t.source[first : last + 1] = UNCODED, MANUAL
+            edit = self._record(before, "cleared")
+            self.mark = None
+            if edit is not None:
+                self.save()
+                self._notify("codes")
+            self._notify("mark")
+            return edit
 
     # -- adapting the prefill to this coder ----------------------------------------------------------
 

@@ -232,3 +232,35 @@ def test_adapt_to_my_codes_by_hotkey_and_button(browser: Any, tmp_path: Path) ->
     codes = load_codes(sidecar_path(session, "ann"))
     names = codes.names("gaze")
     assert list(names[:41]) == ["robot"] * 20 + ["other"] * 21 and all(n is None for n in names[41:])
+
+
+def test_undo_redo_and_clear_by_hotkey(browser: Any, session: Path) -> None:  # noqa: F811
+    proc, url = _start(session, "--coder", "ann", "--rerun", "none")
+    try:
+        page, _ = _open(browser, url)
+        page.get_by_text("frame 1 / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        page.evaluate("document.activeElement && document.activeElement.blur()")
+        page.keyboard.press("s")
+        page.get_by_text("gaze: robot").wait_for(timeout=UI_TIMEOUT_MS)
+        page.keyboard.press("Control+z")
+        page.get_by_text("↶ undone: coded gaze robot, frame 1").wait_for(timeout=UI_TIMEOUT_MS)
+        body = page.inner_text("body")
+        assert "gaze: –" in body and "point: –" in body  # Ctrl+Z is not Z (points left)
+        page.keyboard.press("Control+Shift+z")
+        page.get_by_text("↷ redone: coded gaze robot, frame 1").wait_for(timeout=UI_TIMEOUT_MS)
+        page.get_by_text("gaze: robot").wait_for(timeout=UI_TIMEOUT_MS)
+        for _ in range(3):
+            page.keyboard.press("ArrowRight")  # robot carried onto frames 2-4
+        page.keyboard.press("m")
+        page.keyboard.press("ArrowLeft")
+        page.keyboard.press("ArrowLeft")
+        page.get_by_text("marked frame 4: Clear uncodes frames 2–4").wait_for(timeout=UI_TIMEOUT_MS)
+        page.keyboard.press("Delete")
+        page.get_by_text("cleared, frames 2–4").wait_for(timeout=UI_TIMEOUT_MS)
+        assert "gaze: –" in page.inner_text("body")
+        page.close()
+    finally:
+        _out, err = stop(proc, 2, timeout_s=90)
+    assert proc.returncode == 0, err
+    names = load_codes(sidecar_path(session, "ann")).names("gaze")
+    assert list(names[:5]) == ["robot", None, None, None, None]
