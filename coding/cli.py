@@ -15,7 +15,7 @@ from pipelines.cli import UserError, add_command, add_group
 from pipelines.errors import SessionError
 
 DEFAULT_PORT = 8081
-COMMANDS = ("open", "import-csv", "import-eaf", "export", "agreement")
+COMMANDS = ("open", "import-csv", "import-eaf", "import-boris", "export", "agreement")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -69,7 +69,7 @@ def _register_code(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rerun-port", type=int, default=9876, help="Rerun gRPC port, on 127.0.0.1 (default 9876)")
     p.add_argument("--rrd", type=Path, default=None, help="also write everything sent to Rerun to this .rrd file")
     p.add_argument("--seconds", type=float, default=None, help="stop by itself after this long (default: Ctrl-C)")
-    for name, func in (("import-csv", import_csv), ("import-eaf", import_eaf)):
+    for name, func in (("import-csv", import_csv), ("import-eaf", import_eaf), ("import-boris", import_boris)):
         p = add_command(group, name, func)
         p.add_argument("session", type=Path, metavar="SESSION")
         p.add_argument("file", type=Path, metavar="FILE")
@@ -77,8 +77,18 @@ def _register_code(sub: argparse._SubParsersAction) -> None:
         p.add_argument("--replace", action="store_true", help="replace coders' sidecars that exist already")
     p = add_command(group, "export", export)
     p.add_argument("session", type=Path, metavar="SESSION")
-    p.add_argument("--format", choices=("csv", "eaf", "boris"), required=True)
+    p.add_argument(
+        "--format",
+        choices=("csv", "eaf", "boris"),
+        required=True,
+        help="boris: a BORIS project (--out NAME.boris), or its events table for --out NAME.csv",
+    )
     p.add_argument("--out", type=Path, required=True, help="file to write")
+    p.add_argument(
+        "--video",
+        action="store_true",
+        help="also write the session's colour frames as NAME.colour.mp4 beside --out and link it (eaf, boris)",
+    )
     p.add_argument("--coder", action="append", default=None, help="only this coder (repeat for several)")
     p.add_argument("--consensus", action="store_true", help="add the coders' majority vote as coder 'consensus'")
     p = add_command(group, "agreement", agreement)
@@ -292,6 +302,18 @@ def import_eaf(args: argparse.Namespace) -> int:
     return _import(args, read_eaf)
 
 
+def import_boris(args: argparse.Namespace) -> int:
+    """Import codes from a BORIS project (.boris, as `code export --format boris` writes).
+
+    Each observation is one coder's codes (its independent variable `coder`, else the part of
+    its id after the last /); each pair of state events marks the frames whose time falls in
+    it. Projects made for another session are refused.
+    """
+    from pipelines.session.boris import read_boris_project
+
+    return _import(args, read_boris_project)
+
+
 def _coders(session: Path, only: list[str] | None) -> list[Any]:
     from pipelines.session.sidecar import find_sidecars, load_codes
 
@@ -323,13 +345,17 @@ def _estimator(path: Path, tl: Any, coders: list[Any], model: Path | None) -> An
 
 
 def export(args: argparse.Namespace) -> int:
-    """Export coders' codes: tidy CSV, ELAN .eaf (one tier per code group per coder), or BORIS events.
+    """Export coders' codes: tidy CSV, ELAN .eaf (one tier per code group per coder), or BORIS.
 
     CSV columns: t_ns,frame,coder,group,code,source, one row per coded frame per coder per
-    group. BORIS: its tabular events export (state events as START/STOP pairs). --consensus adds
-    the majority vote of the coders as coder "consensus".
+    group. BORIS: a project (.boris: the scheme as ethogram, one observation per coder, each run
+    of a code a pair of state events), or for --out NAME.csv its tabular events export.
+    --video writes the session's colour frames as NAME.colour.mp4 beside --out (video time 0 =
+    the export's time 0) and links it, so ELAN and BORIS play it. --consensus adds the majority
+    vote of the coders as coder "consensus".
     """
     from pipelines.annotation.agreement import consensus_codes
+    from pipelines.session.boris import BorisMedia, write_boris_project
     from pipelines.session.interchange import write_boris, write_csv, write_eaf
 
     tl, coders = _coders(args.session, args.coder)
@@ -337,22 +363,50 @@ def export(args: argparse.Namespace) -> int:
         if len(coders) < 2:
             raise UserError("--consensus needs the codes of at least two coders")
         coders.append(consensus_codes(coders))
+    if args.video and args.format == "csv":
+        raise UserError("--video is for --format eaf or boris (a CSV table links no media)")
+    video = _export_video(args.session, tl, args.out) if args.video else None
     sid = tl.ref.session_id
     if args.format == "csv":
         write_csv(args.out, coders, tl.t_ns, session_id=sid)
     elif args.format == "eaf":
-        write_eaf(args.out, coders, tl.t_ns, media=str(args.session), session_id=sid)
-    else:
+        if video is None:
+            write_eaf(args.out, coders, tl.t_ns, session_id=sid)
+        else:  # ELAN looks for the relative URL first, so the pair can move together
+            url, rel = video.path.resolve().as_uri(), f"./{video.path.name}"
+            write_eaf(args.out, coders, tl.t_ns, media=url, relative_media=rel, session_id=sid)
+    elif args.out.suffix.lower() == ".csv":
         write_boris(
             args.out,
             coders,
             tl.t_ns,
             observation_id=args.session.stem,
-            media_file=args.session.name,
+            media_file=args.session.name if video is None else video.path.name,
             description=f"gazewoz session {sid}",
         )
+    else:
+        media = None if video is None else BorisMedia(video.path.name, video.duration_s, video.fps)
+        write_boris_project(args.out, coders, tl.t_ns, observation_id=args.session.stem, session_id=sid, media=media)
     print(f"{len(coders)} coders ({', '.join(c.coder for c in coders)}) -> {args.out}")
     return 0
+
+
+def _export_video(session: Path, tl: Any, out: Path) -> Any:
+    """The session's colour frames as an MP4 beside ``out``, on the timeline's clock."""
+    from pipelines.session import Session
+    from pipelines.session.video import colour_topic, video_path_for, write_colour_video
+
+    path = video_path_for(out)
+    with Session.open(session) as s:
+        colour_topic(s, tl.ref.frame_topic)  # no colour: one line before anything is written
+        start = time.perf_counter()
+        info = write_colour_video(s, tl.ref.frame_topic, tl.t_ns, path)
+    took = time.perf_counter() - start
+    print(
+        f"video: {info.n_frames} frames at {info.fps:g} fps ({info.duration_s:.1f} s; {info.repeated} repeat the"
+        f" frame before, {info.skipped} recorded frames not shown) -> {path} in {took:.1f} s"
+    )
+    return info
 
 
 def agreement(args: argparse.Namespace) -> int:

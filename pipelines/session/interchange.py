@@ -1,5 +1,5 @@
 """Coders' codes in other tools' files: tidy CSV (read and write), ELAN ``.eaf`` (write and read
-back) and a BORIS-compatible events table (write).
+back) and BORIS's events table (write; the BORIS project is ``pipelines.session.boris``).
 
 Every function takes the session's frame times ``t_ns`` (one per frame, increasing, ns since the
 epoch) next to the codes: files carry times, the codes are per frame, and the frame times are what
@@ -28,7 +28,8 @@ source of each annotation is kept on a dependent tier ``coder/group/source``
 ELAN) reads as ``manual``. Tiers without a ``/`` (other annotation) are ignored; an annotation
 that covers no frame, overlaps another, or holds a value not in the scheme is refused.
 
-**BORIS**: the flat tabular events export (BORIS 7's "Export events" layout) with the columns
+**BORIS**: a BORIS project (``.boris``) in ``pipelines.session.boris`` (written and read back);
+here its flat tabular events export (BORIS 7's "Export events" layout) with the columns
 ``BORIS_COLUMNS``: each coder is one observation (``Observation id`` = ``observation_id/coder``),
 each run a state event as a START and a STOP row (``Behavior`` = code, ``Behavioral category`` =
 group, ``Comment`` on START = the source), ``Time`` in seconds from the first frame, 3 decimals;
@@ -274,10 +275,13 @@ def write_eaf(
     t_ns: Any,
     *,
     media: str | None = None,
+    relative_media: str | None = None,
     session_id: str | None = None,
 ) -> None:
     """The coders' codes as an ELAN file (atomically): tiers ``coder/group`` with their sources on
-    ``coder/group/source``; ``media`` optionally links the session's video."""
+    ``coder/group/source``; ``media`` (a URL, ELAN's ``MEDIA_URL``) optionally links the session's
+    video, ``relative_media`` its URL relative to the file (``RELATIVE_MEDIA_URL``, which ELAN
+    tries first when the folder has moved); the video's time 0 is the file's."""
     import pympi
 
     coders = _as_list(codes)
@@ -291,7 +295,7 @@ def write_eaf(
     eaf.remove_tier("default")
     eaf.header = {"MEDIA_FILE": "", "TIME_UNITS": "milliseconds"}
     if media is not None:
-        eaf.add_linked_file(media, mimetype=mimetypes.guess_type(media)[0] or "video/*")
+        eaf.add_linked_file(media, relpath=relative_media, mimetype=mimetypes.guess_type(media)[0] or "video/*")
     for key, value in (
         ("gazewoz_format", EAF_FORMAT),
         ("gazewoz_t0_ns", str(int(t[0]))),
