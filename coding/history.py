@@ -5,6 +5,8 @@ and new (code, source); the session codes and JA-window decisions it changed, ol
 found by comparing the coder's state before and after the action (``State.copy`` / ``diff``), so
 every kind of edit (a label, a forward step's carrying or confirming, a clear, a window decision, a
 session code) is recorded the same way, and undoing puts back exactly what was there, sources too.
+Forward steps that go on from where the last one stopped, doing the same (carrying, or confirming),
+join it: holding a code through a run of frames is one edit to undo.
 
 ``p01.codes.ana.json`` has its history in ``p01.codes.ana.history.json``::
 
@@ -26,7 +28,7 @@ import hashlib
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 
@@ -77,6 +79,9 @@ class FrameChange:
     new_code: np.ndarray
     new_source: np.ndarray
 
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        return self.frames, self.old_code, self.old_source, self.new_code, self.new_source
+
     def runs(self) -> list[list[int]]:
         """``[first, last, old_code, old_source, new_code, new_source]`` per run of consecutive frames alike."""
         v = np.stack([self.old_code, self.old_source, self.new_code, self.new_source]).astype(np.int64)
@@ -104,6 +109,28 @@ class Edit:
     frames: dict[str, FrameChange] = field(default_factory=dict)
     session: dict[str, tuple[str | None, str | None]] = field(default_factory=dict)
     windows: tuple[tuple[WindowDecision | None, WindowDecision | None], ...] = ()
+    steps: tuple[int, int] | None = None
+    """A forward step's frames (from, to): the next step from ``to`` that does the same joins it, so
+    holding a code through a run of frames (→ pressed again and again, or play) is one edit."""
+
+    def joins(self, before: Edit) -> bool:
+        return (
+            self.steps is not None
+            and before.steps is not None
+            and before.steps[1] == self.steps[0]
+            and before.what == self.what
+        )
+
+    def join(self, after: Edit) -> Edit:
+        """This step's edit and the next's, as one."""
+        assert self.steps is not None and after.steps is not None
+        frames = dict(self.frames)
+        for g, c in after.frames.items():
+            b = frames.get(g)
+            frames[g] = (
+                c if b is None else FrameChange(*(np.concatenate(x) for x in zip(b.arrays(), c.arrays(), strict=True)))
+            )
+        return replace(self, frame=min(self.frame, after.frame), frames=frames, steps=(self.steps[0], after.steps[1]))
 
     def where(self) -> str:
         """The frames it changed, in words ("frame 5", "frames 6–10"), or "" for none."""
@@ -142,6 +169,7 @@ class Edit:
             "frames": {g: c.runs() for g, c in self.frames.items()},
             "session": {g: list(v) for g, v in self.session.items()},
             "windows": [[None if w is None else asdict(w) for w in pair] for pair in self.windows],
+            "steps": None if self.steps is None else list(self.steps),
         }
 
     @cached_property
@@ -178,9 +206,12 @@ class History:
         self.position = len(self.edits) if position is None else position
 
     def record(self, edit: Edit) -> None:
-        """A new edit: the ones undone before it can no longer be redone."""
+        """A new edit: the ones undone before it can no longer be redone (a step's may join the last)."""
         del self.edits[self.position :]
-        self.edits.append(edit)
+        if self.edits and edit.joins(self.edits[-1]):
+            self.edits[-1] = self.edits[-1].join(edit)
+        else:
+            self.edits.append(edit)
         del self.edits[: max(0, len(self.edits) - LIMIT)]
         self.position = len(self.edits)
 
@@ -271,4 +302,6 @@ def _edit(d: dict, n_frames: int, scheme: Scheme) -> Edit:
     windows = tuple(tuple(None if w is None else WindowDecision(**w) for w in pair) for pair in d["windows"])
     if any(len(pair) != 2 or pair == (None, None) for pair in windows):
         raise ValueError("a window change without its decisions")
-    return Edit(str(d["what"]), int(d["frame"]), frames, session, windows)  # type: ignore[arg-type]
+    steps = d.get("steps")
+    steps = None if steps is None else (int(steps[0]), int(steps[1]))
+    return Edit(str(d["what"]), int(d["frame"]), frames, session, windows, steps)  # type: ignore[arg-type]

@@ -30,7 +30,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
@@ -190,11 +190,11 @@ class Workstation:
         """The working copy itself (not a copy: ``State.copy`` before an edit)."""
         return State(self.tracks, self.session_codes, self.windows)
 
-    def _record(self, before: State, what: str) -> Edit | None:
-        """The edit since ``before`` into the history (None: nothing changed)."""
+    def _record(self, before: State, what: str, steps: tuple[int, int] | None = None) -> Edit | None:
+        """The edit since ``before`` into the history (None: nothing changed); ``steps``: a forward step's."""
         edit = diff(before, self._state(), what, self.cursor)
         if edit is not None:
-            self.history.record(edit)
+            self.history.record(replace(edit, steps=steps))
         return edit
 
     def reload_others(self) -> None:
@@ -247,7 +247,7 @@ class Workstation:
                         changed = True
                         did.add("carried the codes on")
             if changed:
-                self._record(before, " and ".join(sorted(did, reverse=True)))
+                self._record(before, " and ".join(sorted(did, reverse=True)), (a, b))
                 self.save()
                 self._notify("codes")
             self.cursor = b

@@ -85,6 +85,31 @@ def test_label_carry_confirm_clear_undo_redo_exactly(session: Path) -> None:
     ws.close()
 
 
+def test_holding_a_code_through_a_run_of_steps_is_one_edit(session: Path) -> None:
+    ws = Workstation(session, "ana", SCHEME)
+    ws.hotkey("s")
+    for _ in range(5):
+        ws.step(1)  # → pressed five times, then +10: one run
+    ws.step(10)
+    ws.goto(20)
+    ws.hotkey("a")
+    ws.step(3)  # after another edit: a run of its own
+    ws.close()
+    ws = Workstation(session, "ana", SCHEME)
+    lines = [ws.undo().line() for _ in range(4)]  # type: ignore[union-attr]
+    assert lines == [
+        "carried the codes on, frames 22–24",
+        "coded gaze left_object, frame 21",
+        "carried the codes on, frames 2–16",
+        "coded gaze robot, frame 1",
+    ]
+    assert ws.undo() is None and not ws.tracks["gaze"].coded.any()
+    ws.redo()
+    ws.redo()
+    assert ws.cursor == 1 and ws.tracks["gaze"].code[:17].tolist() == [1] * 16 + [-1]
+    ws.close()
+
+
 def test_session_codes_windows_and_blind(session: Path) -> None:
     ws = Workstation(session, "cy", SCHEME, blind=True)  # undo is the same for a blind coder
     ws.label("gender", "female")
