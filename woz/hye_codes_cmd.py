@@ -114,7 +114,8 @@ def collect_codes(args: argparse.Namespace) -> int:
 def _counts_line(data: Any) -> str:
     c = data.counts()
     return (
-        f"{len(data)} labelled frames of {len(data.sessions)} sessions (Looking {c['robot']}, object "
+        f"{len(data)} labelled frames of {len(data.sessions)} session{'s' * (len(data.sessions) != 1)} "
+        f"(Looking {c['robot']}, object "
         f"{c['object']}, other {c['other']}); not used: {c['dropped_disagreement']} where coders disagree, "
         f"{c['no_estimate']} without an estimate of the head"
     )
@@ -146,8 +147,8 @@ def adapt(args: argparse.Namespace) -> int:
     card["adapted"] = {"base_model": str(base_path), "base_sha256": file_sha256(base_path), **record}
     save_model({"fusion": adapted, "fine": fine}, args.out, card)
     print(_counts_line(data))
-    why = record["yaw_not_adapted_because"]
-    yaw = "θ corrected" if record["yaw_adapted"] else f"θ as the base model gives it ({why})"
+    why = "" if not args.theta else f" ({record['yaw_not_adapted_because']})"
+    yaw = "θ corrected" if record["yaw_adapted"] else f"θ as the base model gives it{why}"
     print(f"P(Looking) recalibrated to the coders; {yaw} -> {args.out}")
     return 0
 
