@@ -9,16 +9,16 @@ rows. Every adapt starts from the base model with all the codes so far.
 
 The base model's own answer for the rows does not change from one adapt to the next, and it is
 most of the cost of proposing (a 20-minute session has 36,000 rows): it is computed once
-(``Adapter.warm``, which the page runs in the background when it opens) and reused.
+(``Adapter.warm``, which the page runs in the background when it opens) and handed to
+``proposals`` each time.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -91,26 +91,6 @@ class Acceptance:
         return text
 
 
-class _Answered:
-    """The base fusion, with its answer for one set of feature rows computed once: asked about the
-    same rows again, it gives that answer; about any others, it asks the fusion."""
-
-    def __init__(self, base: HyeFusion, X: NDArray[np.float64]) -> None:
-        self.base, self.X = base, X
-        if len(X):
-            self.mu, self.sd = base.predict(X, return_std=True)
-        else:
-            self.mu, self.sd = np.zeros(0), np.zeros(0)
-
-    def predict(self, X: NDArray[np.float64], return_std: bool = False) -> Any:
-        if X.shape == self.X.shape and np.array_equal(X, self.X, equal_nan=True):
-            return (self.mu.copy(), self.sd.copy()) if return_std else self.mu.copy()
-        return self.base.predict(X, return_std=return_std)
-
-    def predict_methods(self, X: NDArray[np.float64]) -> dict[str, tuple[NDArray, NDArray]]:
-        return self.base.predict_methods(X)
-
-
 class Adapter:
     """Refits the prefill's model to a coder's codes on the prefill's rows.
 
@@ -123,13 +103,13 @@ class Adapter:
     ) -> None:
         self.rows, self.model, self.yaw = rows, model, yaw
         self._base = base
-        self._answered: _Answered | None = None
+        self._answer: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         self._warming = threading.Lock()
 
     def warm(self) -> None:
         """Load the base model and answer the rows with it (once). ValueError: no usable model."""
         with self._warming:
-            if self._answered is not None:
+            if self._answer is not None:
                 return
             base = self._base
             if base is None:
@@ -140,13 +120,14 @@ class Adapter:
                     raise ValueError(f"cannot adapt: {status}")
             if isinstance(base, AdaptedFusion):
                 base = base.base
-            self._answered = _Answered(base, self.rows.X[self.rows.known])
+            self._base = base
+            known = self.rows.X[self.rows.known]
+            self._answer = base.predict(known, return_std=True) if len(known) else (np.zeros(0), np.zeros(0))
 
     @property
     def base(self) -> HyeFusion:
         self.warm()
-        assert self._answered is not None
-        return self._answered.base
+        return self._base
 
     def fit(
         self, scheme: Scheme, t_ns: NDArray[np.int64], code: NDArray[np.int16]
@@ -162,9 +143,6 @@ class Adapter:
                 f"cannot adapt yet: {yes} frames coded Looking and {no} Not Looking where the participant's "
                 f"head is seen; each needs at least {MIN_PER_CLASS}"
             )
-        self.warm()
-        assert self._answered is not None
-        adapted, record = adapt(self._answered.base, data, yaw=self.yaw)
-        # the same model, answering the rows from the base's answer computed once
-        fast = dataclasses.replace(adapted, base=cast(HyeFusion, self._answered))
-        return adapted, record, proposals(self.rows, scheme, t_ns, fast)
+        adapted, record = adapt(self.base, data, yaw=self.yaw)
+        # proposing from the base's answer for the rows, computed once
+        return adapted, record, proposals(self.rows, scheme, t_ns, adapted, self._answer)

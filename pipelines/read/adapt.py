@@ -49,15 +49,25 @@ MIN_PER_CLASS = 20
 def look_features(X: NDArray[np.float64], yaw_rad: NDArray[np.float64], std_rad: NDArray[np.float64]) -> NDArray:
     """The calibrator's inputs (degrees): θ̂, |θ̂|, θ̂², σ̂, |θ_fine| (|θ̂| where it did not operate)
     and whether it did, |FPYE| and |FPYE'|. Not the head-to-shoulder signature nor the position:
-    with them the calibrator learns the coded people rather than their heads (on the adaptation
-    benchmark, with the signature: 97.5 % on its training people, 79 % on held-out ones; with the
-    position, adapting on a third of a session made the next third's proposals worse)."""
+    with the signature the calibrator learns the coded people rather than their heads (it fits the
+    people it was adapted on far better than new ones: ``python benchmarks/bench_adapt.py
+    --ablation``), and the position tells apart the few people of one session (adapting on the
+    first third of a session with it made the proposals for the next third worse)."""
     X = np.asarray(X, np.float64)
     yaw = np.degrees(np.asarray(yaw_rad, np.float64))
     fine = np.isfinite(X[:, 0])
     fine_abs = np.where(fine, np.abs(np.degrees(np.nan_to_num(X[:, 0]))), np.abs(yaw))
     cols = [yaw, np.abs(yaw), yaw**2 / 10.0, np.degrees(std_rad), fine_abs, fine.astype(float)]
     return np.column_stack([*cols, np.abs(np.degrees(X[:, 1])), np.abs(np.degrees(X[:, 2]))])
+
+
+def too_few(looking: NDArray[np.bool_]) -> str:
+    """Why these frames cannot calibrate Looking ("" when they can): fewer than ``MIN_PER_CLASS`` of either class."""
+    yes = int(np.sum(looking))
+    no = len(looking) - yes
+    if min(yes, no) >= MIN_PER_CLASS:
+        return ""
+    return f"{yes} Looking and {no} Not Looking frames: each needs at least {MIN_PER_CLASS}"
 
 
 class LookingCalibrator(ClassifierMixin, BaseEstimator):
@@ -74,11 +84,8 @@ class LookingCalibrator(ClassifierMixin, BaseEstimator):
 
     def fit(self, F: NDArray[np.float64], y: NDArray[np.bool_]) -> LookingCalibrator:
         y = np.asarray(y, bool)
-        counts = np.bincount(y.astype(int), minlength=2)
-        if counts.min() < MIN_PER_CLASS:
-            raise ValueError(
-                f"{counts[1]} Looking and {counts[0]} Not Looking frames: each needs at least {MIN_PER_CLASS}"
-            )
+        if why := too_few(y):
+            raise ValueError(why)
         self.scaler_ = StandardScaler().fit(F)
         self.logistic_ = LogisticRegression(C=self.C, max_iter=2000).fit(self.scaler_.transform(F), y)
         self.classes_ = self.logistic_.classes_
@@ -161,9 +168,12 @@ class AdaptedFusion:
     looking: LookingCalibrator
     yaw: YawResidual | None = None
 
-    def estimate(self, X: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
-        """(θ, σ, P(Looking)) per row: one pass through the base fusion for all three."""
-        mu, sd = self.base.predict(X, return_std=True)
+    def estimate(
+        self, X: NDArray[np.float64], base: tuple[NDArray, NDArray] | None = None
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """(θ, σ, P(Looking)) per row: one pass through the base fusion for all three, or none when
+        ``base`` is its answer (θ̂, σ̂) for these rows already (the coding page adapts again and again)."""
+        mu, sd = base if base is not None else self.base.predict(X, return_std=True)
         return self._corrected(X, mu), sd, self.looking.predict_proba(look_features(X, mu, sd))[:, 1]
 
     def _corrected(self, X: NDArray[np.float64], mu: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -196,7 +206,7 @@ def choose_C(F: NDArray[np.float64], y: NDArray[np.bool_], group: NDArray[np.int
     for C in C_GRID:
         held = []
         for train, test in GroupKFold(n_splits=min(5, len(groups))).split(F, y, group):
-            if len(np.unique(y[train])) < 2 or min(np.bincount(y[train].astype(int))) < MIN_PER_CLASS:
+            if too_few(y[train]):
                 return min(C_GRID), "default (a fold with too few frames of a class)"
             p = LookingCalibrator(C).fit(F[train], y[train]).predict_proba(F[test])[:, 1]
             held.append(log_loss(y[test], p, labels=[False, True]) * len(test))
@@ -214,7 +224,8 @@ def adapt(
     too few frames of a class."""
     fusion = base.base if isinstance(base, AdaptedFusion) else base
     F = look_features(data.X, data.yaw_rad, data.std_rad)
-    LookingCalibrator(1.0).fit(F, data.looking)  # too few frames of a class: refused before anything else
+    if why := too_few(data.looking):  # refused before choosing C or fitting anything
+        raise ValueError(why)
     C, how = (C, "given") if C is not None else choose_C(F, data.looking, data.group)
     looking = LookingCalibrator(C).fit(F, data.looking)
     rows, r, noise = yaw_labels(data)

@@ -63,10 +63,14 @@ def compute_prefill(
 
 
 def answers(
-    rows: ParticipantRows, fusion: HyeFusion | AdaptedFusion | None = None, look: LookConfig | None = None
+    rows: ParticipantRows,
+    fusion: HyeFusion | AdaptedFusion | None = None,
+    look: LookConfig | None = None,
+    base: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """(P(Looking), θ, gaze target) of each row: as read (``fusion`` None), or as ``fusion`` (an
-    adapted one, say) answers the same features; NaN and "" where the head was not seen whole."""
+    adapted one, say) answers the same features; NaN and "" where the head was not seen whole.
+    ``base``: an adapted fusion's base answer (θ̂, σ̂) for the known rows, when already computed."""
     if fusion is None:
         return rows.p_looking, rows.yaw_rad, list(rows.target)
     look = look or LookConfig()
@@ -74,7 +78,7 @@ def answers(
     p, yaw = np.full(len(rows), np.nan), np.full(len(rows), np.nan)
     if known.any():
         if isinstance(fusion, AdaptedFusion):
-            yaw[known], _std, p[known] = fusion.estimate(rows.X[known])
+            yaw[known], _std, p[known] = fusion.estimate(rows.X[known], base)
         else:
             yaw[known], std = fusion.predict(rows.X[known], return_std=True)
             p[known] = [p_looking(y, sd, look) for y, sd in zip(yaw[known], std, strict=True)]
@@ -89,11 +93,15 @@ def answers(
 
 
 def proposals(
-    rows: ParticipantRows, scheme: Scheme, frame_t_ns: np.ndarray, fusion: HyeFusion | AdaptedFusion | None = None
+    rows: ParticipantRows,
+    scheme: Scheme,
+    frame_t_ns: np.ndarray,
+    fusion: HyeFusion | AdaptedFusion | None = None,
+    base: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Prefill:
     """The prefill of the frames at ``frame_t_ns`` from the participant's rows, as read or as
-    ``fusion`` answers them (``answers``)."""
-    p, yaw, target = answers(rows, fusion)
+    ``fusion`` answers them (``answers``, ``base`` as there)."""
+    p, yaw, target = answers(rows, fusion, base=base)
     # unknown (NaN) rather than left out: a neighbouring frame's estimate must not stand in for it
     return prefill_codes(scheme, frame_t_ns, rows.t_ns, p, target, np.degrees(yaw))
 
