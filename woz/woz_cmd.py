@@ -131,7 +131,7 @@ def woz(args: argparse.Namespace) -> int:
     from .live import LiveConfig, LiveLoop, participant_id
 
     _check_numbers(args)
-    if getattr(args, "model", None) is not None:
+    if args.model is not None:
         from pipelines.read.model import load
 
         load(args.model)  # a missing or unusable model: one line and exit 2, before anything starts
@@ -170,7 +170,7 @@ def woz(args: argparse.Namespace) -> int:
         pipeline_hz=args.pipeline_hz,
         gate_entry_cues=args.gate_ja,
         cloud_stride=args.cloud_stride,
-        model=getattr(args, "model", None),
+        model=args.model,
         extra_config={"looking": args.looking, "view_hz": args.view_hz, "host": args.host},
     )
     return _serve(args, LiveLoop(cfg, source, robot, perception), access)

@@ -97,6 +97,8 @@ class Reading:
     T_base_optical: np.ndarray | None
     estimates: tuple[Estimate, ...]
     participant: Estimate | None
+    landmarks_m: Landmarks = dataclasses.field(default_factory=dict)
+    """The gaze targets the frame was read with (sensor frame)."""
 
 
 class ReadLoop:
@@ -120,7 +122,8 @@ class ReadLoop:
             models = dataclasses.replace(models, landmarks_m=self.targets(T_base_optical))
         frame = self.state.frame
         self.state, estimates = self._step(models, self.state, depth, T_base_optical)
-        return Reading(depth.t_ns, frame, T_base_optical, tuple(estimates), participant(estimates, T_base_optical))
+        who = participant(estimates, T_base_optical)
+        return Reading(depth.t_ns, frame, T_base_optical, tuple(estimates), who, models.landmarks_m)
 
 
 def read(
@@ -205,8 +208,7 @@ def participant_rows(
         g = nan_row
         if known:
             assert e.head_m is not None and e.fpye_rad is not None and e.hss is not None
-            marks = targets(r.T_base_optical) if targets is not None else models.landmarks_m
-            facing = {n: facing_yaw_rad(e.head_m, xyz) for n, xyz in marks.items()}
+            facing = {n: facing_yaw_rad(e.head_m, xyz) for n, xyz in r.landmarks_m.items()}
             g = features(e.fine_rad, e.fpye_rad, e.x_m, e.y_m, np.array(e.hss))
         for n in facing:
             names.setdefault(n, len(names))
