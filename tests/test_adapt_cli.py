@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from .cli import gazewoz
+from .conftest import ROOT
 
 
 @pytest.fixture(scope="module")
@@ -148,6 +149,8 @@ def test_bad_input_gets_one_line_and_exit_2_or_a_warning_for_the_part_it_skips(c
     assert "nobody has coded it yet" in fails("adapt", str(uncoded), "--out", out)
     assert "no codes of coder 'cy'" in fails("adapt", str(coded), "--coder", "cy", "--out", out)
     assert "no such file" in fails("adapt", str(tmp_path / "nope.mcap"), "--out", out)
+    assert "neither a coded session" in fails("adapt", str(ROOT / "README.md"), "--out", out)
+    assert "must be above 0" in fails("adapt", str(coded), "--C", "-1", "--out", out)
     assert "give them (not --simulate)" in fails(
         "collect", "--labels", "codes", "--simulate", "box-choice", "--out", out
     )

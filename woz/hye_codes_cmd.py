@@ -76,6 +76,8 @@ def coded_dataset(inputs: list[Path], model: Path | None, coder: str | None) -> 
     for path in inputs:
         if not path.exists():
             raise UserError(f"{path}: no such file")
+        if path.suffix not in (".mcap", ".npz"):
+            raise UserError(f"{path}: neither a coded session (.mcap) nor a dataset of `hye collect --labels codes`")
     refuse_repeats([(p, session_id(p)) for p in inputs if p.suffix == ".mcap"])
     parts = []
     for path in inputs:
@@ -137,6 +139,8 @@ def adapt(args: argparse.Namespace) -> int:
     from pipelines.read.adapt import adapt as fit_adapted
     from pipelines.session.model_io import file_sha256, save_model
 
+    if args.C is not None and not args.C > 0:
+        raise UserError(f"--C {args.C:g}: the calibrator's inverse regularisation must be above 0")
     data, base, fine, card = coded_dataset(args.inputs, args.model, args.coder)
     try:
         adapted, record = fit_adapted(base, data, yaw=args.theta, C=args.C)
