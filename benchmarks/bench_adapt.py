@@ -1,6 +1,7 @@
 """Adapting Read to a shifted population from coded minutes (issue #22).
 
-    .venv/bin/python benchmarks/bench_adapt.py [--minutes 1 3 10] [--cache DIR] [--quick] [--head-share] [--workstation]
+    .venv/bin/python benchmarks/bench_adapt.py [--minutes 1 3 10] [--cache DIR] [--quick]
+    .venv/bin/python benchmarks/bench_adapt.py --head-share | --workstation | --ablation
 
 The shipped model never saw the simulator's ``shifted-*`` people (other head and face shapes,
 hair, glasses, mostly eye-movers; ``pipelines.sim.people``). Box-choice sessions of
@@ -290,6 +291,41 @@ def workstation_timing(cache: Path, model: Path, n: int = 36_000) -> list[tuple[
     return out
 
 
+def ablation(cache: Path, model: Path) -> list[tuple[str, float, float, float]]:
+    """Why the calibrator leaves out the head-to-shoulder signature and the position: its L/!L
+    agreement (%) on the frames it was fitted on (10 coded minutes of shifted-adapt people) and
+    on the held-out shifted-test and test people, with and without those inputs (C = 0.01)."""
+    from pipelines.read.adapt import LookingCalibrator, look_features
+    from pipelines.read.s5_fusion import N_HSS
+
+    recs = [record("box-choice", "shifted-adapt", 80.0, s, cache, model) for s in range(9)]
+    data, _ = adapt_data(recs, list(range(9)), 10.0)
+    held = {
+        "shifted-test": [record("box-choice", "shifted-test", 180.0, 100 + s, cache, model) for s in range(2)],
+        "test": [record("box-choice", "test", 180.0, 200, cache, model)],
+    }
+    inputs = {
+        "θ̂, σ̂ and the angles (as shipped)": lambda X, y, sd: look_features(X, y, sd),
+        "... and the position": lambda X, y, sd: np.column_stack([look_features(X, y, sd), X[:, 3:5]]),
+        "... and the signature": lambda X, y, sd: np.column_stack([look_features(X, y, sd), X[:, 3:5], X[:, -N_HSS:]]),
+    }
+    out = []
+    for name, f in inputs.items():
+        cal = LookingCalibrator(0.01).fit(f(data.X, data.yaw_rad, data.std_rad), data.looking)
+        fitted = 100 * float(np.mean(cal.predict(f(data.X, data.yaw_rad, data.std_rad)) == data.looking))
+        scores = []
+        for recs_ in held.values():
+            hit = []
+            for rec in recs_:
+                fr = np.searchsorted(rec.t_ns, rec.rows.t_ns)
+                use = rec.rows.known & (rec.looking[fr] >= 0)
+                r = rec.rows
+                hit.append(cal.predict(f(r.X[use], r.yaw_rad[use], r.std_rad[use])) == (rec.looking[fr][use] == 1))
+            scores.append(100 * float(np.mean(np.concatenate(hit))))
+        out.append((name, fitted, *scores))
+    return out
+
+
 def head_share(seconds: float = 120.0) -> tuple[float, float, int]:
     """(share, spread in degrees, frames): least squares θ ≈ share x the head-to-object direction over
     the frames where a training identity's eyes are on an object (box-choice, truth only)."""
@@ -373,10 +409,16 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer and shorter sessions (a smoke run, not the figures)")
     ap.add_argument("--head-share", action="store_true", help="measure labels.HEAD_SHARE and its spread")
     ap.add_argument("--workstation", action="store_true", help="time the coding page's adapt on a 20-minute session")
+    ap.add_argument("--ablation", action="store_true", help="the calibrator with the signature and position as inputs")
     args = ap.parse_args()
     if args.head_share:
         s, spread, n = head_share()
         print(f"HEAD_SHARE {s:.3f}, spread {spread:.2f}° over {n} frames (box-choice, training identities)")
+        return
+    if args.ablation:
+        print(f"{'calibrator inputs':40} {'fitted on':>10} {'shifted-test':>13} {'test':>8}")
+        for name, *pct in ablation(args.cache, args.model):
+            print(f"{name:40} " + " ".join(f"{p:9.1f} %" for p in pct))
         return
     if args.workstation:
         for what, seconds in workstation_timing(args.cache, args.model):
