@@ -1,7 +1,7 @@
 """Adapting Read to a shifted population from coded minutes (issue #22).
 
     .venv/bin/python benchmarks/bench_adapt.py [--minutes 1 3 10] [--cache DIR] [--quick]
-    .venv/bin/python benchmarks/bench_adapt.py --head-share | --workstation | --ablation
+    .venv/bin/python benchmarks/bench_adapt.py --head-share | --workstation | --ablation | --oracle
 
 The shipped model never saw the simulator's ``shifted-*`` people (other head and face shapes,
 hair, glasses, mostly eye-movers; ``pipelines.sim.people``). Box-choice sessions of
@@ -19,7 +19,8 @@ and on the first two (``prefill.proposals``).
 Each session goes through the pipeline once (``perception.participant_rows``, kept in --cache):
 an adapted model answers the same features (``AdaptedFusion`` is a function of them), so no
 second pass is needed. --head-share measures ``labels.HEAD_SHARE`` and its spread on the
-training identities instead.
+training identities instead; --oracle learns Looking from the simulator's truth of the adapting
+people (labels no coder can beat) to show what any recalibration of these features can reach.
 """
 
 from __future__ import annotations
@@ -326,6 +327,53 @@ def ablation(cache: Path, model: Path) -> list[tuple[str, float, float, float]]:
     return out
 
 
+def oracle(cache: Path, model: Path) -> list[tuple[str, float, float]]:
+    """What no choice of labels can beat: Looking learnt from the simulator's **true** L/!L and θ of
+    the 10 minutes of shifted-adapt people (codes are noisier than this), scored on the held-out
+    shifted-test people. (what, agreement % on the frames it was fitted on, on shifted-test)."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    from pipelines.read.adapt import look_features
+
+    def truth(recs: list[Recorded]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        X, F, lk, yaw = [], [], [], []
+        for rec in recs:
+            fr = np.searchsorted(rec.t_ns, rec.rows.t_ns)
+            use = rec.rows.known & (rec.looking[fr] >= 0)
+            r = rec.rows
+            X.append(r.X[use])
+            F.append(np.column_stack([look_features(r.X[use], r.yaw_rad[use], r.std_rad[use]), r.X[use][:, 3:]]))
+            lk.append(rec.looking[fr][use] == 1)
+            yaw.append(rec.yaw_rad[fr][use])
+        return tuple(np.concatenate(a) for a in (X, F, lk, yaw))  # type: ignore[return-value]
+
+    Xa, Fa, la, ya = truth([record("box-choice", "shifted-adapt", 80.0, s, cache, model) for s in range(9)])
+    Xt, Ft, lt, _ = truth([record("box-choice", "shifted-test", 180.0, 100 + s, cache, model) for s in range(2)])
+    n_look = look_features(Xa[:1], ya[:1], ya[:1]).shape[1]
+    # no early stopping: its random validation split moves held-out agreement by ±4 points
+    boosted = HistGradientBoostingClassifier(max_depth=3, early_stopping=False)
+    out = []
+    for name, cols, clf in (
+        ("logistic, the calibrator's inputs", slice(0, n_look), LogisticRegression(C=1.0, max_iter=2000)),
+        ("logistic, every feature", slice(None), LogisticRegression(C=1.0, max_iter=2000)),
+        ("gradient boosting, every feature", slice(None), boosted),
+    ):
+        p = make_pipeline(StandardScaler(), clf).fit(Fa[:, cols], la)
+        hit = [100 * float(np.mean(p.predict(F[:, cols]) == lk)) for F, lk in ((Fa, la), (Ft, lt))]
+        out.append((name, *hit))
+    # the fusion itself refitted on the true θ of the adapting people, at its best |θ̂| threshold
+    base, _, _ = load(model)
+    refit = type(base)(**base.get_params()).fit(Xa, ya)  # type: ignore[attr-defined]
+    grid = np.radians(np.arange(0.5, 20.0, 0.25))
+    best = lambda th, lk: 100 * max(float(np.mean((np.abs(th) < g) == lk)) for g in grid)  # noqa: E731
+    name = "fusion refitted on the true θ, best |θ̂| threshold"
+    out.append((name, best(refit.predict(Xa), la), best(refit.predict(Xt), lt)))
+    return out
+
+
 def head_share(seconds: float = 120.0) -> tuple[float, float, int]:
     """(share, spread in degrees, frames): least squares θ ≈ share x the head-to-object direction over
     the frames where a training identity's eyes are on an object (box-choice, truth only)."""
@@ -410,6 +458,7 @@ def main() -> None:
     ap.add_argument("--head-share", action="store_true", help="measure labels.HEAD_SHARE and its spread")
     ap.add_argument("--workstation", action="store_true", help="time the coding page's adapt on a 20-minute session")
     ap.add_argument("--ablation", action="store_true", help="the calibrator with the signature and position as inputs")
+    ap.add_argument("--oracle", action="store_true", help="Looking learnt from the truth instead of codes")
     args = ap.parse_args()
     if args.head_share:
         s, spread, n = head_share()
@@ -419,6 +468,11 @@ def main() -> None:
         print(f"{'calibrator inputs':40} {'fitted on':>10} {'shifted-test':>13} {'test':>8}")
         for name, *pct in ablation(args.cache, args.model):
             print(f"{name:40} " + " ".join(f"{p:9.1f} %" for p in pct))
+        return
+    if args.oracle:
+        print(f"{'learnt from the truth of 10 shifted-adapt minutes':52} {'fitted on':>10} {'shifted-test':>13}")
+        for name, *pct in oracle(args.cache, args.model):
+            print(f"{name:52} " + " ".join(f"{p:9.1f} %" for p in pct))
         return
     if args.workstation:
         for what, seconds in workstation_timing(args.cache, args.model):
