@@ -1,4 +1,5 @@
-"""A pure state machine that runs one protocol: stages, timers, events, choices, pause.
+"""A pure state machine that runs one protocol: stages, timers, events, choices, pause, and the
+wizard's trial controls (restart a stage, back one stage).
 
 Every step takes the run and a time and returns the new run and the ``ProtocolEvent``s to
 record; nothing here has a clock or a thread, so the console and the simulator drive it alike.
@@ -26,6 +27,8 @@ class ProtocolRun:
     trial: str = ""
     paused_since_ns: int | None = None
     """Paused since then (None: running); see ``pause``."""
+    history: tuple[str, ...] = ()
+    """The stages left on the way here, oldest first: ``back`` returns to the last one."""
 
     @property
     def finished(self) -> bool:
@@ -62,7 +65,9 @@ def _leave(run: ProtocolRun, t_ns: int, how: str) -> tuple[ProtocolRun, list[Pro
     assert run.stage_id is not None
     nxt = run.protocol.next_stage(run.stage_id, run.condition, dict(run.choices))
     detail = f"from {run.stage_id} by {how}"
-    new = replace(run, stage_id=None if nxt == END else nxt, stage_started_ns=t_ns)
+    new = replace(
+        run, stage_id=None if nxt == END else nxt, stage_started_ns=t_ns, history=(*run.history, run.stage_id)
+    )
     return new, [ProtocolEvent(t_ns, "stage", nxt, detail)]
 
 
@@ -159,6 +164,66 @@ def resume(run: ProtocolRun, t_ns: int) -> tuple[ProtocolRun, list[ProtocolEvent
     return run, [ProtocolEvent(t_ns, "note", "resumed", f"stage={run.stage_id or END}; paused {held / 1e9:.1f} s")]
 
 
+def restart_stage(run: ProtocolRun, t_ns: int) -> tuple[ProtocolRun, list[ProtocolEvent]]:
+    """Enter the current stage again from its start: its timer is full and its entry cues are due
+    again (a stage event ``from <stage> by restart``). Timers due by ``t_ns`` run out first, so the
+    stage restarted is the one running at ``t_ns``. A paused run is resumed by it (re-entering a
+    stage runs it; the pause is noted as over). ValueError once the protocol has ended."""
+    if run.finished:
+        raise ValueError(f"protocol '{run.protocol.name}' has ended: nothing to restart (back returns to a stage)")
+    run, events = tick(run, int(t_ns))
+    if run.finished:
+        return run, events
+    assert run.stage_id is not None
+    run, ev = _enter(run, int(t_ns), run.stage_id, run.history, "restart")
+    return run, events + ev
+
+
+def back(run: ProtocolRun, t_ns: int) -> tuple[ProtocolRun, list[ProtocolEvent]]:
+    """Go back to the stage this one was entered from (after the end: the last stage), from its
+    start, as ``restart_stage`` enters it. Choices made since stay recorded (a new one overrides).
+    ValueError in the first stage (nothing before it)."""
+    run, events = tick(run, int(t_ns))  # (on a refusal the caller keeps the run it had: nothing changed)
+    if not run.history:
+        raise ValueError(f"protocol '{run.protocol.name}': no stage before {run.stage_id or END}")
+    run, ev = _enter(run, int(t_ns), run.history[-1], run.history[:-1], "back")
+    return run, events + ev
+
+
+def _enter(
+    run: ProtocolRun, t_ns: int, stage_id: str, history: tuple[str, ...], how: str
+) -> tuple[ProtocolRun, list[ProtocolEvent]]:
+    """The wizard puts the run at the start of ``stage_id`` (running, not paused)."""
+    events: list[ProtocolEvent] = []
+    if run.paused_since_ns is not None:
+        held = max(0, t_ns - run.paused_since_ns)
+        detail = f"stage={run.stage_id or END}; paused {held / 1e9:.1f} s; by {how}"
+        events.append(ProtocolEvent(t_ns, "note", "resumed", detail))
+    new = replace(run, stage_id=stage_id, stage_started_ns=t_ns, paused_since_ns=None, history=history)
+    events.append(ProtocolEvent(t_ns, "stage", stage_id, f"from {run.stage_id or END} by {how}"))
+    return new, events
+
+
+def stage_elapsed_s(run: ProtocolRun, t_ns: int) -> float:
+    """Seconds the current stage has run by ``t_ns``; time paused does not count."""
+    now = int(t_ns) if run.paused_since_ns is None else run.paused_since_ns
+    return (now - run.stage_started_ns) / 1e9
+
+
+def stages_ahead(
+    protocol: Protocol, condition: str, choices: dict[str, str], stage_id: str | None, n: int = 8
+) -> tuple[str, ...]:
+    """The stages a run would go through from ``stage_id`` (itself first) for this condition and
+    these choices, at most ``n`` and each once (a stage whose branch waits on a choice not made yet
+    is followed by its default). Empty when ``stage_id`` is None (ended)."""
+    out: list[str] = []
+    sid = stage_id
+    while sid is not None and sid != END and sid not in out and len(out) < n:
+        out.append(sid)
+        sid = protocol.next_stage(sid, condition, choices)
+    return tuple(out)
+
+
 def allowed_cues(run: ProtocolRun) -> tuple[str, ...]:
     """The cues valid now: the protocol's ``always_cues`` and the stage's for this condition."""
     s = run.stage
@@ -187,5 +252,4 @@ def remaining_s(run: ProtocolRun, t_ns: int) -> float | None:
     s = run.stage
     if s is None or s.duration_s is None:
         return None
-    now = int(t_ns) if run.paused_since_ns is None else run.paused_since_ns  # a paused timer is held
-    return max(0.0, s.duration_s - (now - run.stage_started_ns) / 1e9)
+    return max(0.0, s.duration_s - stage_elapsed_s(run, t_ns))  # a paused timer is held
