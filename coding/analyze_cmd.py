@@ -9,9 +9,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pipelines.analysis.report import estimate_codes, influence_rates, read_survey, write_report, write_tables
+from pipelines.analysis.coders import coding_summary
+from pipelines.analysis.report import estimate_codes, influence_rates, read_survey, write_tables
+from pipelines.analysis.report_html import write_report
 from pipelines.cli import UserError, add_command
-from viewer.figures import FIGURES, analysis_figures
+from viewer.figures import analysis_figures
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -45,8 +47,9 @@ def analyze(args: argparse.Namespace) -> int:
     measures in %, per stage and stage group pre / cue-issuing / post), looks.csv (§5.1),
     influence.csv (§6.2 choices, group, outcome), displacement.csv (ch.7), tests.csv (RM-ANOVA
     and planned contrasts, Fisher exact tests, Likert t-tests with --survey, mixed ANOVA: F or t,
-    df, p), PNG figures (Figs. 5.5, 5.6, 4.8-4.10, 6.4, 7.4) and report.html with them embedded.
-    --source codes uses the coders' consensus (one coder's codes when only one coded).
+    df, p), PNG figures (Figs. 5.5, 5.6, 4.8-4.10, 6.4, 7.4) and report.html with them embedded,
+    headed by the coders and their κ (or a warning for --source estimates). --source codes uses the
+    coders' consensus (one coder's codes when only one coded).
     """
     from pipelines.analysis.inputs import load_study_session
     from pipelines.analysis.tables import analyze as run
@@ -80,10 +83,9 @@ def analyze(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     write_tables(args.out, res)
     rates = influence_rates(res)
-    made = analysis_figures(args.out, res, rates)
-    write_report(
-        args.out, res, rates, {name: FIGURES[name] for name in made}, args.source, [p.name for p in args.sessions]
-    )
+    figures = analysis_figures(args.out, res, rates)
+    coding = coding_summary(sessions, args.source)
+    write_report(args.out, res, rates, figures, args.source, [p.name for p in args.sessions], coding)
     print(
         f"{len(res.units)} participants, {len(res.measures)} measures, {len(res.influence)} choice pairs, "
         f"{len(res.displacement)} passers-by, {len(res.tests)} tests -> {args.out}"

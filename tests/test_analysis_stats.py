@@ -6,6 +6,7 @@ pingouin's, so the hand decomposition and statsmodels' one-way ANOVA of subject 
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pandas as pd
@@ -206,3 +207,20 @@ def test_independent_t_equals_scipy_and_pingouin(alternative: str, equal_var: bo
     pgr = pg.ttest(ja, control, alternative=alt, correction=not equal_var)
     assert r.df1 == pytest.approx(float(pgr["dof"].iloc[0]))
     assert r.p == pytest.approx(float(pgr["p_val"].iloc[0]))
+
+
+def test_reports_are_rounded_and_undefined_tests_say_why() -> None:
+    r = stats.planned_contrast(RM, [-0.5, 1.0, -0.5])
+    assert re.fullmatch(r"F\(1,7\)=\d+\.\d\d, (p=0\.\d{3,5}|p < 0\.001)", r.report()), r.report()
+    assert stats.TestResult("contrast", "", 8.7154, 1, 7, 0.03621, 8).report() == "F(1,7)=8.72, p=0.0362"
+    assert stats.TestResult("fisher_exact", "", 2.0, math.nan, math.nan, 1.0, 8).report() == "Fisher exact, p=1.00"
+    one = stats.rm_anova(RM[:1])
+    assert math.isnan(one.p) and one.report() == "not tested: needs ≥ 2 participants, has 1"
+    assert stats.planned_contrast(RM[:1], [-0.5, 1.0, -0.5]).why_not == "needs ≥ 2 participants, has 1"
+    flat = stats.rm_anova(np.tile([10.0, 20.0, 30.0], (4, 1)) + np.arange(4)[:, None])
+    assert flat.report().startswith("not tested: no residual variance")
+    t = stats.independent_t([3.0], [4.0, 5.0, 6.0])
+    assert t.report() == "not tested: needs ≥ 2 participants in each group, has 1 and 3"
+    m = stats.mixed_anova(MIXED[:4], ["a", "b", "c", "a"])
+    assert m.between.why_not == "needs ≥ 5 participants over 3 groups, has 4"
+    assert "nan" not in " ".join(x.report() for x in (one, flat, t, m.between, m.within))

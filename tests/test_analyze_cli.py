@@ -4,6 +4,7 @@ the simulator planted (its agents' gaze plans, Looking at the cue, choices, late
 from __future__ import annotations
 
 import csv
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -257,3 +258,116 @@ def test_bad_input_is_one_line_and_exit_2(sims: dict[str, tuple[Path, Simulation
         assert r.returncode == 2, (args, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1 and message in r.stderr, r.stderr
         assert not out.exists()
+
+
+# --------------------------------------------------------------------------------------------
+# The report an analyst hands on
+
+LONG_FLOAT = re.compile(r"\d\.\d{6,}")  # what an unrounded float looks like in the text
+
+
+def _report_text(out: Path) -> str:
+    return re.sub(r"data:image/png;base64,[^']+", "", (out / "report.html").read_text())
+
+
+def test_report_heads_with_the_coders_and_their_kappa_and_rounds(
+    sims: dict[str, tuple[Path, Simulation]], tmp_path: Path
+) -> None:
+    path, _ = sims["drinks"]
+    _code_session(path, {"alice": 0, "bob": 300})
+    out = tmp_path / "out"
+    assert _gazewoz("analyze", str(path), "--out", str(out)).returncode == 0
+    text = _report_text(out)
+    coders = text.index("<h2>Coders</h2>")
+    assert coders < text.index("<h2>Looks")
+    assert "alice, bob" in text and "majority vote" in text
+    kappa = re.search(r"alice × bob</td><td class='n'>1</td><td class='n'>(\d+)</td><td>(0\.\d\d|1\.00)</td>", text)
+    assert kappa is not None, text[coders : coders + 800]
+    assert 0.5 < float(kappa.group(2)) < 1.0  # bob's first 300 frames differ
+    assert not LONG_FLOAT.search(text) and "nan" not in text.lower().replace("nan-", "")
+    assert re.search(r"F\(2,\d+\)=\d+\.\d\d, p", text)
+    assert "not from coders" not in text
+
+
+def test_a_test_without_enough_participants_says_so(sims: dict[str, tuple[Path, Simulation]], tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from pipelines.analysis.report_html import write_report
+
+    s = load_study_session(sims["drinks"][0], "truth")
+    res = analyze([replace(s, units=s.units[:1])])
+    undefined = [t for f, t in res.tests if f == "measures"]
+    assert undefined and all(t.why_not == "needs ≥ 2 participants, has 1" for t in undefined)
+    write_report(tmp_path, res, [], [], "truth", ["drinks.mcap"])
+    text = _report_text(tmp_path)
+    assert "<h3>Not tested</h3>" in text and "needs ≥ 2 participants, has 1: measures: %t(OBvs!OB)" in text
+    assert "p=nan" not in text and "nan" not in text.lower()
+
+
+def test_estimates_report_warns_at_the_top_and_compares_with_coders(tmp_path: Path) -> None:
+    from pipelines.analysis.coders import coding_summary
+
+    path = tmp_path / "drinks.mcap"
+    assert _gazewoz("sim", "record", "ja-drinks", "--seconds", "2", "--seed", "1", "--out", str(path)).returncode == 0
+    out = tmp_path / "out"
+    assert _gazewoz("analyze", str(path), "--source", "estimates", "--out", str(out)).returncode == 0
+    text = _report_text(out)
+    warn = text.index("class='warn'")
+    assert warn < text.index("<p>") and "the estimator's reads" not in text[:warn]
+    assert "not from coders" in text and "not coded gaze" in text and "cannot be compared" in text
+    # coded: the estimates are compared with the coder, frame by frame
+    _code_session(path, {"alice": 0})
+    from pipelines.analysis.report import estimate_codes
+
+    s = load_study_session(path, "estimates", frame_codes=estimate_codes(path, None, None))
+    est = coding_summary([s], "estimates").estimator
+    assert est is not None and est.n_frames > 30 and 0 <= est.percent <= 100
+
+
+def test_figures_say_why_they_are_empty_and_labels_do_not_overlap(
+    sims: dict[str, tuple[Path, Simulation]], tmp_path: Path
+) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pipelines.analysis.influence import influence_row
+    from pipelines.analysis.report import influence_rates
+    from viewer import figures
+
+    sessions = [load_study_session(sims[k][0], "truth") for k in ("drinks", "control")]
+    res = analyze(sessions)
+    entries = {e.caption: e for e in figures.analysis_figures(tmp_path, res, influence_rates(res))}
+    assert len(entries) == len(figures.FIGURES)
+    ch7 = entries[figures.FIGURES["fig7_4_displacement.png"]]
+    assert ch7.name == "" and "no passer-by" in ch7.note  # not drawn, and the report says why
+    for e in entries.values():
+        if e.name:
+            assert (tmp_path / e.name).stat().st_size > 5000, e.name
+    # Fig. 4's stage names (box-choice's and ch.4's) never overlap
+    stage_rows = [r for r in res.measures if r.stage not in ("pre", "cue-issuing", "post")]
+    fig, _ = figures._stage_measures(plt, stage_rows)
+    fig.canvas.draw()
+    for ax in fig.axes:
+        boxes = [t.get_window_extent() for t in ax.get_xticklabels() if t.get_text()]
+        assert not any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1 :])
+    plt.close(fig)
+    # Control only: Fig. 4's JA panel and Fig. 6.4's Positive bar say why they are empty
+    control = [r for r in stage_rows if r.condition == "Control"]
+    fig, note = figures._stage_measures(plt, control)
+    assert "no JA cue" in note and any("no JA cue" in t.get_text() for t in fig.axes[1].texts)
+    plt.close(fig)
+    lo = "left_object"
+    rates = influence_rates(replace_influence(res, [influence_row("c", "Control", lo, lo, lo, False, None)]))
+    fig, note = figures._influence(plt, rates)
+    texts = [t.get_text() for t in fig.axes[0].texts]
+    assert "Control has no participant with Choice 1 = !JA" in note and "1/1" not in texts
+    assert any("none with" in t for t in texts) and "0/1" in texts
+    plt.close(fig)
+
+
+def replace_influence(res: object, rows: list[object]) -> object:
+    from dataclasses import replace
+
+    return replace(res, influence=tuple(rows))  # type: ignore[type-var]

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 from pipelines.analysis.stats import TestResult, fisher_exact
@@ -128,7 +128,13 @@ def _between(a: GroupRates, b: GroupRates, kind: str) -> TestResult:
         table.append([a.counts["Reverse"], a.n_first_ja - a.counts["Reverse"]])
         diff = b.reverse_pct - a.reverse_pct
     r = fisher_exact(table, f"{kind}: {b.group} vs {a.group}")
-    return TestResult(r.test, r.effect, r.statistic, r.df1, r.df2, r.p, r.n, diff, r.detail)
+    first = "!JA" if kind == "Positive" else "JA"
+    empty = [g for g in (b, a) if (g.n_first_not_ja if kind == "Positive" else g.n_first_ja) == 0]
+    if empty:  # a group nobody in which could move that way: Fisher's p would be a made-up 1
+        who = " and ".join(g.group for g in empty)
+        why = f"needs ≥ 1 participant with Choice 1 = {first} in each group, {who} has 0"
+        return replace(r, p=math.nan, statistic=math.nan, mean_difference=math.nan, why_not=why)
+    return replace(r, mean_difference=diff)
 
 
 def _within(g: GroupRates) -> TestResult:
@@ -137,7 +143,11 @@ def _within(g: GroupRates) -> TestResult:
         [g.counts["Positive"], g.n_first_not_ja - g.counts["Positive"]],
     ]
     r = fisher_exact(table, f"Reverse vs Positive: {g.group}")
-    return TestResult(r.test, r.effect, r.statistic, r.df1, r.df2, r.p, r.n, g.reverse_pct - g.positive_pct, r.detail)
+    if not (g.n_first_ja and g.n_first_not_ja):
+        why = f"needs ≥ 1 participant with Choice 1 = JA and ≥ 1 with Choice 1 = !JA in {g.group}, has "
+        why += f"{g.n_first_ja} and {g.n_first_not_ja}"
+        return replace(r, p=math.nan, statistic=math.nan, why_not=why)
+    return replace(r, mean_difference=g.reverse_pct - g.positive_pct)
 
 
 def influence_tests(rows: Sequence[InfluenceRow]) -> list[TestResult]:

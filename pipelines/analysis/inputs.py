@@ -119,6 +119,11 @@ class StudySession:
     timeline: Timeline
     units: tuple[Unit, ...]
     corridor: tuple[Corridor, ...]
+    coders: tuple[CoderCodes, ...] = ()
+    """The coders' codes: those the gaze came from (``codes``), or with ``estimates`` the sidecars
+    there are, to compare the estimator with (none with ``truth``)."""
+    gaze: np.ndarray | None = None
+    """The whole session's gaze per frame with ``codes`` and ``estimates`` (object array, None: none)."""
 
 
 def _events(s: Session, tl: Timeline) -> list[tuple[int, ProtocolEvent]]:
@@ -217,6 +222,7 @@ def load_study_session(
         per_person: dict[int, np.ndarray] = {}
         roles: dict[int, str] = {}
         whole: np.ndarray | None = None
+        coders: list[CoderCodes] = []
         if source == "codes":
             codes, coders = coders_codes(path, tl)
             g = codes.scheme.looking_group
@@ -228,6 +234,7 @@ def load_study_session(
             if frame_codes is None or len(frame_codes) != tl.n_frames:
                 raise ValueError(f"{path}: estimates need one code per frame ({tl.n_frames})")
             whole = np.asarray(frame_codes, dtype=object)
+            coders = _coders_if_any(path, tl)
         else:
             per_person, roles, _ys = _truth(s, tl)
         md = s.metadata
@@ -265,7 +272,15 @@ def load_study_session(
         name = base if len(pieces) == 1 else f"{base}#{k}"
         units.append(Unit(name, path.name, cond, tl.t_ns[a:b].copy(), code, stage, choices, cues, dict(decisions), pid))
     corridor = _corridor(events, base, tl)
-    return StudySession(path, tl, tuple(units), corridor)
+    return StudySession(path, tl, tuple(units), corridor, tuple(coders), whole)
+
+
+def _coders_if_any(path: Path, tl: Timeline) -> list[CoderCodes]:
+    """The session's coders, to compare estimates with; none where there are none or they do not load."""
+    try:
+        return coders_codes(path, tl)[1] if find_sidecars(path) else []
+    except SessionError:
+        return []
 
 
 def _corridor(events: Sequence[tuple[int, ProtocolEvent]], base: str, tl: Timeline) -> tuple[Corridor, ...]:

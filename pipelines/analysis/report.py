@@ -1,4 +1,5 @@
-"""A study's results written out: tidy CSV tables, one session's analysis for batch, and the HTML report.
+"""A study's results written out: tidy CSV tables (raw data, 6 significant digits) and one session's
+analysis for batch; the HTML report for people is ``pipelines.analysis.report_html``.
 
 The computation is ``pipelines.analysis.tables``; ``gazewoz analyze`` (``coding/analyze_cmd.py``)
 reads the inputs with ``pipelines.analysis.inputs`` and this module, draws the figures with
@@ -7,12 +8,10 @@ reads the inputs with ``pipelines.analysis.inputs`` and this module, draws the f
 
 from __future__ import annotations
 
-import base64
 import csv
-import html
 import io
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -173,119 +172,8 @@ def write_tables(out: Path, res: Any) -> None:
     )
 
 
-def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    h = "".join(f"<th>{html.escape(c)}</th>" for c in header)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(_fmt(c))}</td>" for c in r) + "</tr>" for r in rows)
-    return f"<table><tr>{h}</tr>{body}</table>"
-
-
 def influence_rates(res: Any) -> list[Any]:
     """Each group's outcome rates (thesis Fig. 6.4), and the JA group's; none without choices."""
     from pipelines.analysis.influence import GROUPS, group_rates
 
     return [group_rates(res.influence, g) for g in (*GROUPS, "JA")] if res.influence else []
-
-
-def write_report(
-    out: Path,
-    res: Any,
-    rates: Sequence[Any],
-    figures: Mapping[str, str],
-    source: str,
-    sessions: Sequence[str],
-) -> None:
-    """report.html in ``out``: the tables, and the PNG figures there ({file name: caption}) embedded."""
-    from pipelines.session.atomic import atomic_write
-
-    parts = [
-        "<!doctype html><html><head><meta charset='utf-8'><title>gazewoz analysis</title><style>"
-        "body{font-family:sans-serif;max-width:1100px;margin:2em auto}table{border-collapse:collapse;font-size:13px}"
-        "td,th{border:1px solid #bbb;padding:2px 6px}img{max-width:100%}</style></head><body>",
-        "<h1>gazewoz analysis</h1>",
-        f"<p>{len(sessions)} sessions ({html.escape(', '.join(sessions))}); gaze from <b>{html.escape(source)}</b>; "
-        f"{len(res.units)} participants. Definitions: docs/analysis.md.</p>",
-    ]
-    if res.looks:
-        parts += _looks_section(res.looks)
-    if rates:
-        parts += _influence_section(rates)
-    if res.tests:
-        parts += _tests_section(res.tests)
-    for name, caption in figures.items():
-        data = base64.b64encode((out / name).read_bytes()).decode("ascii")
-        parts.append(f"<h3>{html.escape(caption)}</h3><img alt='{name}' src='data:image/png;base64,{data}'>")
-    parts.append("</body></html>")
-    text = "\n".join(parts).encode("utf-8")
-    atomic_write(out / "report.html", lambda f: f.write(text))
-
-
-def _looks_section(looks: Sequence[Any]) -> list[str]:
-    """Looks at the robot (thesis §5.1): how many, how long, % Looking, over participants."""
-    from pipelines.analysis.measures import summarize_looks
-
-    out: list[str] = []
-    s = summarize_looks(looks)
-    out.append("<h2>Looks at the robot (§5.1)</h2>")
-    out.append(
-        _table(
-            ("participants", "looks x̄", "looks σ", "look length x̄ (s)", "σ (s)", "% Looking x̄", "σ"),
-            [
-                (
-                    s.n_participants,
-                    s.looks_mean,
-                    s.looks_sd,
-                    s.length_mean_s,
-                    s.length_sd_s,
-                    s.percent_mean,
-                    s.percent_sd,
-                )
-            ],
-        )
-    )
-    return out
-
-
-def _influence_section(rates: Sequence[Any]) -> list[str]:
-    """Influence (thesis §6.2): each group's outcomes."""
-    out: list[str] = []
-    out.append("<h2>Influence (§6.2)</h2>")
-    out.append(
-        _table(
-            (
-                "group",
-                "n",
-                "Positive",
-                "Reverse",
-                "Ignore",
-                "Reinforce",
-                "Choice 1 = JA %",
-                "Positive %",
-                "Reverse %",
-            ),
-            [
-                (
-                    r.group,
-                    r.n,
-                    *(r.counts[o] for o in ("Positive", "Reverse", "Ignore", "Reinforce")),
-                    r.first_ja_pct,
-                    r.positive_pct,
-                    r.reverse_pct,
-                )
-                for r in rates
-            ],
-        )
-    )
-    return out
-
-
-def _tests_section(tests: Sequence[Any]) -> list[str]:
-    """The statistics: each test's effect and result."""
-    out: list[str] = []
-    out.append("<h2>Statistics</h2>")
-    out.append(
-        _table(
-            ("family", "effect", "result", "n", "mean difference"),
-            [(f, t.effect, t.report(), t.n, t.mean_difference) for f, t in tests],
-        )
-    )
-    return out

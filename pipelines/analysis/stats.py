@@ -19,7 +19,8 @@ and p, as the thesis writes them (``F(1,7)=8.715, p=0.036``; ``t[64] = 3.39``; F
 - ``independent_t``: Student's (or Welch's) independent t-test; the thesis' planned Likert t-tests
   are directional (its t[47] = 1.69, p = 0.049 is one-sided), so ``alternative`` is a parameter.
 
-Undefined results (too few subjects, zero variance) are NaN, never a made-up 0 or 1.
+Undefined results (too few subjects, zero variance) are NaN, never a made-up 0 or 1, and ``why_not``
+says why in words (``needs ≥ 2 participants, has 1``), which ``report()`` shows instead of the result.
 """
 
 from __future__ import annotations
@@ -37,6 +38,8 @@ import pingouin as pg
 from scipy import stats as sps
 from statsmodels.stats.anova import AnovaRM
 
+from pipelines.analysis.fmt import fmt_p, fmt_stat
+
 Alternative = Literal["two-sided", "greater", "less"]
 
 
@@ -53,17 +56,31 @@ class TestResult:
     n: int
     mean_difference: float = math.nan
     detail: str = ""
+    why_not: str = ""
+    """Where ``p`` is NaN: why the test could not be run, in words (``needs ≥ 2 participants, has 1``)."""
 
     __test__ = False  # not a pytest test class, despite the name
 
     def report(self) -> str:
-        """The result as the thesis writes it: ``F(1,7)=8.715, p=0.036``."""
-        p = "p < 0.001" if self.p < 0.001 else f"p={self.p:.3f}"
+        """The result as the thesis writes it, rounded for people: ``F(1,7)=8.72, p=0.0362``; an
+        undefined test says why: ``not tested: needs ≥ 2 participants, has 1``."""
+        if not math.isfinite(self.p):
+            return f"not tested: {self.why_not or 'undefined'}"
+        p = fmt_p(self.p)
         if self.test.startswith("fisher"):
             return f"Fisher exact, {p}"
         name = "t" if self.test.startswith("t") else "F"
-        df = f"{self.df1:g}" if math.isnan(self.df2) else f"{self.df1:g},{self.df2:g}"
-        return f"{name}({df})={self.statistic:.3f}, {p}"
+        df1, df2 = (f"{d:.1f}".removesuffix(".0") for d in (self.df1, self.df2))
+        df = df1 if math.isnan(self.df2) else f"{df1},{df2}"
+        return f"{name}({df})={fmt_stat(self.statistic)}, {p}"
+
+
+def needs(k: int, n: int, who: str = "participants") -> str:
+    """``needs ≥ 2 participants, has 1``: the reason a test is not run."""
+    return f"needs ≥ {k} {who}, has {n}"
+
+
+NO_VARIANCE = "no variance: every participant's values are the same"
 
 
 def _f_p(f: float, df1: float, df2: float) -> float:
@@ -112,15 +129,17 @@ def rm_anova(data: np.ndarray | Sequence[Sequence[float]], effect: str = "within
     n, k = x.shape
     df1, df2 = k - 1, (k - 1) * (n - 1)
     if df1 < 1 or df2 < 1:
-        return TestResult("rm_anova", effect, math.nan, df1, df2, math.nan, n)
+        why = needs(2, k, "levels") if df1 < 1 else needs(2, n)
+        return TestResult("rm_anova", effect, math.nan, df1, df2, math.nan, n, why_not=why)
     # No subject x level residual (up to rounding): F is undefined, where AnovaRM would give 0 or noise
     resid = x - x.mean(axis=1, keepdims=True) - x.mean(axis=0) + x.mean()
     if np.abs(resid).max() <= 1e-12 * np.abs(x).max():
-        return TestResult("rm_anova", effect, math.nan, df1, df2, math.nan, n)
+        why = "no residual variance: every participant's values change alike across the levels"
+        return TestResult("rm_anova", effect, math.nan, df1, df2, math.nan, n, why_not=why)
     with _quiet():
         row = AnovaRM(_long(x), "y", "subject", within=["level"]).fit().anova_table.iloc[0]
     f, p = _defined(row["F Value"], row["Pr > F"])
-    return TestResult("rm_anova", effect, f, df1, df2, p, n)
+    return TestResult("rm_anova", effect, f, df1, df2, p, n, why_not="" if math.isfinite(p) else NO_VARIANCE)
 
 
 def planned_contrast(
@@ -141,7 +160,8 @@ def planned_contrast(
     var = float(score.var(ddof=1)) if n > 1 else math.nan
     mean = float(score.mean()) if n else math.nan
     f = n * mean * mean / var if n > 1 and var > 0 else math.nan
-    return TestResult("contrast", effect, f, 1, n - 1, _f_p(f, 1, n - 1), n, mean)
+    why = needs(2, n) if n < 2 else "" if var > 0 else "no variance: the contrast is the same for every participant"
+    return TestResult("contrast", effect, f, 1, n - 1, _f_p(f, 1, n - 1), n, mean, why_not=why)
 
 
 @dataclass(frozen=True)
@@ -175,11 +195,19 @@ def mixed_anova(
         raise ValueError(f"{len(g)} group labels for {n} subjects")
     a = len(set(g.tolist()))
     if n - a < 1 or (k == 3 and n - a == 1):
+        why = needs(a + (2 if k == 3 else 1), n, f"participants over {a} groups")
         return MixedAnova(
-            TestResult("mixed_anova", between, math.nan, a - 1, n - a, math.nan, n),
-            TestResult("mixed_anova", within, math.nan, k - 1, (k - 1) * (n - a), math.nan, n),
+            TestResult("mixed_anova", between, math.nan, a - 1, n - a, math.nan, n, why_not=why),
+            TestResult("mixed_anova", within, math.nan, k - 1, (k - 1) * (n - a), math.nan, n, why_not=why),
             TestResult(
-                "mixed_anova", f"{between} x {within}", math.nan, (a - 1) * (k - 1), (k - 1) * (n - a), math.nan, n
+                "mixed_anova",
+                f"{between} x {within}",
+                math.nan,
+                (a - 1) * (k - 1),
+                (k - 1) * (n - a),
+                math.nan,
+                n,
+                why_not=why,
             ),
             math.nan,
         )
@@ -194,7 +222,8 @@ def mixed_anova(
     def test(source: str, effect: str) -> TestResult:
         r = aov.loc[source]
         f, p = _defined(r["F"], r["p_unc"]) if r["DF1"] > 0 and r["DF2"] > 0 else (math.nan, math.nan)
-        return TestResult("mixed_anova", effect, f, int(r["DF1"]), int(r["DF2"]), p, n)
+        why = "" if math.isfinite(p) else NO_VARIANCE
+        return TestResult("mixed_anova", effect, f, int(r["DF1"]), int(r["DF2"]), p, n, why_not=why)
 
     return MixedAnova(
         test("group", between), test("level", within), test("Interaction", f"{between} x {within}"), ms_sg
@@ -220,7 +249,9 @@ def pairwise_between(
             se = math.sqrt(ms_between_error / k * (1 / len(xa) + 1 / len(xb))) if df > 0 else math.nan
             t = diff / se if se > 0 else math.nan
             p = float(2 * sps.t.sf(abs(t), df)) if np.isfinite(t) else math.nan
-            out.append(TestResult("t_lsd", f"{b} - {a}", t, df, math.nan, p, len(xa) + len(xb), diff))
+            why = needs(len(names) + 1, n, "participants (more than groups)") if df <= 0 else ""
+            why = why or ("" if math.isfinite(p) else NO_VARIANCE)
+            out.append(TestResult("t_lsd", f"{b} - {a}", t, df, math.nan, p, len(xa) + len(xb), diff, why_not=why))
     return out
 
 
@@ -231,7 +262,8 @@ def paired_t(a: Sequence[float], b: Sequence[float], effect: str = "b - a") -> T
     sd = float(d.std(ddof=1)) if n > 1 else math.nan
     t = float(d.mean()) / (sd / math.sqrt(n)) if n > 1 and sd > 0 else math.nan
     p = float(2 * sps.t.sf(abs(t), n - 1)) if np.isfinite(t) else math.nan
-    return TestResult("t_paired", effect, t, n - 1, math.nan, p, n, float(d.mean()) if n else math.nan)
+    why = needs(2, n) if n < 2 else "" if math.isfinite(p) else "no variance: every difference is the same"
+    return TestResult("t_paired", effect, t, n - 1, math.nan, p, n, float(d.mean()) if n else math.nan, why_not=why)
 
 
 def fisher_exact(
@@ -242,7 +274,10 @@ def fisher_exact(
     if t.shape != (2, 2) or (t < 0).any() or not np.issubdtype(t.dtype, np.integer):
         raise ValueError(f"a 2x2 table of counts is needed, got {t.tolist()}")
     if t.sum() == 0:
-        return TestResult("fisher_exact", effect, math.nan, math.nan, math.nan, math.nan, 0, detail=str(t.tolist()))
+        why = needs(1, 0)
+        return TestResult(
+            "fisher_exact", effect, math.nan, math.nan, math.nan, math.nan, 0, detail=str(t.tolist()), why_not=why
+        )
     odds, p = sps.fisher_exact(t, alternative=alternative)
     return TestResult(
         "fisher_exact", effect, float(odds), math.nan, math.nan, float(p), int(t.sum()), detail=str(t.tolist())
@@ -264,7 +299,8 @@ def independent_t(
     na, nb = len(xa), len(xb)
     diff = float(xb.mean() - xa.mean()) if na and nb else math.nan
     if na < 2 or nb < 2:
-        return TestResult("t_independent", effect, math.nan, math.nan, math.nan, math.nan, na + nb, diff)
+        why = f"needs ≥ 2 participants in each group, has {na} and {nb}"
+        return TestResult("t_independent", effect, math.nan, math.nan, math.nan, math.nan, na + nb, diff, why_not=why)
     va, vb = float(xa.var(ddof=1)), float(xb.var(ddof=1))
     if equal_var:
         df = na + nb - 2
@@ -282,4 +318,5 @@ def independent_t(
     else:
         p = float(sps.t.cdf(t, df))
     name = "t_independent" if equal_var else "t_welch"
-    return TestResult(name, effect, t, df, math.nan, p, na + nb, diff, detail=alternative)
+    why = "" if math.isfinite(p) else "no variance: the answers within each group are all the same"
+    return TestResult(name, effect, t, df, math.nan, p, na + nb, diff, detail=alternative, why_not=why)

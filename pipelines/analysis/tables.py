@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -68,7 +68,8 @@ def _influence(u: Unit, window_s: float, ja_default: str) -> InfluenceRow | None
 def measure_tests(rows: Sequence[MeasureRow], groups: Sequence[str] = tuple(STAGE_GROUPS)) -> list[TestResult]:
     """§4.3.7 per measure, over the participants of the cued conditions with every stage group:
     the RM-ANOVA across (pre, cue-issuing, post), the planned contrast of cue-issuing against pre
-    and post, and the contrast of post against cue-issuing."""
+    and post, and the contrast of post against cue-issuing. A measure with fewer than 2 such
+    participants gives the three tests undefined, saying so (``needs ≥ 2 participants, has 1``)."""
     by: dict[str, dict[str, dict[str, float]]] = {}
     for r in rows:
         if r.condition in CONTROL_CONDITIONS or r.stage not in groups:
@@ -77,9 +78,7 @@ def measure_tests(rows: Sequence[MeasureRow], groups: Sequence[str] = tuple(STAG
     out = []
     for measure, per in by.items():
         complete = [p for p in sorted(per) if all(g in per[p] for g in groups)]
-        if len(complete) < 2:
-            continue
-        x = np.array([[per[p][g] for g in groups] for p in complete])
+        x = np.array([[per[p][g] for g in groups] for p in complete]).reshape(len(complete), len(groups))
         out.append(_named(stats.rm_anova(x), f"{measure}: {' / '.join(groups)}"))
         if len(groups) == 3:
             out.append(stats.planned_contrast(x, GROUP_CONTRAST, f"{measure}: {groups[1]} vs {groups[0]}+{groups[2]}"))
@@ -88,15 +87,21 @@ def measure_tests(rows: Sequence[MeasureRow], groups: Sequence[str] = tuple(STAG
 
 
 def _named(r: TestResult, effect: str) -> TestResult:
-    return TestResult(r.test, effect, r.statistic, r.df1, r.df2, r.p, r.n, r.mean_difference, r.detail)
+    return replace(r, effect=effect)
 
 
 def displacement_tests(rows: Sequence[Displacement]) -> list[TestResult]:
     """Ch.7: mixed ANOVA (condition between, Entry/Pass/Final within), LSD pairwise comparisons of
-    the conditions, and Pass and Final against Entry (paired, over all passers-by)."""
+    the conditions, and Pass and Final against Entry (paired, over all passers-by). Without two
+    conditions of two passers-by each, the ANOVA is one undefined row that says what it has."""
     conds = sorted({r.condition for r in rows})
-    if len(conds) < 2 or any(sum(r.condition == c for r in rows) < 2 for c in conds):
+    if not rows:
         return []
+    if len(conds) < 2 or any(sum(r.condition == c for r in rows) < 2 for c in conds):
+        has = ", ".join(f"{c}: {sum(r.condition == c for r in rows)}" for c in conds)
+        why = f"needs ≥ 2 conditions with ≥ 2 passers-by each, has {has}"
+        nan = math.nan
+        return [TestResult("mixed_anova", "condition x point", nan, nan, nan, nan, len(rows), why_not=why)]
     x = np.array([r.values for r in rows])
     g = [r.condition for r in rows]
     m = stats.mixed_anova(x, g, "condition", "point")
@@ -150,7 +155,7 @@ def analyze(
         for c in s.corridor
     ]
     tests: list[tuple[str, TestResult]] = [("measures", t) for t in measure_tests(measures)]
-    if any(r.group != "Control" for r in influence) and len({r.group for r in influence}) > 1:
+    if influence:  # a comparison without the participants it needs says so (``why_not``)
         tests += [("influence", t) for t in influence_tests(influence)]
     if survey:
         known = {r.participant for r in influence}
