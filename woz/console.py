@@ -1,9 +1,10 @@
 """The WoZ console in the browser: a thin viser GUI over the live loop (``woz.live``).
 
-What the wizard sees: the protocol's stage with its timer, only the cues valid in that stage
-(buttons, and their hotkeys from the cue library), STOP always (key 0 or Esc), Next stage
-(PageDown), arming a cue to fire when the participant is Looking (or enters the interaction
-zone), every cue's latency, the recording's state and any error, the choices and free notes,
+What the wizard sees: the protocol's stage with its timer, the trial controls (``woz.trials``:
+Start, Pause, Resume, Back, Restart stage, Next participant), the script of the stages ahead, only
+the cues valid in that stage (buttons, and their hotkeys from the cue library), STOP always (key 0
+or Esc), Next stage (PageDown), arming a cue to fire when the participant is Looking (or enters
+the interaction zone), every cue's latency, the recording's state and any error, the choices and free notes,
 the robot, the people tracked, the camera image, and the live 3D scene (``viewer.scene``).
 
 Access: on 127.0.0.1 (the default) every browser is a wizard. On any other address an access
@@ -41,17 +42,17 @@ from .console_text import (
     people_markdown,
     recording_markdown,
     robot_markdown,
+    script_markdown,
     stage_markdown,
     timing_markdown,
 )
 from .live import SAFE_KINDS, TIMEOUT_CHOICES, LiveLoop, LiveStatus
 from .robot import LIGHTS
+from .trials import add_trial_controls, update_trial_controls
 
 log = logging.getLogger("gazewoz.console")
 NEXT_STAGE_KEY = "pagedown"  # a presentation clicker's "next"
 STOP_KEY = "escape"
-GO_KEY = "home"  # start the protocol, or resume it
-PAUSE_KEY = "end"
 TIMEOUT_BUTTONS = tuple(
     zip(TIMEOUT_CHOICES, ("Retry (arm again)", "Fire now", "Skip this cue"), ("green", "orange", "gray"), strict=True)
 )
@@ -204,6 +205,8 @@ class Console:
             w["stage"] = gui.add_markdown("")
             if wizard:
                 self._add_run_controls(gui, p)
+        with gui.add_folder("Script"):  # the stage now and those ahead, with their cues and lines
+            w["script"] = gui.add_markdown("")
         if wizard:
             self._add_cue_buttons(gui, p)
             self._add_closed_loop(gui, p)
@@ -256,25 +259,10 @@ class Console:
                 p.control.append(b)  # (keys stay live: a key from a wizard not in control is refused aloud)
 
     def _add_run_controls(self, gui: Any, p: _Panel) -> None:
-        """Start / Pause / Resume / Next participant, Next stage, and the choices of a timed-out gate."""
+        """The trial controls (``woz.trials``), Next stage, and the choices of a timed-out gate."""
         w, control = p.widgets, p.control
         # the protocol runs only when a wizard starts it; Next participant opens a new session
-        run_buttons = {
-            "start": gui.add_button("Start ▶  [Home]", color="green", visible=False),
-            "pause": gui.add_button("Pause ⏸  [End]", color="orange", visible=False),
-            "resume": gui.add_button("Resume ▶  [Home]", color="green", visible=False),
-            "next": gui.add_button("Next participant", color="gray", visible=False),
-        }
-        run_buttons["start"].on_click(self._act(lambda e, t, o: self.loop.start_protocol(o)))
-        run_buttons["pause"].on_click(self._act(lambda e, t, o: self.loop.pause_protocol(o)))
-        run_buttons["resume"].on_click(self._act(lambda e, t, o: self.loop.resume_protocol(o)))
-        run_buttons["next"].on_click(self._act(lambda e, t, o: self.loop.next_participant(o)))
-        go = gui.add_command("Start / resume", hotkey=GO_KEY, description="start or resume the protocol")
-        go.on_trigger(self._act(lambda e, t, o: self._go(o)))
-        hold = gui.add_command("Pause", hotkey=PAUSE_KEY, description="pause the protocol")
-        hold.on_trigger(self._act(lambda e, t, o: self.loop.pause_protocol(o)))
-        w["run_buttons"] = run_buttons
-        control += run_buttons.values()
+        add_trial_controls(gui, w, control, self._act, self.loop)
         nxt = gui.add_button("Next stage ▶  [PageDown]", color="blue")
         nxt.on_click(self._act(lambda e, t, o: self.loop.advance_stage(o)))
         cmd = gui.add_command("Next stage", hotkey=NEXT_STAGE_KEY, description="advance the protocol")
@@ -375,13 +363,6 @@ class Console:
             self.loop.refuse(f"arm {name}", str(e), origin)
             return
         self.loop.trigger(name, gated=True, gate=cfg, t_press_ns=t, origin=origin)
-
-    def _go(self, origin: str) -> None:
-        s = self.loop.status()
-        if s.paused:
-            self.loop.resume_protocol(origin)
-        else:
-            self.loop.start_protocol(origin)  # (refused, and said so, when it runs already)
 
     def _cue_action(self, name: str) -> Callable[[Any, int, str], None]:
         def act(_e: Any, t: int, origin: str) -> None:
@@ -495,6 +476,7 @@ class Console:
             return
         self._set(a, "recording", recording_markdown(s))
         self._set(a, "stage", stage_markdown(s))
+        self._set(a, "script", script_markdown(self.loop.cfg.protocol, self.loop.cfg.cues, s))
         self._set(a, "timing", timing_markdown(s))
         self._set(a, "robot", robot_markdown(s))
         self._set(a, "people", people_markdown(s))
@@ -520,15 +502,7 @@ class Console:
                 a.in_control = in_control
                 a.last_allowed = None  # re-apply the commands' disabled state
             if "run_buttons" in a.widgets:
-                shown = {
-                    "start": not s.started,
-                    "pause": s.started and not s.paused and not s.finished,
-                    "resume": s.paused,
-                    "next": s.paused or s.finished,
-                }
-                for key, b in a.widgets["run_buttons"].items():
-                    if b.visible != shown[key]:
-                        b.visible = shown[key]
+                update_trial_controls(a.widgets, s)
             asking = bool(s.gate_timeout)
             if "timeout" in a.widgets and a.widgets["timeout"].visible != asking:
                 a.widgets["timeout"].visible = asking

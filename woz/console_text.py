@@ -5,6 +5,9 @@ from __future__ import annotations
 import math
 import time
 
+from pipelines.study.cues import CueLibrary
+from pipelines.study.protocol import END, Protocol, Stage
+from pipelines.study.protocol_run import stages_ahead
 from viewer.frame import SceneFrame
 
 from .live import LiveStatus
@@ -46,6 +49,55 @@ def stage_markdown(s: LiveStatus) -> str:
     if s.choices:
         lines.append("choices: " + ", ".join(f"{k}={v}" for k, v in s.choices))
     return "  \n".join(lines)
+
+
+def script_markdown(protocol: Protocol, library: CueLibrary, s: LiveStatus, n: int = 6) -> str:
+    """The script: the stage now (highlighted) and the next ones this condition and these choices
+    lead to, each with how it ends, its cues (* on entry) and the robot's lines; the stage Back
+    returns to above them."""
+    if s.started and s.finished:
+        last = f" · Back returns to **{protocol.stage(s.history[-1]).title}**" if s.history else ""
+        return f"_the protocol has ended_{last}"
+    current = s.stage_id if s.started and s.stage_id else protocol.stages[0].id
+    ahead = stages_ahead(protocol, s.condition, dict(s.choices), current, n)
+    lines = []
+    if s.history:
+        lines += [f"<span style='color:#888'>↩ Back: {protocol.stage(s.history[-1]).title}</span>", ""]
+    for i, sid in enumerate(ahead):
+        st = protocol.stage(sid)
+        mark = "PAUSED" if s.paused else "now" if s.started else "first"
+        head = f"<span style='color:#06c'>▶ **{st.title}**</span> · _{mark}_" if i == 0 else f"{st.title}"
+        lines.append(f"{i + 1}. {head} · `{sid}` · {_ends(st)}")
+        lines += [f"    - {x}" for x in _stage_script(st, library, s.condition)]
+    following = protocol.next_stage(ahead[-1], s.condition, dict(s.choices))
+    tail = (
+        "_then the end_"
+        if following == END
+        else f"_then back to {protocol.stage(following).title}_"
+        if following in ahead
+        else "_… more stages follow_"
+    )
+    lines += ["", tail]
+    return "\n".join(lines)
+
+
+def _ends(st: Stage) -> str:
+    ends = {"timer": f"{st.duration_s or 0:g} s", "manual": "by hand", "event": f"on {st.event}"}.get(
+        st.advance, f"on choice {st.choice}"
+    )
+    return ends + (" · branches" if st.branches else "")
+
+
+def _stage_script(st: Stage, library: CueLibrary, condition: str) -> list[str]:
+    """A stage's cues (* issued on entering it) and the lines the robot says in it (a line cue with its key)."""
+    entry = st.on_enter_for(condition)
+    cues = [library.get(c) for c in st.cues_for(condition) if c in library]
+    key = {c.name: f"[{c.hotkey.upper()}]{'*' if c.name in entry else ''}" for c in cues}
+    moves = [f"{c.label} {key[c.name]}" for c in cues if c.kind != "say"]
+    out = ["cues: " + ", ".join(moves)] if moves else []
+    out += [f"says {key[c.name]}: “{c.param('text')}”" for c in cues if c.kind == "say"]
+    out += [f"says: “{u}”" for u in st.utterances]
+    return out
 
 
 def timing_markdown(s: LiveStatus, n: int = 5) -> str:

@@ -103,7 +103,7 @@ def demo(args: argparse.Namespace) -> int:
     once (the demo runs unattended; `gazewoz woz` waits for a wizard to press Start), and the
     console records everything into one session in --record-dir. Ctrl-C (or --seconds) stops it
     and finishes the session file. Keys: the cue library's hotkeys, 0 or Esc STOP, PageDown next
-    stage. See docs/console.md.
+    stage, PageUp back one stage, End pause, Home resume. See docs/console.md.
     """
     args.robot, args.sensor, args.host = "sim", f"sim:{args.scenario}", "127.0.0.1"
     args.protocol = args.cues = args.token = args.observer_token = None
@@ -121,9 +121,10 @@ def woz(args: argparse.Namespace) -> int:
     --ros-config; needs the ros extra). The condition is drawn by seeded block randomisation
     (--seed, --participant; see: gazewoz protocol assign) unless --condition is given, and is
     stored in the session. The protocol starts when a wizard presses Start in the page (or at once
-    with --autostart); Next participant then starts a new session (participant N+1, its condition
-    by the same assignment). Binding another --host than 127.0.0.1 requires an access token
-    (--token, else one is generated and printed); --observer-token adds read-only observers.
+    with --autostart); the page pauses and resumes it, goes back a stage or restarts one, and Next
+    participant then starts a new session (participant N+1, its condition by the same assignment).
+    Binding another --host than 127.0.0.1 requires an access token (--token, else one is generated
+    and printed); --observer-token adds read-only observers.
     Ctrl-C (or --seconds) stops cleanly, leaving a complete session file in --record-dir.
     """
     from viewer.access import Access

@@ -207,6 +207,14 @@ class LiveLoop:
     def resume_protocol(self, origin: str = "") -> None:
         self._submit(self.protocol.resume, self.clock(), origin)
 
+    def restart_stage(self, origin: str = "") -> None:
+        """Enter the current stage again from its start (its timer full, its entry cues again)."""
+        self._submit(self.protocol.restart, self.clock(), origin)
+
+    def back_stage(self, origin: str = "") -> None:
+        """Go back to the stage the protocol came from, from its start."""
+        self._submit(self.protocol.back, self.clock(), origin)
+
     def next_participant(self, origin: str = "") -> None:
         """End this participant's session (the protocol ended, or is paused to end it early) and
         make ready for the next one: the next number, its condition; the file opens at Start."""

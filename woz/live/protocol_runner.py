@@ -1,6 +1,6 @@
 """The live loop's protocol runner: one participant's session, the protocol's stages through it, and
-the wizard's commands that move it (Start, Pause, Resume, Next stage, Next participant, choices,
-the decision on a gated cue that timed out).
+the wizard's commands that move it (Start, Pause, Resume, Next stage, Restart stage, Back, Next
+participant, choices, the decision on a gated cue that timed out).
 
 The protocol's rules are the core's (``pipelines.study.protocol``: a pure state machine); this part
 holds its ``ProtocolRun``, feeds it the clock, the participant's presence and the cues' ends, records
@@ -18,11 +18,13 @@ from pipelines.session import SessionError
 from pipelines.study.protocol_run import (
     ProtocolRun,
     advance,
+    back,
     ending_cues,
     entry_cues,
     on_event,
     pause,
     record_choice,
+    restart_stage,
     resume,
     start,
     tick,
@@ -197,6 +199,41 @@ class ProtocolRunner:
         assert run is not None
         self.run, events = advance(run, t)
         self._after(_by(events, origin))
+
+    def restart(self, t: int, origin: str) -> None:
+        """Enter the stage running (or paused) again from its start: its timer full, its entry cues again."""
+        self._reenter(t, origin, "restart stage")
+
+    def back(self, t: int, origin: str) -> None:
+        """Go back to the stage before (after the end: the last one), from its start."""
+        self._reenter(t, origin, "back")
+
+    def _reenter(self, t: int, origin: str, what: str) -> None:
+        run = self.run
+        why = "the protocol has not started" if run is None else self._under_way()
+        if why:
+            self.journal.refuse(t, what, why, origin)
+            return
+        assert run is not None
+        try:
+            self.run, events = (restart_stage if what == "restart stage" else back)(run, t)
+        except ValueError as e:  # the first stage (nothing before it), or the end (nothing to restart)
+            self.journal.refuse(t, what, str(e), origin)
+            return
+        if self.cues.gate.armed is not None:  # it belonged to the stage left; it would fire by itself
+            self.cues.disarm(t, what)
+        self._after(_by(events, origin))
+
+    def _under_way(self) -> str:
+        """Why the stage may not be entered again now: a cue still on the robot ("" when none). Its
+        end would come into the stage entered, and the robot would refuse that stage's own cues."""
+        armed = self.cues.gate.armed
+        busy = [oc for cid, oc in self.cues.open.items() if armed is None or cid != armed.cue_id]
+        if not busy:
+            return ""
+        return f"{busy[0].cue.label} is under way: wait for it to end" + (
+            "" if busy[0].cue.kind == "stop" else ", or STOP"
+        )
 
     def next_participant(self, t: int, origin: str) -> None:
         run = self.run

@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from pipelines.study.protocol_run import allowed_cues, remaining_s
+from pipelines.study.protocol_run import allowed_cues, remaining_s, stage_elapsed_s
 from viewer.frame import PersonView
 
 from ..robot import Robot, RobotHealth
@@ -35,6 +35,8 @@ class LiveStatus:
     started: bool = False
     """A participant's session is under way (False: waiting for a wizard to press Start)."""
     paused: bool = False
+    history: tuple[str, ...] = ()
+    """The stages left on the way to this one, oldest first (Back returns to the last)."""
     participant: str = ""
     allowed: tuple[str, ...] = ()
     choices: tuple[tuple[str, str], ...] = ()
@@ -97,7 +99,6 @@ def make_status(
 def _protocol(t: int, runner: ProtocolRunner) -> dict[str, Any]:
     run = runner.run  # None: waiting for Start
     s = run.stage if run is not None else None
-    held_at = t if run is None or run.paused_since_ns is None else run.paused_since_ns
     return {
         "protocol": runner.cfg.protocol.name,
         "condition": runner.cfg.condition,
@@ -105,11 +106,12 @@ def _protocol(t: int, runner: ProtocolRunner) -> dict[str, Any]:
         "stage_title": s.title if s else ("(end)" if run is not None else "(not started)"),
         "stage_description": s.description if s else "",
         "stage_advance": (f"{s.advance} {s.event or s.choice}".strip() if s else ""),
-        "stage_elapsed_s": (held_at - run.stage_started_ns) / 1e9 if run is not None else 0.0,
+        "stage_elapsed_s": stage_elapsed_s(run, t) if run is not None else 0.0,
         "remaining_s": remaining_s(run, t) if run is not None else None,
         "finished": run is not None and run.finished,
         "started": run is not None,
         "paused": run is not None and run.paused,
+        "history": run.history if run is not None else (),
         "participant": runner.cfg.participant,
         "allowed": allowed_cues(run) if run is not None else (),
         "choices": run.choices if run is not None else (),
