@@ -15,7 +15,7 @@ from pipelines.cli import UserError, add_command, add_group
 from pipelines.errors import SessionError
 
 DEFAULT_PORT = 8081
-COMMANDS = ("open", "import-csv", "import-eaf", "import-boris", "export", "agreement")
+COMMANDS = ("open", "import-csv", "import-eaf", "import-boris", "export", "agreement", "disagreements", "adjudicate")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -91,18 +91,9 @@ def _register_code(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--coder", action="append", default=None, help="only this coder (repeat for several)")
     p.add_argument("--consensus", action="store_true", help="add the coders' majority vote as coder 'consensus'")
-    p = add_command(group, "agreement", agreement)
-    p.add_argument("sessions", type=Path, nargs="+", metavar="SESSION")
-    p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
-    p.add_argument(
-        "--estimator",
-        nargs="?",
-        const="",
-        default=None,
-        metavar="MODEL",
-        help="add the head-yaw estimator as coder 'estimator' (its Looking and gaze target per frame; "
-        "MODEL: a model file, default the shipped one)",
-    )
+    from coding import agreement_cmd
+
+    agreement_cmd.register(group)
 
 
 def open_(args: argparse.Namespace) -> int:
@@ -407,40 +398,3 @@ def _export_video(session: Path, tl: Any, out: Path) -> Any:
         f" frame before, {info.skipped} recorded frames not shown) -> {path} in {took:.1f} s"
     )
     return info
-
-
-def agreement(args: argparse.Namespace) -> int:
-    """Agreement between coders: Cohen's κ per pair, Fleiss' κ and Krippendorff's α for 3+, per group.
-
-    Per frame, over the frames both (all) coders coded; for every code group of the scheme and
-    for Looking / Not Looking; overall, per stage and per condition, with percent agreement and
-    confusion matrices. Several sessions pool their frames. --json prints one object whose
-    `pairwise` list has {coders, group, scope, kappa, percent_agreement, n_frames, confusion}.
-    --estimator adds the head-yaw estimator as one more coder, "estimator": the Read pipeline's
-    proposals of the coding page's --prefill (Looking, or where else the participant looks when the
-    session's scene is known) on every frame it has an estimate for, so its κ with each coder is
-    reported beside theirs with each other.
-    """
-    from pipelines.annotation.agreement import agreement_report
-    from pipelines.session.sidecar import refuse_repeats, session_id
-
-    for path in args.sessions:
-        if not path.is_file():
-            raise UserError(f"{path}: no such file")
-    refuse_repeats([(path, session_id(path)) for path in args.sessions])
-    per_session, strata = [], []
-    for path in args.sessions:
-        tl, coders = _coders(path, None)
-        if args.estimator is not None:
-            coders.append(_estimator(path, tl, coders, Path(args.estimator) if args.estimator else None))
-        per_session.append(coders)
-        strata.append({"stage": tl.stage_labels(), "condition": tl.condition})
-    names = {c.coder for cs in per_session for c in cs}
-    if len(names) < 2:
-        raise UserError(f"agreement needs at least two coders (found: {', '.join(sorted(names))})")
-    try:
-        report = agreement_report(per_session, strata)
-    except ValueError as e:
-        raise UserError(str(e)) from None
-    print(report.to_json() if args.json else report.to_markdown())
-    return 0

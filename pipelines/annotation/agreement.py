@@ -19,6 +19,14 @@ also what scikit-learn's ``cohen_kappa_score`` gives (NaN) in that case.
 
 ``percent_agreement`` is a percentage (0-100).
 
+Boundary tolerance (``tolerated``, ``agreement_report(..., tolerance=N)``), as event-coding studies
+report it: a frame where two coders differ counts as agreement when each has the other's code within
+±N frames of it, i.e. they differ only in where a boundary lies. N = 0 is frame-exact agreement.
+
+The JA-window decisions (one Looking / Not Looking decision per cue, ``CoderCodes.windows``) are a
+group of their own, ``ja_window``, whose unit is the cue: a coder who did not decide a cue has no
+value there.
+
 ``agreement_report`` computes all of them per code group of the scheme (plus the Looking view
 ``looking``, L/!L from ``CoderCodes.looking()``, where the scheme has a looking group), overall
 (scope ``"all"``) and per stratum value (scope ``"stage=GL"``, ``"condition=JA"``). Codes of several
@@ -32,7 +40,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from itertools import combinations
 from typing import Any
 
@@ -42,6 +50,7 @@ from pipelines.annotation.codes import UNCODED, CoderCodes, Scheme, Track
 
 LOOKING_GROUP = "looking"
 LOOKING_CODES = ("not_looking", "looking")  # index 0 = !L, 1 = L, as CoderCodes.looking() gives
+WINDOW_GROUP = "ja_window"  # the JA-window Looking decisions, one unit per cue
 ALL = "all"
 
 StrataInput = Mapping[str, Any] | Sequence[Mapping[str, Any]]
@@ -259,6 +268,80 @@ def disagreement(a_list: Sequence[np.ndarray]) -> np.ndarray:
     return (coded.sum(axis=0) >= 2) & (hi != lo)
 
 
+def _check_tolerance(tolerance: int) -> int:
+    if isinstance(tolerance, bool) or not isinstance(tolerance, int | np.integer) or tolerance < 0:
+        raise ValueError(f"boundary tolerance must be a whole number of frames >= 0, got {tolerance!r}")
+    return int(tolerance)
+
+
+def _bounds(n: int, lengths: Sequence[int] | None) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame, the first and one-past-last frame of its session (pooled sessions never mix)."""
+    if lengths is None:
+        return np.zeros(n, np.int64), np.full(n, n, np.int64)
+    lengths = np.asarray(lengths, np.int64)
+    if int(lengths.sum()) != n:
+        raise ValueError(f"session lengths {lengths.tolist()} do not add up to {n} frames")
+    ends = np.cumsum(lengths)
+    return np.repeat(ends - lengths, lengths), np.repeat(ends, lengths)
+
+
+def _present(
+    x: np.ndarray, code: np.ndarray, at: np.ndarray, tolerance: int, lo: np.ndarray, hi: np.ndarray
+) -> np.ndarray:
+    """For each frame i in ``at``: does ``x`` hold ``code[i]`` anywhere in frames i-N .. i+N of i's session?"""
+    first = np.maximum(at - tolerance, lo[at])
+    last = np.minimum(at + tolerance + 1, hi[at])
+    want = code[at]
+    out = np.zeros(len(at), bool)
+    for c in np.unique(want[want >= 0]):  # one prefix sum per code: frames of x with code c before each frame
+        cs = np.concatenate([[0], np.cumsum(x == c, dtype=np.int64)])
+        sel = want == c
+        out[sel] = cs[last[sel]] > cs[first[sel]]
+    return out
+
+
+def tolerated(a: np.ndarray, b: np.ndarray, tolerance: int, lengths: Sequence[int] | None = None) -> np.ndarray:
+    """Frames where two coders differ only in where a boundary lies, within ±``tolerance`` frames.
+
+    Frame i counts when both coded it, the codes differ, ``b`` has ``a[i]`` and ``a`` has ``b[i]``
+    within i ± N frames (of the same session: ``lengths`` are the pooled sessions' frame counts).
+    Both directions are asked for, so a one-frame blip of another code inside a run stays a
+    disagreement; a boundary one coder put k frames later than the other is agreement for N >= k.
+    """
+    x = _stack([a, b])
+    tol = _check_tolerance(tolerance)
+    a, b = x[0], x[1]
+    differ = (a >= 0) & (b >= 0) & (a != b)
+    if tol == 0 or not differ.any():
+        return np.zeros(len(a), bool)
+    lo, hi = _bounds(len(a), lengths)
+    at = np.flatnonzero(differ)  # only the frames where they differ are asked about
+    out = np.zeros(len(a), bool)
+    out[at] = _present(b, a, at, tol, lo, hi) & _present(a, b, at, tol, lo, hi)
+    return out
+
+
+def tolerate(a: np.ndarray, b: np.ndarray, tolerance: int, lengths: Sequence[int] | None = None) -> np.ndarray:
+    """``b`` with every ``tolerated`` frame given ``a``'s code: what a confusion matrix of the pair
+    with boundary tolerance counts (a tolerated frame is agreement, on the first coder's code)."""
+    b = np.asarray(b)
+    return np.where(tolerated(a, b, tolerance, lengths), np.asarray(a), b).astype(np.int64)
+
+
+def differing(a_list: Sequence[np.ndarray], tolerance: int = 0, lengths: Sequence[int] | None = None) -> np.ndarray:
+    """Per frame: True where at least two coders coded it differently and some pair of them does
+    not differ only in a boundary within ±``tolerance`` frames (``disagreement`` at tolerance 0)."""
+    x = _stack(a_list)
+    out = disagreement(list(x))
+    if _check_tolerance(tolerance) == 0 or not out.any():
+        return out
+    open_ = np.zeros(x.shape[1], bool)
+    for i, j in combinations(range(len(x)), 2):
+        pair = (x[i] >= 0) & (x[j] >= 0) & (x[i] != x[j])
+        open_ |= pair & ~tolerated(x[i], x[j], tolerance, lengths)
+    return out & open_
+
+
 # --------------------------------------------------------------------------------------------
 # Several sessions, several groups: coders' codes in, report out
 
@@ -355,7 +438,8 @@ def _factorize(name: str, labels: Any, n: int) -> tuple[np.ndarray, list[str]]:
 @dataclass(frozen=True)
 class PairRow:
     """Two coders on one code group in one scope. ``confusion[i][j]``: frames the first coder coded
-    ``codes[i]`` and the second ``codes[j]``."""
+    ``codes[i]`` and the second ``codes[j]`` (cues, for ``ja_window``; with boundary tolerance a
+    tolerated frame is on the diagonal, at the first coder's code)."""
 
     coders: tuple[str, str]
     group: str
@@ -400,13 +484,21 @@ class AgreementReport:
     scopes: tuple[str, ...]
     pairwise: tuple[PairRow, ...]
     multi: tuple[MultiRow, ...]
+    tolerance: int = 0
+    """±frames of boundary tolerance of the frame groups' pairwise rows (``tolerate``)."""
+    units: Mapping[str, str] = field(default_factory=dict)
+    """group -> what a row's ``n_frames`` counts: ``frame``, or ``cue`` (group ``ja_window``)."""
+
+    def unit(self, group: str) -> str:
+        return self.units.get(group, "frame")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data: NaN statistics become None."""
         return {
             "coders": list(self.coders),
             "n_frames": self.n_frames,
-            "groups": [{"name": g, "codes": list(c)} for g, c in self.groups.items()],
+            "tolerance_frames": self.tolerance,
+            "groups": [{"name": g, "codes": list(c), "unit": self.unit(g)} for g, c in self.groups.items()],
             "scopes": list(self.scopes),
             "pairwise": [
                 {
@@ -444,8 +536,18 @@ class AgreementReport:
         """Tables for the terminal: per group, pairwise and multi-coder rows per scope, and the
         confusion matrices of the whole input."""
         out = [f"# Agreement: {len(self.coders)} coders ({', '.join(self.coders)}), {self.n_frames:,} frames", ""]
+        if self.tolerance:
+            out += [
+                f"Boundary tolerance ±{self.tolerance} frames: a frame where two coders differ only in where a "
+                "boundary lies within it counts as agreement (pairwise rows; Fleiss' κ and α are frame-exact).",
+                "",
+            ]
+        else:
+            out += ["Boundary tolerance: none (frame-exact).", ""]
         for g, codes in self.groups.items():
-            out += [f"## {g}", "", "| scope | coders | Cohen's κ | agreement | frames |", "|---|---|---:|---:|---:|"]
+            unit = self.unit(g)
+            title = f"## {g}" + (" (JA-window Looking decisions, one per cue)" if unit == "cue" else "")
+            out += [title, "", f"| scope | coders | Cohen's κ | agreement | {unit}s |", "|---|---|---:|---:|---:|"]
             out += [
                 f"| {r.scope} | {r.coders[0]} × {r.coders[1]} | {_fmt(r.kappa)} | "
                 f"{_fmt(r.percent_agreement, True)} | {r.n_frames:,} |"
@@ -454,7 +556,7 @@ class AgreementReport:
             ]
             multi = [r for r in self.multi if r.group == g]
             if multi:
-                out += ["", "| scope | Fleiss' κ | Krippendorff's α | all agree | frames (all coded) |"]
+                out += ["", f"| scope | Fleiss' κ | Krippendorff's α | all agree | {unit}s (all coded) |"]
                 out += ["|---|---:|---:|---:|---:|"]
                 out += [
                     f"| {r.scope} | {_fmt(r.fleiss_kappa)} | {_fmt(r.krippendorff_alpha)} | "
@@ -487,16 +589,34 @@ def _group_labels(coders: Sequence[CoderCodes]) -> dict[str, tuple[tuple[str, ..
 
 def _normalise(
     coders: Sequence[CoderCodes] | Sequence[Sequence[CoderCodes]], strata: StrataInput | None
-) -> tuple[list[CoderCodes], Mapping[str, Any]]:
+) -> tuple[list[CoderCodes], Mapping[str, Any], list[list[CoderCodes]]]:
+    """(pooled coders, per-frame strata, the per-session lists: one for a single session)."""
     if coders and not isinstance(coders[0], CoderCodes):  # a list of per-session lists
         sessions = [list(s) for s in coders]  # type: ignore[arg-type]
         joined = concat(sessions)
         if strata is not None and not isinstance(strata, Mapping):
             strata = concat_strata(list(strata), [s[0].n_frames if s else 0 for s in sessions])
-        return joined, strata or {}
+        return joined, strata or {}, sessions
     if strata is not None and not isinstance(strata, Mapping):
         raise ValueError("per-session strata need per-session coders' codes")
-    return list(coders), strata or {}  # type: ignore[arg-type]
+    return list(coders), strata or {}, [list(coders)]  # type: ignore[list-item]
+
+
+def _window_units(sessions: Sequence[Sequence[CoderCodes]], names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """The JA-window decisions as units of their own: ((coders, cues) labels, 1 Looking, 0 Not
+    Looking, -1 not decided by that coder; each cue's window's last frame in the pooled frames)."""
+    labels: list[list[int]] = [[] for _ in names]
+    frames: list[int] = []
+    offset = 0
+    for s in sessions:
+        decided = {c.coder: {w.cue_t_ns: w for w in c.windows} for c in s}
+        for t in sorted({t for d in decided.values() for t in d}):
+            frames.append(offset + next(d[t].last_frame for d in decided.values() if t in d))
+            for row, name in zip(labels, names, strict=True):
+                w = decided.get(name, {}).get(t)
+                row.append(UNCODED if w is None else int(w.looking))
+        offset += s[0].n_frames if s else 0
+    return np.array(labels, np.int64).reshape(len(names), len(frames)), np.array(frames, np.int64)
 
 
 def _cells(st: Mapping[str, Any], n: int) -> tuple[np.ndarray, int, list[str], np.ndarray]:
@@ -527,6 +647,7 @@ def _cells(st: Mapping[str, Any], n: int) -> tuple[np.ndarray, int, list[str], n
 def agreement_report(
     coders: Sequence[CoderCodes] | Sequence[Sequence[CoderCodes]],
     strata: StrataInput | None = None,
+    tolerance: int = 0,
 ) -> AgreementReport:
     """Agreement of all coders on every frame group (and ``looking``), overall and per stratum value.
 
@@ -534,40 +655,82 @@ def agreement_report(
     ``concat``). ``strata``: name -> per-frame labels (e.g. ``{"stage": ..., "condition": ...}``);
     for per-session lists, a list of per-session mappings (a plain string labels a whole session).
     Frames labelled None or "" are in scope ``all`` only. Pairwise rows for every coder pair;
-    multi-coder rows (Fleiss, Krippendorff) for three or more coders.
+    multi-coder rows (Fleiss, Krippendorff) for three or more coders. ``tolerance``: ±N frames of
+    boundary tolerance for the pairwise rows of frame groups (``tolerate``; the multi-coder rows stay
+    frame-exact). Where coders made JA-window decisions, group ``ja_window`` has one unit per cue.
     """
-    cc, st = _normalise(coders, strata)
+    tol = _check_tolerance(tolerance)
+    cc, st, sessions = _normalise(coders, strata)
     _check_coders(cc)
     n = cc[0].n_frames
     cell, n_cells, scopes, member = _cells(st, n)
     names = tuple(c.coder for c in cc)
-    pairs = list(combinations(range(len(cc)), 2))
-    pairwise: list[PairRow] = []
-    multi: list[MultiRow] = []
+    lengths = [s[0].n_frames if s else 0 for s in sessions]
+    rows = _Rows(names, scopes, member, n_cells)
     groups = _group_labels(cc)
     for g, (codes, x) in groups.items():
-        k = len(codes)
-        for i, j in pairs:
-            conf = np.tensordot(member.astype(np.int64), _confusions(x[i], x[j], k, cell, n_cells), axes=1)
+        rows.add(g, codes, x, cell, tol, lengths)
+    units = dict.fromkeys(groups, "frame")
+    windows, cue_frames = _window_units(sessions, names)
+    if windows.shape[1]:
+        if WINDOW_GROUP in groups:
+            raise ValueError(f"scheme '{cc[0].scheme.name}' has a group named '{WINDOW_GROUP}', the windows' name")
+        groups[WINDOW_GROUP] = (LOOKING_CODES, windows)
+        units[WINDOW_GROUP] = "cue"
+        rows.add(WINDOW_GROUP, LOOKING_CODES, windows, cell[cue_frames], 0, None)
+    order = list(groups)
+    rows.pairwise.sort(key=lambda r: (order.index(r.group), scopes.index(r.scope)))  # stable: pairs in order
+    return AgreementReport(
+        names,
+        n,
+        {g: c for g, (c, _) in groups.items()},
+        tuple(scopes),
+        tuple(rows.pairwise),
+        tuple(rows.multi),
+        tol,
+        units,
+    )
+
+
+@dataclass
+class _Rows:
+    """The report's rows, group by group: every pair's Cohen's κ, and Fleiss / Krippendorff for 3+."""
+
+    names: tuple[str, ...]
+    scopes: list[str]
+    member: np.ndarray
+    n_cells: int
+    pairwise: list[PairRow] = field(default_factory=list)
+    multi: list[MultiRow] = field(default_factory=list)
+
+    def add(
+        self,
+        g: str,
+        codes: tuple[str, ...],
+        x: np.ndarray,
+        cell: np.ndarray,
+        tolerance: int,
+        lengths: Sequence[int] | None,
+    ) -> None:
+        k, names, member = len(codes), self.names, self.member.astype(np.int64)
+        for i, j in combinations(range(len(names)), 2):
+            b = tolerate(x[i], x[j], tolerance, lengths) if tolerance else x[j]
+            conf = np.tensordot(member, _confusions(x[i], b, k, cell, self.n_cells), axes=1)
             kappa, pa, nn = kappa_from_confusions(conf)
-            for s, scope in enumerate(scopes):
+            for s, scope in enumerate(self.scopes):
                 confusion = tuple(tuple(int(v) for v in row) for row in conf[s])
-                pairwise.append(
+                self.pairwise.append(
                     PairRow((names[i], names[j]), g, scope, float(kappa[s]), float(pa[s]), int(nn[s]), codes, confusion)
                 )
-        if len(cc) >= 3:
-            v = _Values.of(x, k, cell, n_cells).pooled(member)
+        if len(names) >= 3:
+            v = _Values.of(x, k, cell, self.n_cells).pooled(self.member)
             fk, alpha, pa_all = v.fleiss(), v.alpha(), v.percent_all_agree()
-            for s, scope in enumerate(scopes):
-                multi.append(
+            for s, scope in enumerate(self.scopes):
+                self.multi.append(
                     MultiRow(
                         names, g, scope, float(fk[s]), float(alpha[s]), float(pa_all[s]), int(v.n[s]), int(v.units[s])
                     )
                 )
-    pairwise.sort(key=lambda r: (list(groups).index(r.group), scopes.index(r.scope)))  # stable: pairs in order
-    return AgreementReport(
-        names, n, {g: c for g, (c, _) in groups.items()}, tuple(scopes), tuple(pairwise), tuple(multi)
-    )
 
 
 def consensus_codes(coders: Sequence[CoderCodes], name: str = "consensus") -> CoderCodes:
