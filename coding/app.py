@@ -1,12 +1,14 @@
 """The coding workstation in the browser: a thin viser GUI over ``coding.workstation``.
 
-What the coder sees: the frame (colour image); what the recording says about it (time, frame
+What the coder sees: the frame (colour image) docked left, as large as the window allows, with zoom
+(``coding.picture``); on the right, what the recording says about it (time, frame
 index, stage, condition, robot look direction, the choices so far, the last cue — the last three
 and the condition not for a blind coder); the codes of the frame with their source, the prefill's
 proposal; a frame slider, navigation, play at several speeds, one button and one hotkey per code;
-the per-session codes; and the thesis ch.6 window mode (the frames of the 1.5 s before each JA cue
-together, one Looking / Not Looking decision per cue). With ``scene=True`` (``--scene``), also the
-shared 3D scene of ``viewer.scene`` behind the panel (without it the page leaves the 3D canvas
+the per-session codes; and the thesis ch.6 window mode (one Looking / Not Looking decision per JA cue,
+the frames of the 1.5 s before it as pages of the picture's "JA window" tab). With ``scene=True``
+(``--scene``), also the shared 3D scene of ``viewer.scene`` between the two, the picture then taking
+half of the room (without it the page leaves the 3D canvas
 out, which keeps stepping quick in a browser without a GPU): the frame's depth as points, the robot's
 head as recorded, and with a prefill each person the pipeline saw with their head-yaw arrow,
 uncertainty wedge and Looking — drawn once the cursor has rested 0.4 s, so stepping stays quick.
@@ -46,6 +48,7 @@ from viewer.access import Access, Role, TokenGate
 from viewer.callbacks import InOrder
 from viewer.scene import LiveScene
 
+from .picture import PICTURE_CSS, WINDOW_HEIGHT, ZOOMS, SheetLayout, picture_width, show, window_size, zoomed
 from .workstation import SPEEDS, FrameInfo, Workstation
 
 log = logging.getLogger("gazewoz.coding")
@@ -134,6 +137,8 @@ class _Client:
     last: dict[str, Any] = field(default_factory=dict)
     window_cue: CueMark | None = None
     scene: LiveScene | None = None
+    sheet: SheetLayout = field(default_factory=lambda: SheetLayout(3, 2, 320))
+    sheet_page: int = 0
 
 
 class CodingApp:
@@ -149,6 +154,7 @@ class CodingApp:
         self._clients: dict[int, _Client] = {}
         self.playing = False
         self.speed = 1.0
+        self.zoom, self.zoom_centre = 1.0, (0.5, 0.5)
         self._stop = threading.Event()
         self._player = threading.Thread(target=self._play_loop, name="coding-play", daemon=True)
         self._scene_wanted = threading.Event()  # the 3D view is drawn after the image, newest cursor only
@@ -202,6 +208,7 @@ class CodingApp:
                 client.camera.look_at = (1.8, 0.0, 0.5)
             except Exception:  # a browser that left already
                 pass
+        self._add_picture(c)
         w = c.widgets
         blind = " · **blind**" if ws.blind else ""
         w["title"] = gui.add_markdown(f"### {ws.path.name}\ncoder **{ws.coder}**{blind} · `{ws.sidecar.name}`")
@@ -221,10 +228,37 @@ class CodingApp:
         self._refresh(c, force=True)
         self._scene_wanted.set()
 
-    def _add_frame_codes(self, c: _Client) -> None:
-        """The frame, what the recording says about it, the slider, and a button and hotkey per code."""
+    def _add_picture(self, c: _Client) -> None:
+        """The picture panel, docked left: the frame with its zoom, and the JA window's sheet."""
         gui, ws, w = c.client.gui, self.ws, c.widgets
-        w["image"] = gui.add_image(self._frame_image(), format="jpeg", jpeg_quality=85)
+        width, height = window_size(c.client)
+        room = picture_width(width) // (2 if self.scene else 1)  # --scene: the 3D view has the other half
+        gui.add_html(PICTURE_CSS)
+        panel = gui.add_panel()
+        with panel.add_tab("Frame"):
+            w["image"] = gui.add_image(self._frame_image(), format="jpeg", jpeg_quality=85)
+            zoom = gui.add_dropdown("Zoom", options=[f"{z:g}×" for z in ZOOMS], initial_value=f"{self.zoom:g}×")
+            zoom.on_update(self._cb(lambda e: self.set_zoom(float(e.target.value.rstrip("×")))))
+            across = gui.add_slider("Zoom on ←→", min=0, max=100, step=5, initial_value=50)
+            down = gui.add_slider("Zoom on ↑↓", min=0, max=100, step=5, initial_value=50)
+            across.on_update(self._cb(lambda e: self.set_zoom(centre=(e.target.value / 100, self.zoom_centre[1]))))
+            down.on_update(self._cb(lambda e: self.set_zoom(centre=(self.zoom_centre[0], e.target.value / 100))))
+        if ws.timeline.ja_cues and not ws.blind:  # the windows are the cues' times: a blind coder is not given them
+            shape = self._frame_shape
+            c.sheet = SheetLayout.fit(room, height or WINDOW_HEIGHT, shape[0] / shape[1])
+            c.window_cue = ws.timeline.ja_cues[0]
+            with panel.add_tab("JA window"):
+                pages = gui.add_button_group("Frames", options=["◀ earlier", "later ▶"])
+                pages.on_click(self._cb(lambda e, c=c: self._turn_sheet(c, -1 if "earlier" in e.target.value else 1)))
+                w["sheet_page"] = gui.add_markdown("")
+                w["sheet"] = gui.add_image(self._sheet(c), format="jpeg", jpeg_quality=85)
+        panel.dock_left()
+        panel.set_width(room)
+        gui.main_panel.dock_right()
+
+    def _add_frame_codes(self, c: _Client) -> None:
+        """What the recording says about the frame, the slider, and a button and hotkey per code."""
+        gui, ws, w = c.client.gui, self.ws, c.widgets
         w["info"] = gui.add_markdown("")
         w["slider"] = gui.add_slider("Frame", min=1, max=ws.timeline.n_frames, step=1, initial_value=1)
         w["slider"].on_update(self._cb(lambda e: ws.goto(int(e.target.value) - 1), skip=self._slider_echo))
@@ -323,13 +357,11 @@ class CodingApp:
             gui.add_markdown(f"Rerun: {self.replay_note}")
 
     def _add_windows(self, c: _Client) -> None:
-        """The JA-window decisions: each cue's contact sheet, Looking or Not Looking."""
+        """The JA-window decisions, one per cue, Looking or Not Looking (its frames: the picture panel's sheet)."""
         gui, ws, w = c.client.gui, self.ws, c.widgets
         cues = ws.timeline.ja_cues
         labels = [self._cue_label(k, q) for k, q in enumerate(cues)]
         dd = gui.add_dropdown("JA cue", options=labels, initial_value=labels[0])
-        c.window_cue = cues[0]
-        w["sheet"] = gui.add_image(self._sheet(cues[0]), format="jpeg", jpeg_quality=80)
         w["window"] = gui.add_markdown("")
         dd.on_update(self._cb(lambda e, c=c: self._pick_window(c, cues[labels.index(e.target.value)])))
         yes = gui.add_button("Looking (L)")
@@ -481,13 +513,42 @@ class CodingApp:
             time.sleep(max(0.0, next_t - time.monotonic()))
 
     def _pick_window(self, c: _Client, cue: CueMark) -> None:
-        c.window_cue = cue
-        c.widgets["sheet"].image = self._sheet(cue)
+        c.window_cue, c.sheet_page = cue, 0
+        c.widgets["sheet"].image = self._sheet(c)
         self._refresh(c)
 
-    def _sheet(self, cue: CueMark) -> np.ndarray:
+    def _window_texts(self, c: _Client, cue: CueMark) -> dict[str, str]:
+        """The decision on the cue's window, and which of its frames the sheet's page shows."""
+        ws = self.ws
+        d = next((x for x in ws.windows if x.cue_t_ns == cue.t_ns), None)
+        first, last = ws.timeline.window(cue)
+        decided = "**undecided**" if d is None else f"**{'Looking' if d.looking else 'Not Looking'}**"
+        lo = first + c.sheet_page * c.sheet.per_page
+        hi = min(last, lo + c.sheet.per_page - 1)
+        pages = ws.window_pages(cue, c.sheet.per_page)
+        which = self._cue_label(ws.timeline.ja_cues.index(cue), cue)
+        page = f"page {c.sheet_page + 1} / {pages}"
+        return {
+            "window": f"frames {first + 1}–{last + 1} (1.5 s before the cue): {decided}",
+            "sheet_page": f"{which}: frames {lo + 1}–{hi + 1} of {first + 1}–{last + 1} · {page}",
+        }
+
+    def _turn_sheet(self, c: _Client, n: int) -> None:
+        """The sheet's next (n = 1) or previous (-1) page of the window's frames."""
+        if c.window_cue is None:
+            return
+        pages = self.ws.window_pages(c.window_cue, c.sheet.per_page)
+        page = min(max(0, c.sheet_page + n), pages - 1)
+        if page != c.sheet_page:
+            c.sheet_page = page
+            c.widgets["sheet"].image = self._sheet(c)
+        self._refresh(c)
+
+    def _sheet(self, c: _Client) -> np.ndarray:
+        cue, lay = c.window_cue, c.sheet
+        assert cue is not None
         try:
-            return self.ws.window_sheet(cue)
+            return self.ws.window_sheet(cue, c.sheet_page, lay.columns, lay.rows, lay.tile_width)
         except SessionError as e:  # a window in a damaged part of the file: said at the top, not a broken page
             self.action_problem = f"the window before the cue at frame {cue.frame + 1}: {problem_line(e, self.ws.path)}"
             log.error("%s", self.action_problem)
@@ -500,7 +561,28 @@ class CodingApp:
         if img.shape[1] > IMAGE_WIDTH:
             step = int(np.ceil(img.shape[1] / IMAGE_WIDTH))
             img = np.ascontiguousarray(img[::step, ::step])
-        return img
+        return zoomed(img, self.zoom, self.zoom_centre)
+
+    def set_zoom(self, zoom: float | None = None, centre: tuple[float, float] | None = None) -> None:
+        """Zoom the picture (1 = the whole frame) on ``centre`` (fractions of its width and height)."""
+        self.zoom = self.zoom if zoom is None else zoom
+        self.zoom_centre = self.zoom_centre if centre is None else centre
+        img = self._frame_picture()
+        for c in list(self._clients.values()):
+            show(c.widgets["image"], img)
+
+    def _frame_picture(self) -> np.ndarray | bytes:
+        """The cursor's frame as sent: the recorded JPEG itself where it is shown whole (no decoding
+        and re-encoding: a third of a step's time on the server), else ``_frame_image``."""
+        if self.zoom == 1.0:
+            try:
+                recorded = self.ws.jpeg()
+            except SessionError:
+                recorded = None  # _frame_image says what is wrong
+            if recorded is not None and recorded[1][1] <= IMAGE_WIDTH:
+                self.frame_problem, self._frame_shape = None, recorded[1]
+                return recorded[0]
+        return self._frame_image()
 
     def _frame_image(self) -> np.ndarray:
         """The cursor's frame; a grey frame where it cannot be read (``frame_problem`` says why)."""
@@ -548,11 +630,11 @@ class CodingApp:
     def _changed(self, what: str) -> None:  # a Workstation listener: runs under the lock
         if what == "cursor":
             self._scene_wanted.set()
-        img = self._frame_image() if what == "cursor" else None
+        img = self._frame_picture() if what == "cursor" else None
         for c in list(self._clients.values()):
             try:
                 if img is not None and c.last.get("frame") != self.ws.cursor:
-                    c.widgets["image"].image = img
+                    show(c.widgets["image"], img)
                     c.client.flush()  # the frame goes ahead of the text, in its own update
                     c.last["frame"] = self.ws.cursor
                     self.shown[c.client.client_id] = (self.ws.cursor, time.monotonic())
@@ -566,7 +648,7 @@ class CodingApp:
         ws, w = self.ws, c.widgets
         i = ws.info()
         if force:
-            w["image"].image = self._frame_image()
+            show(w["image"], self._frame_picture())
             c.last["frame"] = ws.cursor
         texts = {"info": info_markdown(i), "codes": codes_markdown(i)}
         if i.problem is not None and self.frame_problem is None and self._logged != (i.frame, i.problem):
@@ -578,11 +660,7 @@ class CodingApp:
         snap_counts = {g: int((t.code >= 0).sum()) for g, t in ws.tracks.items()}
         texts["summary"] = "coded frames: " + ", ".join(f"{g} {n}" for g, n in snap_counts.items())
         if "window" in w and c.window_cue is not None:
-            d = next((x for x in ws.windows if x.cue_t_ns == c.window_cue.t_ns), None)
-            first, last = ws.timeline.window(c.window_cue)
-            texts["window"] = f"frames {first + 1}–{last + 1} (1.5 s before the cue): " + (
-                "**undecided**" if d is None else f"**{'Looking' if d.looking else 'Not Looking'}**"
-            )
+            texts.update(self._window_texts(c, c.window_cue))
         for k, v in texts.items():
             if k in w and c.last.get(k) != v:
                 w[k].content = v

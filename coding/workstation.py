@@ -527,6 +527,14 @@ class Workstation:
             return ""
         return f"#{k + 1}" if self.blind else self.timeline.stages[k]
 
+    def jpeg(self, frame: int | None = None) -> tuple[bytes, tuple[int, int, int]] | None:
+        """The frame's JPEG as recorded and its (height, width, 3), or None where it is not one."""
+        f = self.cursor if frame is None else frame
+        msg = self.session.stream(self.timeline.ref.frame_topic)[f]
+        if isinstance(msg, ColorFrame) and isinstance(msg.image, bytes) and msg.image[:2] == b"\xff\xd8":
+            return msg.image, (msg.intrinsics.height, msg.intrinsics.width, 3)
+        return None
+
     def image(self, frame: int | None = None) -> np.ndarray:
         """The frame as an RGB array (a depth-only session's depth, false-coloured)."""
         f = self.cursor if frame is None else frame
@@ -565,15 +573,29 @@ class Workstation:
         pose = self._camera_poses.at(depth.frame_id, depth.t_ns)
         return None if pose is None else pose.T_parent_child
 
-    def window_sheet(self, cue: CueMark, columns: int = 5, width: int = 200) -> np.ndarray:
-        """The frames of the window before a cue side by side (one image), for one decision."""
+    def window_sheet(
+        self, cue: CueMark, page: int = 0, columns: int = 3, rows: int = 3, width: int = 320
+    ) -> np.ndarray:
+        """One page of the window before a cue: ``columns`` x ``rows`` of its frames, in order, each
+        ``width`` pixels wide and stamped with its frame number and its time before the cue."""
         first, last = self.timeline.window(cue)
-        picks = np.unique(np.linspace(first, last, min(10, last - first + 1)).round().astype(int))
+        per_page = columns * rows
+        frames = range(first + page * per_page, min(last, first + (page + 1) * per_page - 1) + 1)
         tiles = []
-        for f in picks:
-            img = self.image(int(f))
+        for f in frames:
+            img = self.image(f)
             h = round(img.shape[0] * width / img.shape[1])
-            tiles.append(cv2.resize(img, (width, h), interpolation=cv2.INTER_AREA))
-        rows = [tiles[i : i + columns] for i in range(0, len(tiles), columns)]
+            tile = np.ascontiguousarray(cv2.resize(img, (width, h), interpolation=cv2.INTER_AREA))
+            before_s = (cue.t_ns - int(self.timeline.t_ns[f])) / 1e9
+            text = f"{f + 1}  -{before_s:.2f} s"
+            cv2.putText(tile, text, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 3, cv2.LINE_AA)
+            cv2.putText(tile, text, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1, cv2.LINE_AA)
+            tiles.append(tile)
         blank = np.zeros_like(tiles[0])
-        return np.vstack([np.hstack(r + [blank] * (columns - len(r))) for r in rows])
+        grid = [tiles[i : i + columns] for i in range(0, len(tiles), columns)]
+        return np.vstack([np.hstack(r + [blank] * (columns - len(r))) for r in grid])
+
+    def window_pages(self, cue: CueMark, per_page: int) -> int:
+        """How many pages of ``per_page`` frames the window before a cue fills."""
+        first, last = self.timeline.window(cue)
+        return -(-(last - first + 1) // per_page)

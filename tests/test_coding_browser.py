@@ -264,3 +264,29 @@ def test_undo_redo_and_clear_by_hotkey(browser: Any, session: Path) -> None:  # 
     assert proc.returncode == 0, err
     names = load_codes(sidecar_path(session, "ann")).names("gaze")
     assert list(names[:5]) == ["robot", None, None, None, None]
+
+
+def test_the_picture_fills_the_window_beside_the_controls_zooms_and_pages_the_ja_window(
+    browser: Any,  # noqa: F811
+    session: Path,
+) -> None:
+    proc, url = _start(session, "--coder", "ann", "--rerun", "none")
+    widest = "Math.max(...[...document.querySelectorAll('img')].map(i => i.clientWidth))"
+    natural = "[...document.querySelectorAll('img')].filter(i => i.clientWidth > 500).map(i => i.naturalWidth)"
+    try:
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.goto(url)
+        page.get_by_text("frame 1 / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        assert page.evaluate(widest) >= 700  # the side panel showed it 366 px wide
+        assert page.evaluate(natural) == [64]  # the session's 64×48 frames, scaled up by the page
+        page.get_by_label("Zoom", exact=True).click()  # viser's dropdown: a combobox and its listbox
+        page.get_by_role("option", name="2×", exact=True).click()
+        wait_until(lambda: page.evaluate(natural) == [32], 10.0, "the zoomed frame")  # half the frame, its middle
+        page.get_by_text("JA window", exact=True).click()
+        page.get_by_text("frames 31–36 of 31–75 · page 1 / 8").wait_for(timeout=UI_TIMEOUT_MS)
+        page.get_by_text("later ▶").click()
+        page.get_by_text("frames 37–42 of 31–75 · page 2 / 8").wait_for(timeout=UI_TIMEOUT_MS)
+        page.close()
+    finally:
+        _out, err = stop(proc, 2, timeout_s=90)
+    assert proc.returncode == 0, err
