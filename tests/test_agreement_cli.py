@@ -19,7 +19,7 @@ from pipelines.session import Session
 from pipelines.session.sidecar import find_sidecars, load_codes, save_codes, sidecar_path
 from pipelines.session.timeline import open_timeline
 
-from .cli import gazewoz
+from .cli import assert_refused, gazewoz
 from .coding_helpers import coding_session
 
 SCHEME = load_scheme()
@@ -176,9 +176,4 @@ def test_bad_input_one_line_exit_2(coded: Path, tmp_path: Path, capsys: pytest.C
         (["code", "adjudicate", s, "--by", "eve", "--episodes", str(bad_choice)], "'zed' is neither a coder"),
         (["code", "adjudicate", s, "--by", "eve", "--episodes", str(stale)], "not one disagreement episode"),
     ]
-    for argv, message in cases:
-        before = sorted(p.name for p in tmp_path.iterdir())
-        assert main(argv) == 2, argv
-        err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1 and message in err and "Traceback" not in err, (argv, err)
-        assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
+    assert_refused(main, cases, tmp_path, capsys)

@@ -14,6 +14,7 @@ from gazewoz import main
 from pipelines.annotation.codes import load_scheme
 from pipelines.session.sidecar import find_sidecars, load_codes, sidecar_path
 
+from .cli import assert_refused
 from .coding_helpers import coding_session
 
 SCHEME = load_scheme()
@@ -91,12 +92,7 @@ def test_bad_input_one_line_exit_2(coded: Path, tmp_path: Path, capsys: pytest.C
         (["code", "open", str(coded), "--coder", "a b"], "coder name"),
         (["code", "open", str(coded), "--coder", "ann", "--scheme", str(tmp_path / "none.toml")], "none.toml"),
     ]
-    for argv, message in cases:
-        before = sorted(p.name for p in tmp_path.iterdir())
-        assert main(argv) == 2, argv
-        err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1 and message in err and "Traceback" not in err, (argv, err)
-        assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
+    assert_refused(main, cases, tmp_path, capsys)
     assert load_codes(sidecar_path(coded, "ann")).names("gaze")[0] == "robot"  # nothing lost
 
 
