@@ -23,7 +23,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `python benchmarks/bench_agreement.py`
 
 from benchmarks._common import Row
-from pipelines.annotation.agreement import agreement_report, cohen_kappa, concat, concat_strata
+from pipelines.annotation.agreement import cohen_kappa, concat
+from pipelines.annotation.agreement_report import agreement_report, concat_strata
 from pipelines.annotation.codes import CoderCodes, Track, load_scheme
 
 

@@ -106,7 +106,7 @@ def agreement(args: argparse.Namespace) -> int:
     (Looking, or where else the participant looks when the session's scene is known) on every frame
     it has an estimate for, so its κ with each coder is reported beside theirs with each other.
     """
-    from pipelines.annotation.agreement import agreement_report
+    from pipelines.annotation.agreement_report import agreement_report
 
     tolerance = _tolerance(args.tolerance)
     _sessions(args.sessions)

@@ -16,11 +16,8 @@ from sklearn.metrics import cohen_kappa_score
 from sklearn.metrics import confusion_matrix as sk_confusion
 
 from pipelines.annotation.agreement import (
-    LOOKING_CODES,
-    agreement_report,
     cohen_kappa,
     concat,
-    concat_strata,
     confusion_matrix,
     consensus,
     consensus_codes,
@@ -30,6 +27,7 @@ from pipelines.annotation.agreement import (
     krippendorff_alpha_nominal,
     percent_agreement,
 )
+from pipelines.annotation.agreement_report import LOOKING_CODES, agreement_report, concat_strata
 from pipelines.annotation.codes import CoderCodes, Track, load_scheme
 
 SCHEME = load_scheme("thesis")

@@ -10,8 +10,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pipelines.annotation.agreement import (
-    WINDOW_GROUP,
-    agreement_report,
     cohen_kappa,
     differing,
     disagreement,
@@ -19,6 +17,7 @@ from pipelines.annotation.agreement import (
     tolerate,
     tolerated,
 )
+from pipelines.annotation.agreement_report import WINDOW_GROUP, agreement_report
 from pipelines.annotation.codes import CoderCodes, Track, WindowDecision, load_scheme
 
 SCHEME = load_scheme("thesis")
