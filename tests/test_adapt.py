@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from pipelines.angles import wrap_rad
 from pipelines.annotation.codes import CoderCodes, Track, load_scheme
 from pipelines.read.adapt import (
     MIN_PER_CLASS,
@@ -27,7 +28,7 @@ from pipelines.read.labels import (
     frame_labels,
 )
 from pipelines.read.perception import facing_yaw_rad
-from pipelines.read.s6_look import gaze_target
+from pipelines.read.s6_look import gaze_target, nearest_target
 
 
 def _coder(name: str, code: list[int]) -> CoderCodes:
@@ -78,6 +79,24 @@ def test_a_head_facing_an_object_by_its_direction_has_that_object_as_its_gaze_ta
     yaw = facing_yaw_rad(head, obj)
     assert -np.pi <= yaw <= np.pi
     assert gaze_target(np.array(head), yaw, {"box": obj}) == "box"
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.floats(1.0, 3.0),
+    st.floats(-1.5, 1.5),
+    st.floats(-1.2, 1.2),
+    st.lists(st.tuples(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0)), min_size=1, max_size=3),
+)
+def test_the_prefills_gaze_target_from_rows_is_the_live_pipelines(
+    hx: float, hy: float, yaw: float, objects: list[tuple[float, float]]
+) -> None:
+    head = np.array([hx, hy, 1.6])
+    marks = {f"o{k}": (ox, oy, 0.8) for k, (ox, oy) in enumerate(objects) if np.hypot(ox - hx, oy - hy) > 0.3}
+    if not marks:
+        return
+    off = wrap_rad(np.array([facing_yaw_rad(head, xyz) for xyz in marks.values()]) - yaw)  # as the rows hold them
+    assert nearest_target(tuple(marks), off) == gaze_target(head, yaw, marks)
 
 
 def _dataset(n: int, rng: np.random.Generator, band_deg: float) -> CodedDataset:

@@ -26,7 +26,7 @@ from pipelines.read.model import load_models
 from pipelines.read.perception import ParticipantRows, Reading, landmarks, participant_rows
 from pipelines.read.pipeline import Models
 from pipelines.read.s5_fusion import HyeFusion
-from pipelines.read.s6_look import LookConfig, p_looking
+from pipelines.read.s6_look import LookConfig, nearest_target, p_looking
 
 if TYPE_CHECKING:
     from pipelines.session import Session
@@ -84,11 +84,9 @@ def answers(
             p[known] = [p_looking(y, sd, look) for y, sd in zip(yaw[known], std, strict=True)]
     target = [""] * len(rows)
     if rows.landmark_names:
-        err = np.abs(wrap_rad(rows.landmark_yaw_rad - yaw[:, None]))
-        best = np.argmin(np.where(np.isfinite(err), err, np.inf), axis=1)
+        off = wrap_rad(rows.landmark_yaw_rad - yaw[:, None])
         for i in np.flatnonzero(known):
-            e = err[i, best[i]]
-            target[i] = rows.landmark_names[best[i]] if e < np.radians(look.target_tolerance_deg) else "other"
+            target[i] = nearest_target(rows.landmark_names, off[i], look)
     return p, yaw, target
 
 

@@ -44,10 +44,13 @@ def gaze_target(
         return ""
     to_sensor = np.arctan2(-head_m[1], -head_m[0])
     facing = to_sensor + yaw_rad
-    best, best_err = "other", np.radians(cfg.target_tolerance_deg)
-    for name, xyz in landmarks_m.items():
-        d = np.asarray(xyz, np.float64)[:2] - head_m[:2]
-        err = float(circular_error_rad(np.arctan2(d[1], d[0]), facing))
-        if err < best_err:
-            best, best_err = name, err
-    return best
+    d = np.array([xyz[:2] for xyz in landmarks_m.values()], np.float64) - head_m[:2]
+    return nearest_target(tuple(landmarks_m), circular_error_rad(np.arctan2(d[:, 1], d[:, 0]), facing), cfg)
+
+
+def nearest_target(names: tuple[str, ...], off_rad: np.ndarray, cfg: LookConfig = LookConfig()) -> str:
+    """The landmark nearest the facing direction (``off_rad``: each one's angle from it, NaN where it
+    is not placed) when within ``target_tolerance_deg``, else "other"."""
+    off = np.where(np.isfinite(off_rad), np.abs(off_rad), np.inf)
+    best = int(np.argmin(off))
+    return names[best] if off[best] < np.radians(cfg.target_tolerance_deg) else "other"
