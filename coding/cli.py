@@ -157,12 +157,14 @@ def _prefill(ws: Any, scheme: Any, args: argparse.Namespace) -> None:
     from .adapting import Adapter
     from .prefill import compute_prefill
 
-    rows: list[Any] = []
+    kept: list[Any] = []
     try:
-        ws.prefill, ws.people = compute_prefill(ws.session, ws.timeline, scheme, args.model, rows.append)
+        keep = lambda rows, fusion: kept.append((rows, fusion))  # noqa: E731
+        ws.prefill, ws.people = compute_prefill(ws.session, ws.timeline, scheme, args.model, keep)
     except ValueError as e:
         raise UserError(str(e)) from None
-    ws.adapter = Adapter(rows[0], args.model)  # the page's "Adapt to my codes" refits on these rows
+    rows, fusion = kept[0]
+    ws.adapter = Adapter(rows, args.model, base=fusion)  # the page's "Adapt to my codes" refits on these rows
     ws.review_how = args.review
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from pipelines.annotation.codes import Prefill, Scheme
 from pipelines.read.perception import ParticipantRows, Reading
@@ -22,11 +23,11 @@ def compute_prefill(
     tl: Timeline,
     scheme: Scheme,
     model: Path | None = None,
-    keep_rows: Callable[[ParticipantRows], None] | None = None,
+    keep_rows: Callable[[ParticipantRows, Any], None] | None = None,
 ) -> tuple[Prefill, dict[int, tuple[PersonView, ...]]]:
     """The proposals, and the people the pipeline saw in each depth frame (by its ``t_ns``, in
     the robot's base frame, for the page's 3D view); ``keep_rows`` is given the participant's rows
-    (what "adapt" refits on, ``coding.adapting``)."""
+    and the fusion that read them (what "adapt" refits on, ``coding.adapting``)."""
     views: dict[int, tuple[PersonView, ...]] = {}
 
     def keep(r: Reading) -> None:

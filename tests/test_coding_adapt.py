@@ -159,10 +159,10 @@ def test_adapt_reproposes_only_the_uncoded_frames_from_the_adapted_model(box: tu
     session = shutil.copy(box[0], tmp_path / "box.mcap")
     truth = box[1]
     ws = Workstation(session, "ann", SCHEME)
-    kept: list[ParticipantRows] = []
-    ws.prefill, ws.people = compute_prefill(ws.session, ws.timeline, SCHEME, None, kept.append)
-    (rows,) = kept
-    ws.adapter = Adapter(rows)
+    kept: list[tuple[ParticipantRows, Any]] = []
+    ws.prefill, ws.people = compute_prefill(ws.session, ws.timeline, SCHEME, None, lambda *a: kept.append(a))
+    ((rows, fusion),) = kept
+    ws.adapter = Adapter(rows, base=fusion)  # the fusion that read the rows: the model is not loaded again
     t = ws.timeline.t_ns
     shown = ws.prefill.code.copy()
     for f in range(80, 200):  # the truth, frame by frame: confirming the proposals it agrees with

@@ -44,12 +44,12 @@ def compute_prefill(
     layout: SceneLayout,
     model: Path | None = None,
     on_frame: Callable[[Reading], None] | None = None,
-    keep_rows: Callable[[ParticipantRows], None] | None = None,
+    keep_rows: Callable[[ParticipantRows, HyeFusion | AdaptedFusion], None] | None = None,
 ) -> Prefill:
     """The proposals for the timeline's frames. ``layout`` is the session's scene (its objects give
     the gaze targets; none known: no targets); ``on_frame`` sees each depth frame's ``Reading`` (the
-    coding page keeps its people for the 3D view), ``keep_rows`` the participant's rows (the coding
-    page adapts the model on them). Without a usable model: ``ValueError``."""
+    coding page keeps its people for the 3D view), ``keep_rows`` the participant's rows and the model's
+    fusion that read them (the coding page adapts it on them). Without a usable model: ``ValueError``."""
     fusion, fine, status = load_models(model)
     if fusion is None:
         raise ValueError(f"the Read pipeline needs the head-yaw model: {status}")
@@ -58,7 +58,7 @@ def compute_prefill(
     frames = tqdm(s.depth_with_pose(tl.camera), total=n, unit="frame", desc="prefill", disable=None)
     rows = participant_rows(frames, Models(fusion=fusion, fine=fine), targets, on_frame)
     if keep_rows is not None:
-        keep_rows(rows)
+        keep_rows(rows, fusion)
     return proposals(rows, scheme, tl.t_ns)
 
 
