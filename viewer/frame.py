@@ -41,6 +41,8 @@ class PersonView:
     """The person the console treats as the participant (cues look at them, the gate watches them)."""
     head_status: str = ""
     """Why Looking is unknown although the person is seen ("head cut by the image's left edge"; "": it is not)."""
+    theta_rad: float | None = None
+    """θ, the head's yaw from the line to the sensor (0: faces the sensor; None: no estimate)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,6 +111,7 @@ def person_views(
                 interaction_zone(x, y),
                 participant=int(e.person) == participant,
                 head_status=getattr(e, "head_status", ""),  # a head cut by the image's edge: Looking unknown
+                theta_rad=e.yaw_rad,
             )
         )
     return tuple(out)

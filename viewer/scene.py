@@ -48,6 +48,11 @@ ZONE_RGB = {"near": (255, 170, 0), "far": (0, 170, 255)}
 GRID_RGB = (205, 205, 210)
 CLOUD_RGB = (110, 125, 150)
 OBJECT_RGB = {"left_object": (210, 40, 40), "right_object": (40, 90, 210)}
+LABEL_SCALE = 1.5
+"""The scene's labels, × viser's 12 CSS px: at the no-GPU URL's half resolution (``NO_GPU_DPR``) a
+label is drawn at 9 device px, the least that reads (at 0.7 it was 4 px: a smudge)."""
+PERSON_LABEL_SCALE = 1.8
+"""A person's label (id, Looking, P, zone): what the wizard reads first."""
 
 
 def start_server(host: str, port: int, label: str = "gazewoz console") -> Server:
@@ -179,7 +184,13 @@ class _PersonSlot:
         self.look = scene.add_icosphere(
             f"{p}/head/looking", radius=0.055, color=LOOKING_RGB[None], position=(0.0, 0.0, 0.22)
         )
-        self.label = scene.add_label(f"{p}/head/label", "", position=(0.0, 0.0, 0.32), anchor="bottom-center")
+        self.label = scene.add_label(
+            f"{p}/head/label",
+            "",
+            position=(0.0, 0.0, 0.32),
+            anchor="bottom-center",
+            font_screen_scale=PERSON_LABEL_SCALE,
+        )
         self._shown = False
         self._sigma = -1.0
         self._text = ""
@@ -247,7 +258,7 @@ def _draw_floor_and_zones(scene: Any) -> None:
             f"{name} ({lo:g}-{hi:g} m)",
             position=(*pts[0], 0.02),
             anchor="bottom-center",
-            font_screen_scale=0.7,
+            font_screen_scale=LABEL_SCALE,
         )
     lines("/zones/proxemic/rings", rings, (140, 140, 150), 0.012, 0.004)
     for z in INTERACTION_ZONES:
@@ -268,7 +279,7 @@ def _draw_floor_and_zones(scene: Any) -> None:
             f"{z.name} interaction zone",
             position=(cx, z.half_width_m, 0.02),
             anchor="bottom-center",
-            font_screen_scale=0.7,
+            font_screen_scale=LABEL_SCALE,
         )
 
 
@@ -283,7 +294,7 @@ def _draw_objects(scene: Any, objects: Mapping[str, Any]) -> None:
             name.replace("_", " "),
             position=(0.0, 0.0, 0.08),
             anchor="bottom-center",
-            font_screen_scale=0.7,
+            font_screen_scale=LABEL_SCALE,
         )
 
 
@@ -307,7 +318,7 @@ def _draw_robot(scene: Any, layout: SceneLayout) -> tuple[Any, Any, Any, Any]:
         "arrows: off",
         position=(0.0, 0.0, 0.14),
         anchor="bottom-center",
-        font_screen_scale=0.6,
+        font_screen_scale=LABEL_SCALE,
     )
     return head, head_box, arrows, arrows_label
 

@@ -46,7 +46,9 @@ from .console_text import (
     stage_markdown,
     timing_markdown,
 )
+from .health import add_health_panel, health_markdown
 from .live import SAFE_KINDS, TIMEOUT_CHOICES, LiveLoop, LiveStatus
+from .reading_view import CHART_HZ, add_reading_panel, update_reading_panel
 from .robot import LIGHTS
 from .trials import add_trial_controls, update_trial_controls
 
@@ -78,6 +80,9 @@ class _Admitted:
     last_allowed: tuple[str, ...] | None = None
     in_control: bool | None = None
     last_refusal: int = 0
+    last_alert: int | None = None
+    """The newest enter/leave alert already shown (None: none looked at yet; older ones are not shown)."""
+    next_chart: float = 0.0
 
     @property
     def origin(self) -> str:
@@ -201,6 +206,8 @@ class Console:
         wizard = role == "wizard"
         if wizard:
             self._add_safety(gui, p)
+        with gui.add_folder("Reading"):  # the participant now and over the last 30 s (woz.reading_view)
+            add_reading_panel(gui, w, GateConfig().p_threshold)
         with gui.add_folder("Protocol"):
             w["stage"] = gui.add_markdown("")
             if wizard:
@@ -228,6 +235,8 @@ class Console:
             w["image"] = gui.add_image(np.zeros((240, 320, 3), np.uint8), format="jpeg", jpeg_quality=70)
         with gui.add_folder("Log"):
             w["log"] = gui.add_markdown("")
+        with gui.add_folder("Health"):  # topic rates, drops, the robot's link (woz.health)
+            add_health_panel(gui, w, p.control if wizard else None, self._act, self.loop)
         w["diag"] = gui.add_markdown("")
         self._names[role] += 1
         name = f"{role[0].upper()}{self._names[role]}"
@@ -481,6 +490,8 @@ class Console:
         self._set(a, "robot", robot_markdown(s))
         self._set(a, "people", people_markdown(s))
         self._set(a, "log", log_markdown(s))
+        self._set(a, "health", health_markdown(s.topic_hz, s.dropped, s.link, bool(s.recording_path)))
+        self._show_reading(a, s)
         gate = f"**armed:** {s.armed}" if s.armed else "_no cue armed_"
         self._set(a, "gate", f"{gate}  \n**timed out:** {s.gate_timeout}" if s.gate_timeout else gate)
         in_control = controller == a.client.client_id
@@ -515,6 +526,20 @@ class Console:
                     b.visible = name in s.allowed
                 a.widgets["cues_none"].visible = not any(n in s.allowed for n in a.cue_buttons)
                 a.last_allowed = s.allowed
+
+    def _show_reading(self, a: _Admitted, s: LiveStatus) -> None:
+        """The reading panel (its chart at ``CHART_HZ``), and each enter/leave alert once."""
+        now = time.monotonic()
+        if now >= a.next_chart:
+            a.next_chart = now + 1.0 / CHART_HZ
+            threshold = float(a.widgets["g_p"].value) if "g_p" in a.widgets else GateConfig().p_threshold
+            update_reading_panel(a.widgets, s.reading, s.t_ns, threshold)
+        newest = s.alerts[0].seq if s.alerts else 0
+        if a.last_alert is not None:
+            for alert in reversed([x for x in s.alerts if x.seq > a.last_alert]):
+                colour = "green" if alert.kind == "entered" else "orange"
+                a.client.add_notification("Participant", alert.text, color=colour, auto_close_seconds=5.0)
+        a.last_alert = newest
 
     def _who(self, controller: int | None) -> str:
         return "nobody in control" if controller is None else f"in control: browser #{controller}"

@@ -16,7 +16,9 @@ from pipelines.messages import ProtocolEvent
 from pipelines.study.cues import GateConfig
 from viewer.frame import SceneFrame
 
+from ..health import reconnect
 from ..perception import Perception, ReadPipeline
+from ..reading_view import Reading
 from ..robot import Robot, RobotUnavailableError
 from ..sources import Source
 from .config import TIMEOUT_CHOICES, Clock, LiveConfig
@@ -64,6 +66,8 @@ class LiveLoop:
             participant=self.sensing.participant_head,
         )
         self.protocol = ProtocolRunner(cfg, self.journal, self.recorder, self.cues, source)
+        self.reading = Reading()
+        """The participant's reading over the last 30 s and the enter/leave alerts."""
         self._status = LiveStatus()
         self._started = False
 
@@ -229,6 +233,10 @@ class LiveLoop:
     def set_lights(self, colour: str, origin: str = "") -> None:
         self._submit(self._do_lights, colour, origin)
 
+    def reconnect_robot(self, origin: str = "") -> None:
+        """Reconnect the robot's link now (``woz.health.reconnect``): logged and recorded."""
+        self._submit(self._do_reconnect, self.clock(), origin)
+
     def set_gate_entry_cues(self, on: bool, origin: str = "") -> None:
         self._submit(self.protocol.set_gate_entry, bool(on), origin)
 
@@ -261,6 +269,18 @@ class LiveLoop:
             self.journal.note(t, "error", f"lights: {e}")
             return
         self.journal.record(ProtocolEvent(t, "note", f"lights={colour}", origin or "wizard"))
+
+    def _do_reconnect(self, t: int, origin: str) -> None:
+        what = reconnect(self.robot)
+        self.journal.note(t, "info", f"reconnect: {what}" + (f" ({origin})" if origin else ""))
+        self.journal.record(ProtocolEvent(t, "note", f"robot reconnect: {what}", origin or "wizard"))
+
+    def _on_reading(self, t: int, participant: Any) -> None:
+        """The participant's reading; an alert when they enter or leave the view: logged and recorded."""
+        alert = self.reading.on_perception(t, participant)
+        if alert is not None:
+            self.journal.note(t, "info" if alert.kind == "entered" else "warn", alert.text)
+            self.journal.record(ProtocolEvent(t, "note", alert.text, "console"))
 
     def _do_cancel_armed(self, t: int, origin: str) -> None:
         if self.cues.gate.armed is None:
@@ -299,11 +319,19 @@ class LiveLoop:
             for p in self.sensing.perceptions():
                 self.protocol.on_perception(p)  # presence first: it may move the stage on
                 self.cues.on_perception(p.t_ns, p.participant)
+                self._on_reading(p.t_ns, p.participant)
             self.cues.tick(now)
             self.protocol.tick(now)
             if time.monotonic() >= next_status:
                 self._status = make_status(
-                    self.clock(), self.protocol, self.cues, self.recorder, self.sensing, self.robot, self.journal
+                    self.clock(),
+                    self.protocol,
+                    self.cues,
+                    self.recorder,
+                    self.sensing,
+                    self.robot,
+                    self.journal,
+                    self.reading,
                 )
                 next_status = time.monotonic() + 0.05
         # what was asked before stopping still happens (a last note, a choice)

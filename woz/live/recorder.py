@@ -16,9 +16,10 @@ from pathlib import Path
 from typing import Any
 
 from pipelines.messages import CueCommand, Message
-from pipelines.session import SessionError, SessionMetadata, SessionWriter
+from pipelines.session import SessionError, SessionMetadata, SessionWriter, topic_of
 from pipelines.session.metadata import SceneLayout
 
+from ..health import TopicRates
 from ..robot import Robot
 from ..sources import Source
 from .config import LiveConfig
@@ -45,6 +46,8 @@ class Recorder:
         """The last closed writer's stats."""
         self.sessions: list[tuple[Path, Any, int]] = []
         """Every session file finished: (path, the writer's stats, cues commanded)."""
+        self.rates = TopicRates()
+        """Messages written per second, per topic (the Health panel)."""
 
     @property
     def is_open(self) -> bool:
@@ -55,6 +58,7 @@ class Recorder:
         sensor's static transforms written first."""
         self.recording_sensors = not cfg.protocol.record_from
         self._cues = 0
+        self.rates.clear()
         with self._lock:
             self._written = 0
         if cfg.record_dir is not None:
@@ -81,6 +85,7 @@ class Recorder:
                 self._on_error(str(e))
             return
         if ok:
+            self.rates.add(topic or topic_of(msg), time.monotonic())
             with self._lock:
                 self._written += 1
 

@@ -4,12 +4,15 @@ control thread (``make_status``) about 20 times a second and read by the GUI fro
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
 from pipelines.study.protocol_run import allowed_cues, remaining_s, stage_elapsed_s
 from viewer.frame import PersonView
 
+from ..health import LinkState, link_state
+from ..reading_view import Alert, Reading, ReadingSample
 from ..robot import Robot, RobotHealth
 from .cues import CueManager, CueTiming
 from .journal import Journal
@@ -72,6 +75,13 @@ class LiveStatus:
     """The session files finished so far (one per participant)."""
     refusals: tuple[tuple[int, str, str], ...] = ()
     """Recent refused actions, newest first: (sequence number, origin, what and why)."""
+    topic_hz: tuple[tuple[str, float], ...] = ()
+    """Messages written to the session per second, per topic (``woz.health``)."""
+    link: LinkState = field(default_factory=lambda: LinkState("simulated", True))
+    reading: tuple[ReadingSample, ...] = ()
+    """The participant over the last 30 s, oldest first (``woz.reading_view``)."""
+    alerts: tuple[Alert, ...] = ()
+    """Recent alerts of the participant entering or leaving the view, newest first."""
 
 
 def make_status(
@@ -82,6 +92,7 @@ def make_status(
     sensing: Sensing,
     robot: Robot,
     journal: Journal,
+    reading: Reading,
 ) -> LiveStatus:
     """Everything the console shows at ``t``, one field group per part."""
     return LiveStatus(
@@ -93,6 +104,9 @@ def make_status(
         **_sensing(t, sensing),
         log=tuple(journal.log),
         refusals=tuple(journal.refusals),
+        link=link_state(robot, t),
+        reading=tuple(reading.samples),
+        alerts=tuple(reading.alerts),
     )
 
 
@@ -158,6 +172,7 @@ def _recording(recorder: Recorder) -> dict[str, Any]:
         "dropped": dropped,
         "record_error": err,
         "sessions": tuple(str(p) for p, _stats, _cues in recorder.sessions),
+        "topic_hz": tuple(recorder.rates.rates(time.monotonic()).items()),
     }
 
 

@@ -50,7 +50,12 @@ class RosbridgeRobot(Robot):
         self._speech_until: float | None = None
         self._speech_text = ""
         self._lights = "off"
-        self._link = _Link(url, cfg.reconnect_max_s, on_close=self._on_link_lost)
+        self._connect()
+
+    def _connect(self) -> None:
+        """A link to rosbridge with the robot's topics advertised and its joint states subscribed."""
+        cfg = self.cfg
+        self._link = _Link(self.url, cfg.reconnect_max_s, on_close=self._on_link_lost)
         self._head_topic = self._link.topic(cfg.head_topic, "trajectory_msgs/JointTrajectory")
         self._speech_topic = self._link.topic(cfg.speech_topic, "std_msgs/String") if cfg.speech_topic else None
         self._speech_stop = self._link.topic(cfg.speech_stop_topic, "std_msgs/Empty") if cfg.speech_stop_topic else None
@@ -61,6 +66,19 @@ class RosbridgeRobot(Robot):
                 t.advertise()
         self._js_topic = self._link.topic(cfg.joint_states_topic, "sensor_msgs/JointState", queue_length=1)
         self._js_topic.subscribe(self._on_joint_state)
+
+    def reconnect(self) -> None:
+        """A new link now, instead of waiting for the old one's next retry (its backoff grows to
+        ``reconnect_max_s``); the old link is closed (a loss it had was reported already, and a cue
+        running goes on being followed through the new link's joint states)."""
+        with self._cmd:  # no command is half sent on the old link
+            with self._io:  # the old link's loss ends what ran on it, not what the new one will carry
+                if self._lost:
+                    self._lost = False
+                    self._life.cancel_all(self._clock(), "link lost")
+            old = self._link
+            self._connect()
+        old.close()
 
     def wait_connected(self, timeout_s: float | None = None) -> bool:
         """Whether the websocket is up within ``timeout_s`` (default: the config's connect timeout)."""
