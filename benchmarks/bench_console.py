@@ -1,6 +1,7 @@
 """Console benchmark: frame-to-browser latency and update rate of the live view, in headless chromium.
 
     .venv/bin/python benchmarks/bench_console.py [--seconds 20] [--strides 4 8] [--view-hz 15] [--query Q] [--gpu]
+    .venv/bin/python benchmarks/bench_console.py --keys 12 [--query '?fixedDpr=0.5']   # key press -> head moves
 
 Runs the live loop on the simulated box-choice scenario (15 Hz sensor, the simulator's ground
 truth as the perception, so the Read pipeline's cost does not blur the view's) with the console,
@@ -12,6 +13,12 @@ in the same atomic update as its point cloud, people and robot pose) appears in 
   "sent" is the part until the console hands it to viser (render, pipeline, update loop);
 - rate: distinct frames the browser showed per second; the console's and the sensor's rates;
 - kB/s: websocket bytes the browser received.
+
+``--keys N``: N presses of the hotkeys M (look at the participant) and N (neutral) in turn, each
+timed from the browser's keydown to the 3D view drawing the first frame whose robot head has moved,
+in parts: keydown -> the console has the command (its stamp, ``t_press_ns``) -> the robot's motion
+starts (the cue's ``started``) -> the console hands viser the first frame with the head moved ->
+that frame's stamp is in the page -> drawn (two animation frames later: the canvas drawn with it).
 
 Not a test: numbers depend on the machine (two shared cores here, and the browser renders in
 software). See docs/console.md for measured figures.
@@ -55,15 +62,44 @@ new MutationObserver(ms => {
 """
 
 
+KEYS = """
+window.__keys = [];
+window.__drawn = [];
+document.addEventListener("keydown", e => window.__keys.push(performance.timeOrigin + e.timeStamp), true);
+new MutationObserver(ms => {
+  for (const m of ms) {
+    const t = (m.target.textContent || "").match(/frame #(\\d+) @/);
+    if (t) {  // drawn: the animation frame after the one that rendered the update
+      requestAnimationFrame(() => requestAnimationFrame(() =>
+        window.__drawn.push([performance.timeOrigin + performance.now(), +t[1]])));
+    }
+  }
+}).observe(document, {subtree: true, childList: true, characterData: true});
+"""
+
+FREE = """
+name = "bench"
+conditions = ["JA"]
+always_cues = ["stop"]
+
+[[stages]]
+id = "free"
+advance = "manual"
+cues = ["mutual_gaze", "neutral"]
+"""
+
+
 class _Timed(Console):
-    """The console, noting when each frame is handed to viser."""
+    """The console, noting when each frame is handed to viser, and the head pose it showed."""
 
     sent: dict[int, int]
+    pose: dict[int, tuple[float, float]]
 
     def _update_client(self, a: Any, frame: Any, *rest: Any) -> None:
         super()._update_client(a, frame, *rest)
         if frame is not None:
             self.sent.setdefault(frame.frame, time.time_ns())
+            self.pose.setdefault(frame.frame, (frame.head_pan_rad, frame.head_tilt_rad))
 
 
 def run(
@@ -78,7 +114,7 @@ def run(
     loop = LiveLoop(cfg, src, src.robot, TruthPerception())
     server = start_server("127.0.0.1", 0)
     console = _Timed(server, loop, Access("127.0.0.1"), view_hz=view_hz)
-    console.sent = {}
+    console.sent, console.pose = {}, {}
     loop.start()
     console.start()
     received: list[int] = []
@@ -129,6 +165,88 @@ def run(
     }
 
 
+def key_to_visible(presses: int, stride: int, view_hz: float, chromium: str, query: str = "") -> dict[str, list[float]]:
+    """``presses`` hotkey presses, each timed in parts (ms; the module docstring): a dict of lists."""
+    from playwright.sync_api import sync_playwright
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench-console-keys-"))
+    (tmp / "bench.toml").write_text(FREE)
+    p = load_protocol(tmp / "bench.toml")
+    src = SimSource("box-choice", seed=0, condition="JA", rate_hz=15.0, mute=True)
+    loop = LiveLoop(LiveConfig(p, protocol_cues(p), "JA", tmp, cloud_stride=stride), src, src.robot, TruthPerception())
+    server = start_server("127.0.0.1", 0)
+    console = _Timed(server, loop, Access("127.0.0.1"), view_hz=view_hz)
+    console.sent, console.pose = {}, {}
+    parts: dict[str, list[float]] = {k: [] for k in ("to_server", "to_started", "to_sent", "to_page", "to_drawn")}
+    parts["total"] = []
+    loop.start()
+    console.start()
+    try:
+        with sync_playwright() as pw:
+            b = pw.chromium.launch(
+                executable_path=chromium,
+                args=["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"],
+            )
+            page = b.new_page(viewport={"width": 1280, "height": 800})
+            page.add_init_script(OBSERVE + KEYS)
+            page.goto(f"http://127.0.0.1:{server.get_port()}/{query}")
+            page.get_by_text("frame #").wait_for(timeout=120_000)
+            time.sleep(3.0)
+            for i in range(presses):
+                one = _press(page, loop, console, "m" if i % 2 == 0 else "n")
+                for k, v in (one or {}).items():
+                    parts[k].append(v)
+            b.close()
+    finally:
+        console.stop()
+        loop.stop()
+        stop_server(server)
+        shutil.rmtree(tmp, ignore_errors=True)
+    return parts
+
+
+def _press(page: Any, loop: LiveLoop, console: _Timed, key: str) -> dict[str, float] | None:
+    """One key press timed in parts (ms), or None when its cue did not complete (nobody to look at)."""
+    before = max(console.pose) if console.pose else -1
+    pose0 = console.pose.get(before, (0.0, 0.0))
+    n = len(loop.status().timings)
+    page.evaluate("document.activeElement && document.activeElement.blur()")
+    page.keyboard.press(key)
+    t_end = time.monotonic() + 15
+    cue = None
+    while time.monotonic() < t_end:
+        ts = loop.status().timings
+        if len(ts) > n and ts[0].outcome != "running":
+            cue = ts[0]
+            break
+        time.sleep(0.05)
+    time.sleep(1.0)  # the last frames reach the page
+    if cue is None or cue.outcome != "completed" or cue.start_ms is None:
+        return None
+    moved = [
+        f
+        for f in sorted(console.pose)
+        if f > before and max(abs(a - b) for a, b in zip(console.pose[f], pose0, strict=True)) > 1e-3
+    ]
+    if not moved:
+        return None
+    f = moved[0]
+    key_ms = page.evaluate("window.__keys")[-1]
+    shown = {int(fr): now for now, fr, _t in page.evaluate("window.__frames") if int(fr) == f}
+    drawn = [now for now, fr in page.evaluate("window.__drawn") if int(fr) == f]
+    if f not in shown or not drawn:
+        return None
+    press_ms, sent_ms = cue.t_press_ns / 1e6, console.sent[f] / 1e6
+    return {
+        "to_server": press_ms - key_ms,
+        "to_started": cue.start_ms,
+        "to_sent": sent_ms - (press_ms + cue.start_ms),
+        "to_page": shown[f] - sent_ms,
+        "to_drawn": min(drawn) - shown[f],
+        "total": min(drawn) - key_ms,
+    }
+
+
 def rows(seconds: float = 10.0, stride: int = 8, view_hz: float = 15.0, query: str = NO_GPU_QUERY) -> list[Row]:
     """The live view in headless chromium at one cloud stride, at the console's URL for a browser
     without a GPU, as this one is (nothing without chromium)."""
@@ -166,7 +284,20 @@ def main() -> None:
     ap.add_argument("--chromium", default=shutil.which("chromium") or "/usr/bin/chromium")
     ap.add_argument("--query", default="", help=f"URL query of the page: {NO_GPU_QUERY} is the console's no-GPU URL")
     ap.add_argument("--gpu", action="store_true", help="let chromium use the machine's GPU (default: software WebGL)")
+    ap.add_argument("--keys", type=int, default=0, help="time N hotkey presses to the head moving in the 3D view")
     args = ap.parse_args()
+    if args.keys:
+        parts = key_to_visible(args.keys, args.strides[-1], args.view_hz, args.chromium, args.query)
+        n = len(parts["total"])
+        print(
+            f"key press → robot visibly moving, {n} of {args.keys} presses, "
+            f"stride {args.strides[-1]}, URL /{args.query}"
+        )
+        print("| part | median ms | min | max |\n|---|--:|--:|--:|")
+        for k, v in parts.items():
+            if v:
+                print(f"| {k} | {np.median(v):.0f} | {min(v):.0f} | {max(v):.0f} |")
+        return
     print(
         f"live view in headless chromium ({'GPU' if args.gpu else 'software WebGL'}), {args.seconds:g} s each, "
         f"console at {args.view_hz:g} Hz, sensor 15 Hz, URL /{args.query}"
