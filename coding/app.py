@@ -20,7 +20,9 @@ U adapt the prefill to this coder's codes so far (``coding.adapting``; Shift+U w
 uses U), which refits in the background and proposes again for the frames not yet coded;
 Ctrl+Z / Ctrl+Shift+Z (or Ctrl+Y) undo / redo the coder's own edits (``coding.history``), M marks
 a frame (Shift+M where the scheme uses M) and Delete / Backspace uncodes the frames from the mark
-to the cursor, or the cursor's frame without a mark, in every frame group.
+to the cursor, or the cursor's frame without a mark, in every frame group; a code's hotkey while a
+frame is marked codes that range; Alt+← / Alt+→ move the edge of the run of one code at the cursor.
+Under the frame, the timeline of code tracks with its seek slider (``coding.timeline_view``).
 
 Access is ``viewer.access``'s: on another address than 127.0.0.1 a browser without the token is
 sent nothing (participants' images are personal data). A blind coder's browser is never sent the
@@ -49,6 +51,7 @@ from viewer.callbacks import InOrder
 from viewer.scene import LiveScene
 
 from .picture import PICTURE_CSS, WINDOW_HEIGHT, ZOOMS, SheetLayout, picture_width, show, window_size, zoomed
+from .timeline_view import Painter, TimelineView, add_boundary_keys, add_timeline, timeline_css
 from .workstation import SPEEDS, FrameInfo, Workstation
 
 log = logging.getLogger("gazewoz.coding")
@@ -89,7 +92,9 @@ def codes_markdown(i: FrameInfo) -> str:
         then = " · → confirms it for this frame" if i.codes.get(group) is None else ""
         rows.append(f"prefill: {code} (p = {p:.2f}){then}")
     if i.others_disagree:
-        rows.append(f"<span style='color:#c00'>differs from {', '.join(i.others_disagree)}</span>")
+        said = dict(i.others_coded)
+        who = ", ".join(f"{c} ({html.escape(said[c])})" if c in said else c for c in i.others_disagree)
+        rows.append(f"<span style='color:#c00'>differs from {who}</span>")
     if i.acceptance is not None:
         rows.append(i.acceptance.line())
     return "  \n".join(rows)
@@ -110,7 +115,7 @@ def edit_markdown(ws: Workstation, line: str) -> str:
     if ws.mark is None:
         return line
     first, last = ws.selection()
-    marked = f"marked frame {ws.mark + 1}: Clear uncodes frames {first + 1}–{last + 1}"
+    marked = f"marked frame {ws.mark + 1}: Clear uncodes frames {first + 1}–{last + 1}, a code codes them"
     return "  \n".join(x for x in (line, marked) if x)
 
 
@@ -139,6 +144,7 @@ class _Client:
     scene: LiveScene | None = None
     sheet: SheetLayout = field(default_factory=lambda: SheetLayout(3, 2, 320))
     sheet_page: int = 0
+    timeline: TimelineView | None = None
 
 
 class CodingApp:
@@ -175,11 +181,13 @@ class CodingApp:
         self._adapt_thread: threading.Thread | None = None
         self.edit_line = ws.history_warning or ""
         """What the last undo, redo or clear did (or why the stored history was set aside)."""
+        self._painter = Painter(self._lock, self._paint_timelines)  # the timeline strips, after the frame
         ws.listeners.append(self._changed)
         self._gate = TokenGate(server, access, self._admit, self._lock, "gazewoz coding", self._leave)
 
     def start(self) -> None:
         self._player.start()
+        self._painter.start()
         if self.scene:
             self._scene_thread.start()
         if self.ws.adapter is not None and not self.ws.blind:  # the first adapt then takes seconds too
@@ -188,6 +196,7 @@ class CodingApp:
     def stop(self) -> None:
         self._stop.set()
         self._scene_wanted.set()
+        self._painter.stop()
         for t in (self._player, self._scene_thread):
             if t.is_alive():
                 t.join(timeout=2.0)
@@ -237,6 +246,8 @@ class CodingApp:
         panel = gui.add_panel()
         with panel.add_tab("Frame"):
             w["image"] = gui.add_image(self._frame_image(), format="jpeg", jpeg_quality=85)
+            c.timeline = add_timeline(gui, ws, room, self._cb)  # the codes as tracks, under the frame
+            gui.add_html(timeline_css(c.timeline.reserve_px(ws)))
             zoom = gui.add_dropdown("Zoom", options=[f"{z:g}×" for z in ZOOMS], initial_value=f"{self.zoom:g}×")
             zoom.on_update(self._cb(lambda e: self.set_zoom(float(e.target.value.rstrip("×")))))
             across = gui.add_slider("Zoom on ←→", min=0, max=100, step=5, initial_value=50)
@@ -266,11 +277,11 @@ class CodingApp:
         for g in ws.scheme.frame_groups:
             opts = [f"{x.label} [{x.hotkey.upper()}]" for x in g.codes]
             bg = gui.add_button_group(g.label, options=opts)
-            pick = lambda e, g=g, opts=opts: ws.label(g.name, g.codes[opts.index(e.target.value)].name)  # noqa: E731
+            pick = lambda e, g=g, opts=opts: self.code(g.name, g.codes[opts.index(e.target.value)].name)  # noqa: E731
             bg.on_click(self._cb(pick))
             for x in g.codes:
                 cmd = gui.add_command(f"{g.label}: {x.label}", hotkey=x.hotkey.upper(), description=g.name)
-                cmd.on_trigger(self._cb(lambda e, g=g, x=x: ws.label(g.name, x.name)))
+                cmd.on_trigger(self._cb(lambda e, g=g, x=x: self.code(g.name, x.name)))
         if ws.prefill is not None and not ws.blind:
             key, mod = adapt_hotkey(ws)
             w["adapt_button"] = gui.add_button(f"Adapt to my codes [{'Shift+' if mod else ''}{key}]", color="teal")
@@ -301,6 +312,7 @@ class CodingApp:
         ]:
             cmd = gui.add_command(label, hotkey=key, modifier=modifier, description="edit")
             cmd.on_trigger(self._cb(lambda e, act=act: act()))
+        add_boundary_keys(gui, self._cb, self.move_boundary)
         w["edit"] = gui.add_markdown("")
 
     def _add_navigation(self, c: _Client) -> None:
@@ -435,6 +447,20 @@ class CodingApp:
         edit = self.ws.redo() if redo else self.ws.undo()
         word = "redo" if redo else "undo"
         self.edit_line = f"{'↷ redone' if redo else '↶ undone'}: {edit.line()}" if edit else f"nothing to {word}"
+        self._refresh_all()
+
+    def code(self, group: str, code: str) -> None:
+        """Code the cursor's frame, or the marked range (the edit line then says which frames)."""
+        ranged = self.ws.mark is not None and self.ws.scheme.group(group).scope == "frame"
+        edit = self.ws.label(group, code)
+        if ranged:
+            self.edit_line = edit.line() if edit is not None else f"the frames were coded {group} {code} already"
+            self._refresh_all()
+
+    def move_boundary(self, direction: int) -> None:
+        """Move the edge of the run of one code at the cursor a frame left (-1) or right (1)."""
+        edit = self.ws.move_boundary(direction)
+        self.edit_line = "" if edit is None else edit.line()
         self._refresh_all()
 
     def clear(self) -> None:
@@ -671,3 +697,14 @@ class CodingApp:
             dd, v = w.get(f"session:{g.name}"), ws.session_codes.get(g.name, "–")
             if dd is not None and dd.value != v:
                 dd.value = v
+        if c.timeline is not None and force:
+            c.timeline.redraw(ws)
+        self._painter.want()  # the strips follow once the cursor rests: stepping sends the frame and text alone
+
+    def _paint_timelines(self) -> None:
+        for c in list(self._clients.values()):
+            try:
+                if c.timeline is not None:
+                    c.timeline.redraw(self.ws)  # sent only where it changed
+            except Exception as e:  # a browser that just left
+                log.debug("timeline: %s", e)

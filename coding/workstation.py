@@ -21,7 +21,9 @@ Every change of the coder's own codes (a label, a forward step's carrying or con
 window decision, a session code) is an ``coding.history.Edit``: ``undo`` / ``redo`` put back exactly
 the codes and sources it changed and move the cursor to its first frame, and the history is saved
 after the codes, in a sidecar of its own, so undo survives a restart. ``clear`` uncodes the frame at
-the cursor, or the frames from the mark (``toggle_mark``) to the cursor, in every frame group.
+the cursor, or the frames from the mark (``toggle_mark``) to the cursor, in every frame group; a code
+typed while a frame is marked codes that range (``code_range``), and ``move_boundary`` moves the edge
+of a run of one code at the cursor by a frame: each is one edit.
 """
 
 from __future__ import annotations
@@ -87,6 +89,9 @@ class FrameInfo:
     """What of this frame could not be read (a damaged part of the file), in one line."""
     acceptance: Acceptance | None = None
     """How many of the proposals this coder decided they confirmed (None: no prefill)."""
+    others_coded: tuple[tuple[str, str], ...] = ()
+    """Per coder of ``others_disagree``, what they coded here where it differs ("left_object", or
+    "gaze left_object, point none" where several groups differ)."""
 
 
 class Workstation:
@@ -306,11 +311,14 @@ class Workstation:
 
     # -- coding ----------------------------------------------------------------------------------
 
-    def label(self, group: str, code: str) -> None:
-        """Code the frame at the cursor (the state holds from here until changed)."""
+    def label(self, group: str, code: str) -> Edit | None:
+        """Code the frame at the cursor (the state holds from here until changed); while a frame is
+        marked, the frames from the mark to the cursor instead (``code_range``)."""
         with self.lock:
             g = self.scheme.group(group)
             k = g.index(code)
+            if g.scope == "frame" and self.mark is not None:
+                return self.code_range(group, code)
             before = self._state().copy()
             if g.scope == "session":
                 self.session_codes[group] = code
@@ -323,9 +331,68 @@ class Workstation:
                         source = CONFIRMED if proposal == k else CHANGED
                         self._decided_at[self.cursor] = self.adapts
                 t.code[self.cursor], t.source[self.cursor] = k, source
-            self._record(before, f"{'set' if g.scope == 'session' else 'coded'} {group} {code}")
+            edit = self._record(before, f"{'set' if g.scope == 'session' else 'coded'} {group} {code}")
             self.save()
             self._notify("codes")
+            return edit
+
+    def code_range(self, group: str, code: str, first: int | None = None, last: int | None = None) -> Edit | None:
+        """Code frames ``first``..``last`` (default: ``selection()``) of a frame group, as one edit; the
+        mark goes. Stored as ``manual``, like codes carried on: no frame's proposal was decided on its own.
+        None: they had that code already."""
+        with self.lock:
+            g = self.scheme.group(group)
+            if g.scope != "frame":
+                raise ValueError(f"{group} is coded once per session, not per frame")
+            k = g.index(code)
+            if first is None:
+                first, last = self.selection()
+            last = first if last is None else last
+            first, last = (int(np.clip(f, 0, self.timeline.n_frames - 1)) for f in sorted((first, last)))
+            before = self._state().copy()
+            t = self.tracks[group]
+            t.code[first : last + 1], t.source[first : last + 1] = k, MANUAL
+            edit = self._record(before, f"coded {group} {code}")
+            self.mark = None
+            if edit is not None:
+                self.save()
+                self._notify("codes")
+            self._notify("mark")
+            return edit
+
+    def move_boundary(self, direction: int) -> Edit | None:
+        """Move the edge of the run of one code at the cursor one frame (``direction`` -1: left, 1:
+        right), as one edit, in every frame group whose coded run has that edge at the cursor: on the
+        run's last frame → extends it (its first frame ← too), on its first frame → shrinks it, the
+        frame taking its neighbour's code (or none). The cursor moves with the edge, so pressing
+        again goes on. ValueError: no run of a code has an edge at the cursor."""
+        with self.lock:
+            if direction not in (-1, 1):
+                raise ValueError(f"direction {direction}: -1 (left) or 1 (right)")
+            f, n = self.cursor, self.timeline.n_frames
+            before, moved = self._state().copy(), []
+            for name, t in self.tracks.items():
+                k = int(t.code[f])
+                if k == UNCODED:
+                    continue
+                ahead = f + direction  # the frame past the edge on the side moved to
+                behind = f - direction
+                if 0 <= ahead < n and int(t.code[ahead]) != k:  # the run ends here: it grows by one
+                    t.code[ahead], t.source[ahead] = k, MANUAL
+                elif 0 <= behind < n and int(t.code[behind]) != k:  # the run starts here: it gives one up
+                    t.code[f], t.source[f] = t.code[behind], MANUAL
+                else:
+                    continue
+                moved.append(name)
+            if not moved:
+                raise ValueError(f"no run of a code starts or ends at frame {f + 1}: nothing to move")
+            side = "right" if direction > 0 else "left"
+            edit = self._record(before, f"moved the {' and '.join(moved)} boundary {side}")
+            if edit is not None:
+                self.save()
+                self._notify("codes")
+            self.goto(f + direction)
+            return edit
 
     def hotkey(self, key: str) -> bool:
         hit = self.scheme.by_hotkey(key)
@@ -379,7 +446,8 @@ class Workstation:
             return self.mark
 
     def selection(self) -> tuple[int, int]:
-        """The frames ``clear`` uncodes: from the mark to the cursor (either way), or the cursor's frame."""
+        """The frames ``clear`` uncodes (and a code typed codes): from the mark to the cursor (either
+        way), or the cursor's frame."""
         m = self.cursor if self.mark is None else self.mark
         return min(m, self.cursor), max(m, self.cursor)
 
@@ -485,16 +553,8 @@ class Workstation:
             if not self.blind:
                 recent = [c for c in tl.cues if c.t_ns <= t_ns and t_ns - c.t_ns <= 3_000_000_000]
                 cue = recent[-1].cue if recent else None
-            disagree = ()
-            if not self.blind:
-                disagree = tuple(
-                    o.coder
-                    for o in self.others
-                    if any(
-                        o.tracks[g].code[f] != UNCODED and t.code[f] != UNCODED and o.tracks[g].code[f] != t.code[f]
-                        for g, t in self.tracks.items()
-                    )
-                )
+            coded = () if self.blind else self._others_coded(f)
+            disagree = tuple(c for c, _ in coded)
             look, problem = None, None
             if not self.blind:
                 try:
@@ -517,7 +577,23 @@ class Workstation:
                 disagree,
                 problem,
                 self.acceptance(),
+                coded,
             )
+
+    def _others_coded(self, f: int) -> tuple[tuple[str, str], ...]:
+        """Each other coder whose code of a frame group differs from this coder's at frame ``f``, with
+        what they coded there."""
+        out = []
+        for o in self.others:
+            differ = [
+                (g, self.scheme.group(g).codes[int(o.tracks[g].code[f])].name)
+                for g, t in self.tracks.items()
+                if o.tracks[g].code[f] != UNCODED and t.code[f] != UNCODED and o.tracks[g].code[f] != t.code[f]
+            ]
+            if differ:
+                what = differ[0][1] if len(differ) == 1 else ", ".join(f"{g} {c}" for g, c in differ)
+                out.append((o.coder, what))
+        return tuple(out)
 
     def stage_name(self, frame: int) -> str:
         """The stage at a frame: its name, or for a blind coder its number ("#3"): the protocol's

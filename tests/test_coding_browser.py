@@ -271,8 +271,10 @@ def test_the_picture_fills_the_window_beside_the_controls_zooms_and_pages_the_ja
     session: Path,
 ) -> None:
     proc, url = _start(session, "--coder", "ann", "--rerun", "none")
-    widest = "Math.max(...[...document.querySelectorAll('img')].map(i => i.clientWidth))"
-    natural = "[...document.querySelectorAll('img')].filter(i => i.clientWidth > 500).map(i => i.naturalWidth)"
+    frames = "[...document.querySelectorAll('img')].filter(i => i.naturalWidth < 10 * i.naturalHeight)"
+    """Not the timeline's strip under the frame (10 or more times as wide as high)."""
+    widest = f"Math.max(...{frames}.map(i => i.clientWidth))"
+    natural = f"{frames}.filter(i => i.clientWidth > 500).map(i => i.naturalWidth)"
     try:
         page = browser.new_page(viewport={"width": 1280, "height": 800})
         page.goto(url)
@@ -290,3 +292,71 @@ def test_the_picture_fills_the_window_beside_the_controls_zooms_and_pages_the_ja
     finally:
         _out, err = stop(proc, 2, timeout_s=90)
     assert proc.returncode == 0, err
+
+
+STRIP = "[...document.querySelectorAll('img')].find(i => i.naturalWidth > 200 && i.naturalHeight < 200)"
+PIXEL = (
+    "([x, y]) => { const i = "
+    + STRIP
+    + """; const c = document.createElement('canvas');
+  c.width = i.naturalWidth; c.height = i.naturalHeight; const g = c.getContext('2d'); g.drawImage(i, 0, 0);
+  return [...g.getImageData(x, y, 1, 1).data].slice(0, 3); }"""
+)
+"""The strip's pixel (x, y) as the page has it: [r, g, b]."""
+
+
+def test_timeline_seek_code_a_marked_range_and_move_its_edge(browser: Any, session: Path) -> None:  # noqa: F811
+    from coding.timeline_view import GAP, LABEL_PX, PALETTE, RIGHT_PX, ROW_H, Layout
+    from coding.workstation import Workstation
+    from pipelines.annotation.codes import load_scheme
+
+    other = Workstation(session, "c2", load_scheme())
+    other.hotkey("a")
+    other.step(89)  # c2: left object on every frame
+    other.close()
+    proc, url = _start(session, "--coder", "ann", "--rerun", "none")
+    try:
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.goto(url)
+        page.get_by_text("frame 1 / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        strip_src = lambda: page.evaluate(f"({STRIP}).src")  # noqa: E731
+        first = strip_src()
+        seek = page.locator(".mantine-Slider-root").first  # the timeline's, under the strip
+        box, shown = seek.bounding_box(), page.evaluate(f"JSON.stringify(({STRIP}).getBoundingClientRect())")
+        assert box is not None
+        strip = __import__("json").loads(shown)
+        width = page.evaluate(f"({STRIP}).naturalWidth")
+        scale = strip["width"] / width  # the strip's frames lie over the slider's track
+        assert abs(strip["x"] + LABEL_PX * scale - box["x"]) < 8
+        assert abs(strip["x"] + (width - RIGHT_PX) * scale - (box["x"] + box["width"])) < 8
+        seek.click(position={"x": box["width"] / 2, "y": box["height"] / 2})  # click to seek: the middle
+        page.get_by_text("frame 45 / 90").or_(page.get_by_text("frame 46 / 90")).wait_for(timeout=UI_TIMEOUT_MS)
+        wait_until(lambda: strip_src() != first, 10.0, "the strip redrawn with the cursor")
+        start = int(page.inner_text("body").split("frame ")[1].split(" /")[0]) - 1
+        page.evaluate("document.activeElement && document.activeElement.blur()")
+        page.keyboard.press("m")
+        for _ in range(5):
+            page.keyboard.press("ArrowRight")
+        page.get_by_text("a code codes them").wait_for(timeout=UI_TIMEOUT_MS)
+        before = strip_src()
+        page.keyboard.press("d")  # right object, on the whole marked range
+        page.get_by_text(f"coded gaze right_object, frames {start + 1}–{start + 6}").wait_for(timeout=UI_TIMEOUT_MS)
+        page.get_by_text("differs from c2 (left_object)").wait_for(timeout=UI_TIMEOUT_MS)
+        wait_until(lambda: strip_src() != before, 10.0, "the strip showing the range coded")
+        lay = Layout(0, 89, width, LABEL_PX, RIGHT_PX)
+        y = GAP + ROW_H // 2  # ann's gaze row
+        x = lay.column(start + 2)
+        wait_until(lambda: page.evaluate(PIXEL, [x, y]) == list(PALETTE[2]), 10.0, "right object's colour there")
+        differs = page.evaluate(PIXEL, [x, GAP + 3 * (ROW_H + GAP) + ROW_H // 2])  # the row of red ticks
+        assert differs[0] > 180 and differs[1] < 80, differs
+        page.keyboard.press("Alt+ArrowRight")  # on the run's last frame: it grows by one
+        page.get_by_text(f"moved the gaze boundary right, frame {start + 7}").wait_for(timeout=UI_TIMEOUT_MS)
+        page.get_by_text(f"frame {start + 7} / 90").wait_for(timeout=UI_TIMEOUT_MS)
+        assert page.url.startswith(url.split("?")[0])  # Alt+→ did not navigate the browser
+        page.close()
+    finally:
+        _out, err = stop(proc, 2, timeout_s=90)
+    assert proc.returncode == 0, err
+    names = load_codes(sidecar_path(session, "ann")).names("gaze")
+    assert list(names[start : start + 7]) == ["right_object"] * 7
+    assert names[start - 1] is None and names[start + 7] is None
