@@ -2,10 +2,12 @@
 
 What the wizard sees: the protocol's stage with its timer, the trial controls (``woz.trials``:
 Start, Pause, Resume, Back, Restart stage, Next participant), the script of the stages ahead, only
-the cues valid in that stage (buttons, and their hotkeys from the cue library), STOP always (key 0
-or Esc), Next stage (PageDown), arming a cue to fire when the participant is Looking (or enters
-the interaction zone), every cue's latency, the recording's state and any error, the choices and free notes,
-the robot, the people tracked, the camera image, and the live 3D scene (``viewer.scene``).
+the cues valid in that stage (laid out by the cue library's grid, with their hotkeys: ``woz.cue_grid``)
+and a line of the wizard's own for the robot to say, STOP always (key 0 or Esc), Next stage
+(PageDown), arming a cue to fire when the participant is Looking (or enters the interaction zone)
+and cancelling it (Insert / Delete), every cue's latency, the recording's state and any error, the
+choices, event markers and free notes with their keys and the whole log (``woz.audit``), the robot,
+the people tracked, the camera image, and the live 3D scene (``viewer.scene``).
 
 Access: on 127.0.0.1 (the default) every browser is a wizard. On any other address an access
 token is required: a browser without it is sent nothing of the session (no controls, no scene,
@@ -36,9 +38,9 @@ from viewer.callbacks import InOrder
 from viewer.frame import SceneFrame
 from viewer.scene import LiveScene
 
+from .audit import add_choices, add_log, add_markers, log_html
 from .console_text import (
     diagnostics_markdown,
-    log_markdown,
     people_markdown,
     recording_markdown,
     robot_markdown,
@@ -46,6 +48,7 @@ from .console_text import (
     stage_markdown,
     timing_markdown,
 )
+from .cue_grid import add_cue_grid, add_say, update_cue_grid
 from .health import add_health_panel, health_markdown
 from .live import SAFE_KINDS, TIMEOUT_CHOICES, LiveLoop, LiveStatus
 from .reading_view import CHART_HZ, add_reading_panel, update_reading_panel
@@ -55,6 +58,9 @@ from .trials import add_trial_controls, update_trial_controls
 log = logging.getLogger("gazewoz.console")
 NEXT_STAGE_KEY = "pagedown"  # a presentation clicker's "next"
 STOP_KEY = "escape"
+ARM_KEY = "insert"  # Insert / Delete beside Home / End / PageUp / PageDown: the run's keys in one block
+CANCEL_KEY = "delete"
+TAKE_KEY = "T"  # with Shift (Shift + letters: the choices; Shift + digits: the markers)
 TIMEOUT_BUTTONS = tuple(
     zip(TIMEOUT_CHOICES, ("Retry (arm again)", "Fire now", "Skip this cue"), ("green", "orange", "gray"), strict=True)
 )
@@ -70,7 +76,6 @@ class _Admitted:
     scene: LiveScene
     widgets: dict[str, Any]
     cue_buttons: dict[str, Any]
-    cue_commands: dict[str, Any]
     control: list[Any]
     """Widgets that act: disabled while this browser is not in control."""
     last_text: dict[str, str]
@@ -98,7 +103,6 @@ class _Panel:
     control: list[Any] = field(default_factory=list)
     """Widgets that act: disabled while this browser is not in control."""
     cue_buttons: dict[str, Any] = field(default_factory=dict)
-    cue_commands: dict[str, Any] = field(default_factory=dict)
 
 
 class Pacer:
@@ -233,14 +237,14 @@ class Console:
             self._add_choices_and_notes(gui, p)
         with gui.add_folder("Camera"):
             w["image"] = gui.add_image(np.zeros((240, 320, 3), np.uint8), format="jpeg", jpeg_quality=70)
-        with gui.add_folder("Log"):
-            w["log"] = gui.add_markdown("")
+        with gui.add_folder("Log"):  # all of it, scrolling; also in the session (woz.audit)
+            add_log(gui, w)
         with gui.add_folder("Health"):  # topic rates, drops, the robot's link (woz.health)
             add_health_panel(gui, w, p.control if wizard else None, self._act, self.loop)
         w["diag"] = gui.add_markdown("")
         self._names[role] += 1
         name = f"{role[0].upper()}{self._names[role]}"
-        a = _Admitted(client, role, scene, w, p.cue_buttons, p.cue_commands, p.control, {}, name)
+        a = _Admitted(client, role, scene, w, p.cue_buttons, p.control, {}, name)
         self._admitted[client.client_id] = a
         if wizard and self.controller is None:
             self.controller = client.client_id
@@ -249,8 +253,9 @@ class Console:
     def _add_safety(self, gui: Any, p: _Panel) -> None:
         """Take control, STOP, and the neutral pose: a wizard's controls that every stage has."""
         cues = self.loop.cfg.cues
-        p.widgets["take"] = gui.add_button("Take control", color="gray", visible=False)
+        p.widgets["take"] = gui.add_button("Take control  [Shift+T]", color="gray", visible=False)
         p.widgets["take"].on_click(self._cb(lambda e: self._on_take(e)))
+        gui.add_command("Take control", hotkey=TAKE_KEY, modifier="shift").on_trigger(self._cb(self._on_take))
         # STOP works for every wizard, in control or not: safety before turn-taking
         keys = [*[c.hotkey for c in cues.cues if c.kind == "stop"][:1], STOP_KEY]
         shown = " / ".join(k.upper() if len(k) == 1 else k.capitalize() for k in keys)
@@ -287,22 +292,13 @@ class Console:
             control.append(b)
 
     def _add_cue_buttons(self, gui: Any, p: _Panel) -> None:
-        """The cues of the library, each shown only in the stages that allow it."""
+        """The cues of the library as its grid lays them out (``woz.cue_grid``), each shown only in the
+        stages that allow it, and the wizard's own line for the robot to say."""
         with gui.add_folder("Cues"):
             p.widgets["cues_none"] = gui.add_markdown("_no cues in this stage_")
-            for cue in self.loop.cfg.cues.cues:
-                if cue.kind in SAFE_KINDS:
-                    continue
-                b = gui.add_button(
-                    f"{cue.label}  [{cue.hotkey.upper()}]", hint=cue.description or cue.kind, visible=False
-                )
-                b.on_click(self._act(self._cue_action(cue.name)))
-                p.cue_buttons[cue.name] = b
-                # never disabled: a key the stage does not allow is refused, and the wizard told so
-                cmd = gui.add_command(cue.label, hotkey=cue.hotkey.upper(), description=cue.kind)
-                cmd.on_trigger(self._act(self._cue_action(cue.name)))
-                p.cue_commands[cue.name] = cmd
-                p.control += [b]
+            lib = self.loop.cfg.cues
+            add_cue_grid(gui, p.widgets, p.control, p.cue_buttons, self._act, self._cue_action, lib)
+            add_say(gui, p.control, self._act, self.loop)
 
     def _add_closed_loop(self, gui: Any, p: _Panel) -> None:
         """Arm a cue to fire when the participant looks (or is in the zone), and gate the protocol's JA cues."""
@@ -314,14 +310,20 @@ class Console:
             w["g_cue"] = gui.add_dropdown("Cue", options=names or ["-"], initial_value=first or "-")
             w["g_cond"] = gui.add_dropdown("When", options=["looking", "in_zone"], initial_value=g.condition)
             w["g_p"] = gui.add_slider("P(Looking) ≥", min=0.05, max=1.0, step=0.05, initial_value=g.p_threshold)
-            w["g_hold"] = gui.add_number("Hold (ms)", initial_value=g.hold_ms, min=0, max=5000, step=50)
-            w["g_timeout"] = gui.add_number("Timeout (s)", initial_value=g.timeout_s, min=0.5, max=120, step=0.5)
+            # (a library's gate may hold or wait longer than the usual range: the range grows to hold it)
+            hold_max, wait_max = max(5000.0, g.hold_ms), max(120.0, g.timeout_s)
+            w["g_hold"] = gui.add_number("Hold (ms)", initial_value=g.hold_ms, min=0, max=hold_max, step=50)
+            w["g_timeout"] = gui.add_number("Timeout (s)", initial_value=g.timeout_s, min=0.5, max=wait_max, step=0.5)
             fallbacks = ["cancel", "fire", *names]
             w["g_fallback"] = gui.add_dropdown("Then", options=fallbacks, initial_value=g.fallback)
-            arm = gui.add_button("Arm", color="green", hint="Fire the cue when the condition holds")
-            arm.on_click(self._act(lambda e, t, o: self._arm(w, t, o)))
-            disarm = gui.add_button("Cancel armed cue", color="gray")
-            disarm.on_click(self._act(lambda e, t, o: self.loop.cancel_armed(o)))
+            arm = gui.add_button("Arm  [Insert]", color="green", hint="Fire the cue when the condition holds")
+            disarm = gui.add_button("Cancel armed cue  [Delete]", color="gray", hint="Also a stage's own, held back")
+            for b, key, act in (
+                (arm, ARM_KEY, lambda e, t, o: self._arm(w, t, o)),
+                (disarm, CANCEL_KEY, lambda e, t, o: self.loop.cancel_armed(o, t)),
+            ):
+                b.on_click(self._act(act))
+                gui.add_command(str(b.label).split("  [")[0], hotkey=key).on_trigger(self._act(act))
             entry = gui.add_checkbox("Gate the protocol's JA cues", initial_value=self.loop.cfg.gate_entry_cues)
             entry.on_update(self._act(lambda e, t, o: self.loop.set_gate_entry_cues(bool(e.target.value), o)))
             w["g_cue"].on_update(self._cb(lambda e: self._gate_defaults(w, e.target.value)))
@@ -330,12 +332,10 @@ class Console:
             w["gate"] = gui.add_markdown("")
 
     def _add_choices_and_notes(self, gui: Any, p: _Panel) -> None:
-        """The protocol's choices (a button group each) and a free note."""
+        """The protocol's choices and event markers, with their keys (``woz.audit``), and a free note."""
         with gui.add_folder("Choices and notes"):
-            for name, values in self.loop.cfg.protocol.choices:
-                bg = gui.add_button_group(name, options=list(values))
-                bg.on_click(self._act(lambda e, t, o, name=name: self.loop.record_choice(name, str(e.target.value), o)))
-                # (viser cannot disable a button group: a click from a browser not in control is refused)
+            add_choices(gui, self._act, self.loop)
+            add_markers(gui, self._act, self.loop)
             note = gui.add_text("Note", initial_value="")
             add = gui.add_button("Add note")
 
@@ -489,7 +489,7 @@ class Console:
         self._set(a, "timing", timing_markdown(s))
         self._set(a, "robot", robot_markdown(s))
         self._set(a, "people", people_markdown(s))
-        self._set(a, "log", log_markdown(s))
+        self._set(a, "log", log_html(s))
         self._set(a, "health", health_markdown(s.topic_hz, s.dropped, s.link, bool(s.recording_path)))
         self._show_reading(a, s)
         gate = f"**armed:** {s.armed}" if s.armed else "_no cue armed_"
@@ -522,9 +522,7 @@ class Console:
             if asking:
                 self._set(a, "timeout", f"<span style='color:#b60'>**Timed out:** {s.gate_timeout}.</span> What now?")
             if s.allowed != a.last_allowed:
-                for name, b in a.cue_buttons.items():
-                    b.visible = name in s.allowed
-                a.widgets["cues_none"].visible = not any(n in s.allowed for n in a.cue_buttons)
+                update_cue_grid(a.widgets, a.cue_buttons, s.allowed)
                 a.last_allowed = s.allowed
 
     def _show_reading(self, a: _Admitted, s: LiveStatus) -> None:

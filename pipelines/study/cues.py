@@ -13,6 +13,11 @@ a complete example)::
     timeout_s = 10                   # give up after this long (default 10)
     fallback = "cancel"              # on timeout: "cancel" (default), "fire", or another cue's name
 
+    [grid]                           # optional: how the console lays out the cue buttons
+    columns = 3                      # buttons to a row for the cues `rows` does not place (default 1)
+    rows = [["ja_left", "ja_right"]] # optional: rows of cue names, in order; every other cue
+                                     #   follows in the library's order, `columns` to a row
+
     [[cues]]                         # one table per cue
     name = "ja_left"                 # required, lower-case identifier, unique
     label = "JA left"                # required: the button's text
@@ -49,12 +54,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from pipelines._toml import IDENT_RE, SLUG_RE, Table, builtin_files, read_toml, resolve
 from pipelines.robot_model import MAX_HEAD_SPEED_RAD_S, clamp_pan_tilt
+from pipelines.study.cue_grid import CueGrid, grid_from
 
 KINDS = ("mutual_gaze", "joint_attention", "neutral", "say", "passenger_info", "stop")
 HEAD_KINDS = ("mutual_gaze", "joint_attention", "neutral", "stop")
@@ -63,6 +69,7 @@ SIDES = ("left", "right")
 JA_LOWER_RANGE_DEG = (20.0, 30.0)  # thesis §2.2.2: "lowering the 'eyes' around 20°-30°"
 _MAX_SPEED_DEG_S = math.degrees(MAX_HEAD_SPEED_RAD_S)
 CUE_HOTKEYS = "abcdefghijklmnopqrstuvwxyz0123456789"  # space, enter and arrows stay with the console
+FREE_LINE = "free_line"  # the cue name a typed line is recorded under (see free_line)
 
 _REQUIRED = object()
 # kind -> parameter -> (type, default); numbers are checked further in _check_params
@@ -228,7 +235,8 @@ class Cue:
             raise ValueError(f"cue name {self.name!r} must be a lower-case identifier")
         if not self.label.strip():
             raise ValueError(f"cue '{self.name}': label is empty")
-        if len(self.hotkey) != 1 or self.hotkey.lower() not in CUE_HOTKEYS:
+        # no key ("") only for a cue made in code (the console's free line); a library's cues all have one
+        if self.hotkey and (len(self.hotkey) != 1 or self.hotkey.lower() not in CUE_HOTKEYS):
             raise ValueError(f"cue '{self.name}': hotkey {self.hotkey!r} must be one key, a-z or 0-9")
         object.__setattr__(self, "hotkey", self.hotkey.lower())
         if self.kind not in KINDS:
@@ -300,6 +308,8 @@ class CueLibrary:
     """The file it was read from ("" when built in code)."""
     gate: GateConfig = GateConfig()
     """The library's default gate (each cue's ``gate`` is this with the cue's overrides)."""
+    grid: CueGrid = field(default_factory=CueGrid)
+    """How the console lays out the cue buttons."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "cues", tuple(self.cues))
@@ -308,6 +318,8 @@ class CueLibrary:
         for c in self.cues:
             if c.name in seen:
                 raise ValueError(f"duplicate cue name '{c.name}'")
+            if c.name == FREE_LINE:
+                raise ValueError(f"cue name '{FREE_LINE}' is kept for the line a wizard types in the console")
             seen[c.name] = c.name
             if c.hotkey in keys:
                 raise ValueError(f"cue '{c.name}': hotkey '{c.hotkey}' is already used by cue '{keys[c.hotkey]}'")
@@ -318,6 +330,9 @@ class CueLibrary:
                 raise ValueError(f"cue '{c.name}': gate fallback '{fb}' is not a cue of this library")
             if fb == c.name:
                 raise ValueError(f"cue '{c.name}': gate fallback is the cue itself (use fallback = 'fire')")
+        unknown = next((n for r in self.grid.rows for n in r if n not in seen), None)
+        if unknown is not None:
+            raise ValueError(f"grid: no cue '{unknown}' in this library")
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -334,6 +349,11 @@ class CueLibrary:
 
     def by_hotkey(self, key: str) -> Cue | None:
         return next((c for c in self.cues if c.hotkey == key.lower()), None)
+
+
+def free_line(text: str) -> Cue:
+    """The wizard's own line for the robot to say (typed in the console): a ``say`` cue of no library."""
+    return Cue(FREE_LINE, "Say this", "", "say", (("text", text),), description="the wizard's own line")
 
 
 def _gate_from(t: Table | None, base: GateConfig) -> GateConfig:
@@ -359,11 +379,14 @@ def parse_cues(data: Mapping[str, Any], source: str) -> CueLibrary:
     name = top.text("name", pattern=SLUG_RE)
     description = top.text("description", "")
     default_gate = _gate_from(top.table("gate"), GateConfig())
+    grid = grid_from(top.table("grid"))
     cues = []
     for t in top.tables("cues", required=True):
         cname = t.text("name", pattern=IDENT_RE)
         t.where = f"{source}: cue '{cname}'"
         label, hotkey, kind = t.text("label"), t.text("hotkey"), t.text("kind")
+        if not hotkey:
+            t.fail("hotkey is empty (one key, a-z or 0-9)")
         params_t = t.table("params")
         gate = _gate_from(t.table("gate"), default_gate)
         desc = t.text("description", "")
@@ -376,7 +399,7 @@ def parse_cues(data: Mapping[str, Any], source: str) -> CueLibrary:
         top.fail("no cues ([[cues]] tables)")
     top.done()
     try:
-        return CueLibrary(name, tuple(cues), description, source, default_gate)
+        return CueLibrary(name, tuple(cues), description, source, default_gate, grid)
     except ValueError as e:
         raise ValueError(f"{source}: {e}") from None
 

@@ -24,6 +24,10 @@ complete example). Unknown keys anywhere are refused::
     [choices]                        # optional: what the operator records, and its values
     choice1 = ["box1", "box2"]
 
+    [[markers]]                      # optional: the wizard's event markers, stamped at the key
+    label = "smiles"                 #   press; key: a digit pressed with Shift, unique (default: the
+    key = "1"                        #   next free digit). None given: "marker 1" .. "marker 9".
+
     [[stages]]                       # in order; the first one starts
     id = "IW"                        # required, unique ("end" is reserved: the protocol's end)
     title = "Initial Wait"           # optional (default: the id)
@@ -150,6 +154,28 @@ class Stage:
         return tuple(dict.fromkeys((*self.cues, *self.on_enter, *extra)))
 
 
+MARKER_KEYS = "1234567890"
+"""The keys of event markers (pressed with Shift: the cues' own keys are unshifted)."""
+
+
+@dataclass(frozen=True)
+class Marker:
+    """An event marker the wizard stamps with a key press (Shift + ``key``)."""
+
+    label: str
+    key: str
+
+    def __post_init__(self) -> None:
+        if not self.label.strip() or len(self.label) > 40:
+            raise ValueError(f"marker label {self.label!r} must be 1-40 characters")
+        if len(self.key) != 1 or self.key not in MARKER_KEYS:
+            raise ValueError(f"marker '{self.label}': key {self.key!r} must be one digit, 0-9 (pressed with Shift)")
+
+
+DEFAULT_MARKERS = tuple(Marker(f"marker {k}", k) for k in MARKER_KEYS[:9])
+"""The markers of a protocol that names none."""
+
+
 @dataclass(frozen=True)
 class Counterbalance:
     """How conditions are assigned (see ``assign_conditions``); ``block_size`` None: the smallest."""
@@ -173,9 +199,10 @@ class Protocol:
     cue_library: str = "default"
     record_from: str = ""
     source: str = ""
+    markers: tuple[Marker, ...] = DEFAULT_MARKERS
 
     def __post_init__(self) -> None:
-        for name in ("conditions", "stages", "choices", "always_cues", "events"):
+        for name in ("conditions", "stages", "choices", "always_cues", "events", "markers"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         if not self.conditions:
             raise ValueError("no conditions")
@@ -218,6 +245,10 @@ class Protocol:
                     bad = [v for v in values if v not in choices[name]]
                     if bad:
                         raise ValueError(f"{where}: choice '{name}' has no value '{bad[0]}'")
+        for what, values in (("label", [m.label for m in self.markers]), ("key", [m.key for m in self.markers])):
+            dup = next((v for v in values if values.count(v) > 1), None)
+            if dup is not None:
+                raise ValueError(f"markers: {what} '{dup}' is used twice")
         unreached = [i for i in ids if i not in self._reachable()]
         if unreached:
             raise ValueError(f"stage '{unreached[0]}' can never be reached")
@@ -324,6 +355,24 @@ def _stage(t: Table, source: str) -> Stage:
     return Stage(sid, advance, by_condition=tuple(by_cond), **fields)  # type: ignore[arg-type]
 
 
+def _markers(tables: list[Table]) -> tuple[Marker, ...]:
+    """The protocol's markers: each a label and (or the next free digit) a key."""
+    if not tables:
+        return DEFAULT_MARKERS
+    if len(tables) > len(MARKER_KEYS):
+        tables[0].fail(f"at most {len(MARKER_KEYS)} markers (one a digit key)")
+    given = [(t, t.text("label"), t.text("key", "")) for t in tables]
+    free = [k for k in MARKER_KEYS if k not in {key for _t, _l, key in given}]
+    out = []
+    for t, label, key in given:
+        t.done()
+        try:
+            out.append(Marker(label, key or free.pop(0)))
+        except ValueError as e:
+            t.fail(str(e))
+    return tuple(out)
+
+
 def parse_protocol(data: Mapping[str, Any], source: str, cues: CueLibrary | None = None) -> Protocol:
     """A protocol from parsed TOML, checked against ``cues`` (default: the library it names).
 
@@ -358,6 +407,7 @@ def parse_protocol(data: Mapping[str, Any], source: str, cues: CueLibrary | None
     always = top.strings("always_cues", pattern=IDENT_RE)
     events = top.strings("events", pattern=IDENT_RE)
     record_from = top.text("record_from", "")
+    markers = _markers(top.tables("markers"))
     stages = []
     for st in top.tables("stages", required=True):
         try:
@@ -379,6 +429,7 @@ def parse_protocol(data: Mapping[str, Any], source: str, cues: CueLibrary | None
             library,
             record_from,
             source,
+            markers,
         )
         check_cues(protocol, protocol_cues(protocol) if cues is None else cues)
     except ValueError as e:

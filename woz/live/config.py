@@ -14,6 +14,11 @@ Clock = Callable[[], int]
 SIM_EVENTS_TOPIC = "/gazewoz/sim/events"
 """A simulated participant's own scripted events (their stages and choices), kept apart from the
 wizard's protocol on ``/gazewoz/protocol``."""
+LOG_TOPIC = "/gazewoz/log"
+"""Every line of the console's log (``ProtocolEvent`` note: value the text, detail its level)."""
+MARKER_TOPIC = "/gazewoz/markers"
+"""The wizard's event markers (``ProtocolEvent`` note: value the label, detail key and who), stamped
+at the key press."""
 TIMINGS_SHOWN = 12
 """How many cues the status keeps for the timing table (the newest always among them)."""
 TIMEOUT_CHOICES = ("retry", "fire", "skip")

@@ -13,10 +13,10 @@ import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from pipelines.messages import CueCommand, CueEvent
+from pipelines.messages import CueCommand, CueEvent, ProtocolEvent
 from pipelines.robot_model import aim
 from pipelines.session.metadata import SceneLayout
-from pipelines.study.cues import Cue, CueError, CueLibrary, GateConfig, GateDecision
+from pipelines.study.cues import FREE_LINE, Cue, CueError, CueLibrary, GateConfig, GateDecision, free_line
 from pipelines.study.cues import plan_cue as _plan_cue
 from pipelines.study.protocol_run import ProtocolRun, allowed_cues
 from viewer.frame import PersonView
@@ -113,7 +113,22 @@ class CueManager:
         if name not in self.library:
             self.journal.refuse(t_press, f"cue {name}", f"not in cue library '{self.library.name}'", origin)
             return
-        cue = self.library.get(name)
+        self._command(cue_id, self.library.get(name), source, gated, gate, t_press, origin)
+
+    def say(self, cue_id: str, text: str, t_press: int, origin: str = "") -> None:
+        """The wizard's own line (``free_line``): said in any stage once the protocol has started,
+        through the same path as a library cue; the words are recorded with the cue's id."""
+        text = " ".join(text.split())
+        if not text:
+            self.journal.refuse(t_press, "say", "nothing typed", origin)
+            return
+        self.journal.record(ProtocolEvent(t_press, "note", f"say: {text}", f"cue={cue_id}; {origin}".rstrip("; ")))
+        self._command(cue_id, free_line(text), "operator", False, None, t_press, origin)
+
+    def _command(
+        self, cue_id: str, cue: Cue, source: str, gated: bool, gate: GateConfig | None, t_press: int, origin: str
+    ) -> None:
+        name = cue.name
         cfg = gate or cue.gate
         gate_kind = ("when_looking" if cfg.condition == "looking" else "in_zone") if gated else "none"
         side = dict(cue.params).get("side", "")
@@ -145,7 +160,7 @@ class CueManager:
         if source == "operator" and cue.kind not in SAFE_KINDS:
             if run is None:
                 refused = "the protocol has not started"
-            elif cue.name not in allowed_cues(run):
+            elif cue.name != FREE_LINE and cue.name not in allowed_cues(run):  # a typed line: any stage
                 refused = f"not allowed in stage {run.stage_id or 'end'}"
         if gated and run is not None and run.paused:
             refused = "the protocol is paused (a gated cue would fire by itself)"

@@ -8,8 +8,11 @@ from collections import deque
 
 from pipelines.messages import Message, ProtocolEvent
 
-from .config import Clock
+from .config import LOG_TOPIC, Clock
 from .recorder import Recorder
+
+LOG_KEPT = 5000
+"""Log lines kept for the page (all of them are in the session file, ``LOG_TOPIC``)."""
 
 
 class Journal:
@@ -19,8 +22,8 @@ class Journal:
     def __init__(self, clock: Clock, recorder: Recorder) -> None:
         self.clock = clock
         self.recorder = recorder
-        self.log: deque[tuple[int, str, str]] = deque(maxlen=40)
-        """Recent (t_ns, level, text), newest first."""
+        self.log: deque[tuple[int, str, str]] = deque(maxlen=LOG_KEPT)
+        """(t_ns, level, text), newest first."""
         self.refusals: deque[tuple[int, str, str]] = deque(maxlen=20)
         """Recent refusals, newest first: (sequence number, origin, what and why)."""
         self._refused = 0
@@ -28,7 +31,10 @@ class Journal:
         self._ids_lock = threading.Lock()
 
     def note(self, t_ns: int, level: str, text: str) -> None:
+        """A line of the log: shown in the page, and written to the session (``LOG_TOPIC``)."""
         self.log.appendleft((t_ns, level, text))
+        # (a line said between two participants' sessions belongs to neither, and is only shown)
+        self.record(ProtocolEvent(t_ns, "note", text, level), LOG_TOPIC)
 
     def record(self, msg: Message, topic: str | None = None, *, sensor: bool = False) -> None:
         self.recorder.record(msg, topic, sensor=sensor)

@@ -21,7 +21,7 @@ from ..perception import Perception, ReadPipeline
 from ..reading_view import Reading
 from ..robot import Robot, RobotUnavailableError
 from ..sources import Source
-from .config import TIMEOUT_CHOICES, Clock, LiveConfig
+from .config import MARKER_TOPIC, TIMEOUT_CHOICES, Clock, LiveConfig
 from .cues import CueManager
 from .journal import Journal
 from .protocol_runner import ProtocolRunner
@@ -183,8 +183,21 @@ class LiveLoop:
         t = self.clock() if t_press_ns is None else t_press_ns
         self._submit(self.protocol.resolve_timeout, choice, t, origin)
 
-    def cancel_armed(self, origin: str = "") -> None:
-        self._submit(self._do_cancel_armed, self.clock(), origin)
+    def cancel_armed(self, origin: str = "", t_press_ns: int | None = None) -> None:
+        """Withdraw the cue waiting behind the gate before it fires: one a wizard armed, or a stage's
+        own (its entry cue held until the participant looks). Recorded with who did it."""
+        self._submit(self._do_cancel_armed, self.clock() if t_press_ns is None else t_press_ns, origin)
+
+    def say(self, text: str, t_press_ns: int | None = None, origin: str = "") -> str:
+        """The robot says ``text`` (the wizard's own line), a cue like the library's; returns its id."""
+        cue_id = self.journal.new_id()
+        self._submit(self.cues.say, cue_id, text, self.clock() if t_press_ns is None else t_press_ns, origin)
+        return cue_id
+
+    def mark(self, key: str, t_press_ns: int | None = None, origin: str = "") -> None:
+        """Stamp the protocol's event marker on ``key`` at ``t_press_ns`` (the key press): recorded
+        on ``MARKER_TOPIC`` and logged."""
+        self._submit(self._do_mark, key, self.clock() if t_press_ns is None else t_press_ns, origin)
 
     def advance_stage(self, origin: str = "") -> None:
         self._submit(self.protocol.advance, origin)
@@ -260,6 +273,21 @@ class LiveLoop:
             self.journal.refuse(t, f"note {text!r}", why, origin)
             return
         self.journal.record(ProtocolEvent(t, "note", text, origin or "wizard"))
+        self.journal.note(t, "info", f"note: {text}" + (f" ({origin})" if origin else ""))
+
+    def _do_mark(self, key: str, t: int, origin: str) -> None:
+        marker = next((m for m in self.cfg.protocol.markers if m.key == key), None)
+        if marker is None:
+            self.journal.refuse(t, f"marker Shift+{key}", "no marker on that key in this protocol", origin)
+            return
+        if not self.recorder.is_open and self.cfg.record_dir is not None:
+            self.journal.refuse(t, f"marker {marker.label}", "no session to record it in (press Start)", origin)
+            return
+        run = self.protocol.run
+        stage = (run.stage_id if run is not None else None) or "-"
+        detail = f"key=shift+{key}; stage={stage}" + (f"; {origin}" if origin else "")
+        self.journal.record(ProtocolEvent(t, "note", marker.label, detail), MARKER_TOPIC)
+        self.journal.note(t, "info", f"marker: {marker.label}" + (f" ({origin})" if origin else ""))
 
     def _do_lights(self, colour: str, origin: str = "") -> None:
         t = self.clock()
@@ -286,7 +314,13 @@ class LiveLoop:
         if self.cues.gate.armed is None:
             self.journal.refuse(t, "cancel armed cue", "no cue is armed", origin)
             return
-        self.cues.disarm(t, "cancelled by the operator" + (f"; {origin}" if origin else ""))
+        armed = self.cues.gate.armed
+        run = self.protocol.run
+        stage = (run.stage_id if run is not None else None) or "-"
+        by = f"; {origin}" if origin else ""
+        what = f"cancel {armed.cue.name}"  # the stage's own entry cue (source script) or one a wizard armed
+        self.journal.record(ProtocolEvent(t, "note", what, f"cue={armed.cue_id}; {armed.source}; stage={stage}{by}"))
+        self.cues.disarm(t, "cancelled by the operator" + by)
 
     # -- reading (any thread) -------------------------------------------------------------------
 
