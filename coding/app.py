@@ -262,7 +262,7 @@ class CodingApp:
                 pages = gui.add_button_group("Frames", options=["◀ earlier", "later ▶"])
                 pages.on_click(self._cb(lambda e, c=c: self._turn_sheet(c, -1 if "earlier" in e.target.value else 1)))
                 w["sheet_page"] = gui.add_markdown("")
-                w["sheet"] = gui.add_image(self._sheet(c), format="jpeg", jpeg_quality=85)
+                w["sheet"] = gui.add_image(self._sheet(c), label="", format="jpeg", jpeg_quality=85)  # timeline_css
         panel.dock_left()
         panel.set_width(room)
         gui.main_panel.dock_right()

@@ -327,10 +327,11 @@ def add_boundary_keys(gui: Any, cb: Callable[..., Any], move: Callable[[int], No
 
 
 def timeline_css(reserve_px: int) -> str:
-    """The frame leaves ``reserve_px`` of the window's height to the timeline under it: the rule
-    holds for an image whose element is followed by one with an image (the frame, followed by the
-    strip; the strip itself is lower than that anyway), not the JA sheet, last in its tab."""
+    """The frame leaves ``reserve_px`` of the window's height to the timeline under it; an image with
+    a label (the JA sheet, its label empty: viser's ``<p>`` before it) keeps what ``coding.picture``
+    gives it. Plain selectors (more specific than ``PICTURE_CSS``, which comes later in the page): a
+    ``:has()`` rule made every step's restyle in the page slower."""
     return (
-        "<style>div:has(+ div img) img[style*='max-width: 100%']"
-        f" {{ max-height: calc(100vh - 75px - {reserve_px}px); }}</style>"
+        f"<style>div > img[style*='max-width: 100%'] {{ max-height: calc(100vh - 75px - {reserve_px}px); }}"
+        " p + div > img[style*='max-width: 100%'] { max-height: calc(100vh - 120px); }</style>"
     )
