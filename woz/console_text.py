@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 from pipelines.study.cues import CueLibrary
 from pipelines.study.protocol import END, Protocol, Stage
@@ -140,18 +139,6 @@ def people_markdown(s: LiveStatus) -> str:
         zone = f" · {p.zone} zone" if p.zone else ""
         out.append(f"P{p.person_id} {who}: x {p.x_m:.2f} y {p.y_m:+.2f} m · {look}{yaw}{zone}")
     return "  \n".join(out)
-
-
-def log_markdown(s: LiveStatus, n: int = 8) -> str:
-    colour = {"error": "#c00", "warn": "#b60"}
-    lines = []
-    for t, level, text in s.log[:n]:
-        clock = time.strftime("%H:%M:%S", time.localtime(t / 1e9))
-        c = colour.get(level)
-        lines.append(f"{clock} <span style='color:{c}'>{text}</span>" if c else f"{clock} {text}")
-    if s.sim_events:
-        lines.append("_simulated participant:_ " + "; ".join(s.sim_events[:4]))
-    return "  \n".join(lines) or "_quiet_"
 
 
 def diagnostics_markdown(s: LiveStatus, view_hz: float, frame: SceneFrame | None) -> str:
