@@ -216,11 +216,23 @@ def adjudicate_(args: argparse.Namespace) -> int:
 
 def _kept_decisions(session: Path, tl: Any, coders: list[Any]) -> tuple[Decision, ...]:
     """The consensus sidecar's decisions still about the coders' codes as they are now."""
-    before = load_decisions(session, tl.ref)
-    kept = tuple(d for d in before if is_current(d, coders, tl.t_ns) and d.coder in (None, *(c.coder for c in coders)))
-    if len(kept) < len(before):
-        print(f"{len(before) - len(kept)} earlier decisions dropped: the coders have recoded those frames since")
+    kept, dropped = current_decisions(session, tl.ref, coders, tl.t_ns)
+    if dropped:
+        print(dropped_line(dropped))
     return kept
+
+
+def current_decisions(session: Path, ref: Any, coders: Any, t_ns: Any) -> tuple[tuple[Decision, ...], int]:
+    """The consensus sidecar's decisions still about these coders' codes as they are now, and how many
+    of its decisions are not (recoded since, or taking a coder who is gone)."""
+    before = load_decisions(session, ref)
+    names = (None, *(c.coder for c in coders))
+    kept = tuple(d for d in before if is_current(d, coders, t_ns) and d.coder in names)
+    return kept, len(before) - len(kept)
+
+
+def dropped_line(n: int) -> str:
+    return f"{n} earlier decisions dropped: the coders have recoded those frames since"
 
 
 def consensus_path(session: Path) -> Path:

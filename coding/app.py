@@ -23,6 +23,7 @@ a frame (Shift+M where the scheme uses M) and Delete / Backspace uncodes the fra
 to the cursor, or the cursor's frame without a mark, in every frame group; a code's hotkey while a
 frame is marked codes that range; Alt+← / Alt+→ move the edge of the run of one code at the cursor.
 Under the frame, the timeline of code tracks with its seek slider (``coding.timeline_view``).
+With ``--adjudicate`` the page walks the coders' disagreement episodes (``coding.adjudicating``).
 
 Access is ``viewer.access``'s: on another address than 127.0.0.1 a browser without the token is
 sent nothing (participants' images are personal data). A blind coder's browser is never sent the
@@ -50,6 +51,7 @@ from viewer.access import Access, Role, TokenGate
 from viewer.callbacks import InOrder
 from viewer.scene import LiveScene
 
+from .adjudicating import AdjudicatingWorkstation, add_adjudicate_tab, adjudicate_texts
 from .picture import PICTURE_CSS, WINDOW_HEIGHT, ZOOMS, SheetLayout, picture_width, show, window_size, zoomed
 from .timeline_view import Painter, TimelineView, add_boundary_keys, add_timeline, timeline_css
 from .workstation import SPEEDS, FrameInfo, Workstation
@@ -223,6 +225,9 @@ class CodingApp:
         w["title"] = gui.add_markdown(f"### {ws.path.name}\ncoder **{ws.coder}**{blind} · `{ws.sidecar.name}`")
         w["status"] = gui.add_markdown("")  # one line: why the last action failed, or what of this frame is unreadable
         tabs = gui.add_tab_group()
+        if isinstance(ws, AdjudicatingWorkstation):  # what the page is open for: the first tab
+            with tabs.add_tab("Adjudicate"):
+                add_adjudicate_tab(gui, ws, self._cb, w)
         with tabs.add_tab("Frames"):
             self._add_frame_codes(c)
             self._add_editing(c)
@@ -444,6 +449,8 @@ class CodingApp:
 
     def undo(self, redo: bool = False) -> None:
         """Undo (or redo) the coder's last edit; the edit line says which."""
+        if isinstance(self.ws, AdjudicatingWorkstation):
+            return self.ws.undo_decision(redo)  # a decision, said in the Adjudicate tab
         edit = self.ws.redo() if redo else self.ws.undo()
         word = "redo" if redo else "undo"
         self.edit_line = f"{'↷ redone' if redo else '↶ undone'}: {edit.line()}" if edit else f"nothing to {word}"
@@ -685,6 +692,8 @@ class CodingApp:
         texts["edit"] = edit_markdown(ws, self.edit_line)
         snap_counts = {g: int((t.code >= 0).sum()) for g, t in ws.tracks.items()}
         texts["summary"] = "coded frames: " + ", ".join(f"{g} {n}" for g, n in snap_counts.items())
+        if isinstance(ws, AdjudicatingWorkstation):
+            texts.update(adjudicate_texts(ws))
         if "window" in w and c.window_cue is not None:
             texts.update(self._window_texts(c, c.window_cue))
         for k, v in texts.items():

@@ -37,7 +37,14 @@ def _register_code(sub: argparse._SubParsersAction) -> None:
     )
     p = add_command(group, "open", open_)
     p.add_argument("session", type=Path, metavar="SESSION", help="recorded session (.mcap)")
-    p.add_argument("--coder", required=True, help="your name (letters, digits, _ -): your codes go to your own sidecar")
+    p.add_argument("--coder", default=None, help="your name (letters, digits, _ -): your codes go to your own sidecar")
+    p.add_argument(
+        "--adjudicate",
+        action="store_true",
+        help="instead of coding, walk the coders' disagreement episodes and decide them into "
+        "SESSION.codes.consensus.json (with --by NAME; needs two coders' sidecars)",
+    )
+    p.add_argument("--by", default=None, metavar="NAME", help="with --adjudicate: who decides (the adjudicator)")
     p.add_argument("--scheme", default="thesis", metavar="NAME|FILE", help="coding scheme (default: the thesis')")
     p.add_argument("--prefill", action="store_true", help="propose codes from the head-yaw pipeline to confirm")
     p.add_argument(
@@ -113,12 +120,18 @@ def open_(args: argparse.Namespace) -> int:
 
     if args.blind and args.prefill:
         raise UserError(BLIND_PREFILL)
+    _check_mode(args)
     if not args.session.is_file():
         raise UserError(f"{args.session}: no such file")
     try:
         scheme = load_scheme(args.scheme)
         access = Access(args.host, args.token)
-        ws = Workstation(args.session, args.coder, scheme, blind=args.blind, camera=args.camera)
+        if args.adjudicate:
+            from .adjudicating import AdjudicatingWorkstation
+
+            ws = AdjudicatingWorkstation(args.session, args.by, camera=args.camera)  # the coders' scheme
+        else:
+            ws = Workstation(args.session, args.coder, scheme, blind=args.blind, camera=args.camera)
     except ValueError as e:
         raise UserError(str(e)) from None
     replay = None
@@ -148,8 +161,37 @@ def open_(args: argparse.Namespace) -> int:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
     coded = {g: int((t.code >= 0).sum()) for g, t in ws.tracks.items()}
-    print(f"codes: {ws.sidecar} ({', '.join(f'{g} {n}' for g, n in coded.items())} frames coded)")
+    if args.adjudicate:
+        print(ws.summary_line())
+    else:
+        print(f"codes: {ws.sidecar} ({', '.join(f'{g} {n}' for g, n in coded.items())} frames coded)")
     return 0
+
+
+def _check_mode(args: argparse.Namespace) -> None:
+    """Coding (--coder NAME) or adjudicating (--adjudicate --by NAME), with the flags each takes."""
+    from pipelines.session.sidecar import check_coder
+
+    if not args.adjudicate:
+        if args.by is not None:
+            raise UserError("--by NAME is for --adjudicate (who decides the coders' disagreements)")
+        if args.coder is None:
+            raise UserError("--coder NAME is needed: your codes go to your own sidecar (or --adjudicate --by NAME)")
+        return
+    if args.by is None:
+        raise UserError("--adjudicate needs --by NAME: who decides (it is recorded with every decision)")
+    why = {
+        "--coder": (args.coder, "the adjudicator is --by NAME and writes the consensus, not a coder's sidecar"),
+        "--blind": (args.blind, "adjudicating shows every coder's codes"),
+        "--prefill": (args.prefill, "the episodes are the coders' codes, not the estimator's proposals"),
+    }
+    for flag, (given, reason) in why.items():
+        if given:
+            raise UserError(f"--adjudicate with {flag}: {reason}")
+    try:
+        check_coder(args.by)
+    except ValueError as e:
+        raise UserError(f"--by: {e}") from None
 
 
 def _prefill(ws: Any, scheme: Any, args: argparse.Namespace) -> None:
@@ -206,7 +248,10 @@ def _serve(ws: Any, access: Any, replay: Any, args: argparse.Namespace) -> tuple
     if access.required:
         print(f"  access token: {access.token}")
     tl = ws.timeline
-    print(f"  {args.session.name}: {tl.n_frames} frames of {tl.ref.frame_topic}, coder {ws.coder}")
+    who = f"coder {ws.coder}"
+    if args.adjudicate:
+        who = f"adjudicator {ws.decided_by}, {len(ws.episodes)} disagreement episodes"
+    print(f"  {args.session.name}: {tl.n_frames} frames of {tl.ref.frame_topic}, {who}")
     print(f"  codes: {ws.sidecar}")
     print(f"  Rerun: {replay.url if replay and replay.url else 'not started (--rerun native|web)'}")
     if args.rrd:
