@@ -36,7 +36,6 @@ line at the top of the page and is logged once; the page goes on.
 
 from __future__ import annotations
 
-import html
 import logging
 import threading
 import time
@@ -52,89 +51,28 @@ from viewer.callbacks import InOrder
 from viewer.scene import LiveScene
 
 from .adjudicating import AdjudicatingWorkstation, add_adjudicate_tab, adjudicate_texts
+from .page_text import (
+    MARK_KEY,
+    adapt_hotkey,
+    codes_markdown,
+    command_key,
+    edit_markdown,
+    info_markdown,
+    problem_line,
+    status_markdown,
+)
 from .picture import PICTURE_CSS, WINDOW_HEIGHT, ZOOMS, SheetLayout, picture_width, show, window_size, zoomed
 from .timeline_view import Painter, TimelineView, add_boundary_keys, add_timeline, timeline_css
-from .workstation import SPEEDS, FrameInfo, Workstation
+from .workstation import SPEEDS, Workstation
 
 log = logging.getLogger("gazewoz.coding")
 IMAGE_WIDTH = 640  # sent at most this wide (a 640x480 frame goes as it is)
 SCENE_SETTLE_S = 0.4  # the 3D view follows once the cursor rests this long: stepping stays quick
 SCENE_STRIDE = 8  # every 8th depth pixel: ~4,800 points
-ADAPT_KEY = "U"
-MARK_KEY = "M"
 NO_CANVAS = "<style>canvas { display: none !important; }</style>"
 """Without --scene the page hides viser's (empty) 3D canvas. The viser client applies incoming
 messages only between two renders of that canvas, so in a software-rendered browser every frame
 step waited for a full-window WebGL render; a hidden canvas renders nothing (bench_coding.py)."""
-
-
-def info_markdown(i: FrameInfo) -> str:
-    parts = [f"**frame {i.frame + 1} / {i.n_frames}** · {i.t_s:.3f} s · `t_ns {i.t_ns}`"]
-    parts.append(f"stage **{i.stage or '–'}**" + (f" · condition **{i.condition}**" if i.condition else ""))
-    if i.robot_pan_tilt_deg is not None:
-        pan, tilt = i.robot_pan_tilt_deg
-        side = "its left" if pan > 5 else "its right" if pan < -5 else "ahead"
-        cue = f" · cue **{i.cue}**" if i.cue else ""
-        parts.append(f"robot looks {side}: pan {pan:+.0f}°, tilt {tilt:+.0f}°{cue}")
-    if i.choices:
-        parts.append(f"choices: {i.choices}")
-    return "  \n".join(parts)
-
-
-def codes_markdown(i: FrameInfo) -> str:
-    """The frame's codes as stored (with their source), and the prefill's proposal with what → does with it."""
-    rows = []
-    for g, v in i.codes.items():
-        if v is None:
-            rows.append(f"{g}: –")
-        else:
-            rows.append(f"{g}: **{v[0]}**" + ("" if v[1] == "manual" else f" _({v[1].replace('_', ' ')})_"))
-    if i.proposal is not None:
-        group, code, p = i.proposal
-        then = " · → confirms it for this frame" if i.codes.get(group) is None else ""
-        rows.append(f"prefill: {code} (p = {p:.2f}){then}")
-    if i.others_disagree:
-        said = dict(i.others_coded)
-        who = ", ".join(f"{c} ({html.escape(said[c])})" if c in said else c for c in i.others_disagree)
-        rows.append(f"<span style='color:#c00'>differs from {who}</span>")
-    if i.acceptance is not None:
-        rows.append(i.acceptance.line())
-    return "  \n".join(rows)
-
-
-def adapt_hotkey(ws: Workstation) -> tuple[str, str | None]:
-    """The adapt command's key and modifier: U, or Shift+U where the scheme codes with U."""
-    return command_key(ws, ADAPT_KEY)
-
-
-def command_key(ws: Workstation, key: str) -> tuple[str, str | None]:
-    """A page command's key and modifier: the key, or Shift+key where the scheme codes with it."""
-    return key, ("shift" if ws.scheme.by_hotkey(key) is not None else None)
-
-
-def edit_markdown(ws: Workstation, line: str) -> str:
-    """What the last undo, redo or clear did, and the range a clear would uncode while a frame is marked."""
-    if ws.mark is None:
-        return line
-    first, last = ws.selection()
-    marked = f"marked frame {ws.mark + 1}: Clear uncodes frames {first + 1}–{last + 1}, a code codes them"
-    return "  \n".join(x for x in (line, marked) if x)
-
-
-def problem_line(e: BaseException, path: Any = None) -> str:
-    """An error as one readable line (the session's path shortened to its name)."""
-    if isinstance(e, OSError) and e.strerror:
-        text = f"{e.filename}: {e.strerror}" if e.filename else e.strerror
-    else:
-        text = str(e).strip()
-        if not isinstance(e, SessionError | ValueError):
-            text = f"{type(e).__name__}: {text}" if text else type(e).__name__
-    line = (text.splitlines() or [type(e).__name__])[0]
-    return line.replace(str(path), path.name) if path is not None else line
-
-
-def status_markdown(problem: str | None) -> str:
-    return "" if not problem else f"<span style='color:#c00'>⚠ {html.escape(problem)}</span>"
 
 
 @dataclass

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from coding.app import codes_markdown, info_markdown
+from coding.page_text import codes_markdown, info_markdown
 from coding.workstation import Workstation
 from pipelines.annotation.codes import (
     SOURCES,

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from coding.adapting import Acceptance, Adapter
-from coding.app import codes_markdown
+from coding.page_text import codes_markdown
 from coding.workstation import CHANGED, CONFIRMED, Workstation
 from pipelines.annotation.codes import UNCODED, Prefill, load_scheme
 from pipelines.read.adapt import MIN_PER_CLASS, AdaptedFusion, adapt

@@ -12,7 +12,7 @@ import viser
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from coding.app import codes_markdown
+from coding.page_text import codes_markdown
 from coding.timeline_view import (
     CURSOR,
     DIFFERS,
