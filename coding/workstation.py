@@ -344,21 +344,7 @@ class Workstation:
             g = self.scheme.group(group)
             if g.scope != "frame":
                 raise ValueError(f"{group} is coded once per session, not per frame")
-            k = g.index(code)
-            if first is None:
-                first, last = self.selection()
-            last = first if last is None else last
-            first, last = (int(np.clip(f, 0, self.timeline.n_frames - 1)) for f in sorted((first, last)))
-            before = self._state().copy()
-            t = self.tracks[group]
-            t.code[first : last + 1], t.source[first : last + 1] = k, MANUAL
-            edit = self._record(before, f"coded {group} {code}")
-            self.mark = None
-            if edit is not None:
-                self.save()
-                self._notify("codes")
-            self._notify("mark")
-            return edit
+            return self._set_range([self.tracks[group]], g.index(code), f"coded {group} {code}", first, last)
 
     def move_boundary(self, direction: int) -> Edit | None:
         """Move the edge of the run of one code at the cursor one frame (``direction`` -1: left, 1:
@@ -455,20 +441,25 @@ class Workstation:
         """Uncode frames ``first``..``last`` (default: ``selection()``) in every frame group; the mark
         goes. None: they were uncoded already."""
         with self.lock:
-            if first is None:
-                first, last = self.selection()
-            last = first if last is None else last
-            first, last = (int(np.clip(f, 0, self.timeline.n_frames - 1)) for f in sorted((first, last)))
-            before = self._state().copy()
-            for t in self.tracks.values():
-                t.code[first : last + 1], t.source[first : last + 1] = UNCODED, MANUAL
-            edit = self._record(before, "cleared")
-            self.mark = None
-            if edit is not None:
-                self.save()
-                self._notify("codes")
-            self._notify("mark")
-            return edit
+            return self._set_range(list(self.tracks.values()), UNCODED, "cleared", first, last)
+
+    def _set_range(self, tracks: list[Track], k: int, what: str, first: int | None, last: int | None) -> Edit | None:
+        """Set frames ``first``..``last`` (default: ``selection()``) of ``tracks`` to code ``k`` as one
+        edit, stored as ``manual``; the mark goes. None: nothing changed."""
+        if first is None:
+            first, last = self.selection()
+        last = first if last is None else last
+        first, last = (int(np.clip(f, 0, self.timeline.n_frames - 1)) for f in sorted((first, last)))
+        before = self._state().copy()
+        for t in tracks:
+            t.code[first : last + 1], t.source[first : last + 1] = k, MANUAL
+        edit = self._record(before, what)
+        self.mark = None
+        if edit is not None:
+            self.save()
+            self._notify("codes")
+        self._notify("mark")
+        return edit
 
     # -- adapting the prefill to this coder ----------------------------------------------------------
 
