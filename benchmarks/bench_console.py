@@ -1,7 +1,7 @@
 """Console benchmark: frame-to-browser latency and update rate of the live view, in headless chromium.
 
     .venv/bin/python benchmarks/bench_console.py [--seconds 20] [--strides 4 8] [--view-hz 15] [--query Q] [--gpu]
-    .venv/bin/python benchmarks/bench_console.py --keys 12 [--query '?fixedDpr=0.5']   # key press -> head moves
+    .venv/bin/python benchmarks/bench_console.py --keys 12 [--query '?fixedDpr=0.5'] [--baseline REV]
 
 Runs the live loop on the simulated box-choice scenario (15 Hz sensor, the simulator's ground
 truth as the perception, so the Read pipeline's cost does not blur the view's) with the console,
@@ -15,10 +15,13 @@ in the same atomic update as its point cloud, people and robot pose) appears in 
 - kB/s: websocket bytes the browser received.
 
 ``--keys N``: N presses of the hotkeys M (look at the participant) and N (neutral) in turn, each
-timed from the browser's keydown to the 3D view drawing the first frame whose robot head has moved,
-in parts: keydown -> the console has the command (its stamp, ``t_press_ns``) -> the robot's motion
-starts (the cue's ``started``) -> the console hands viser the first frame with the head moved ->
-that frame's stamp is in the page -> drawn (two animation frames later: the canvas drawn with it).
+timed from the browser's keydown to the 3D view's pixels showing the robot's head moved, in parts:
+keydown -> the console has the command (its stamp, ``t_press_ns``) -> the robot's motion starts
+(the cue's ``started``) -> the console hands viser the robot with its head moved
+(``LiveScene.update_robot``, with a frame or alone) -> visible: the first render whose pixels of the
+head's blue gaze bar differ from those before the key (sampled from the canvas after each render).
+``--baseline REV`` measures REV's code too (a git worktree), each code in child processes, taking
+turns, side by side.
 
 Not a test: numbers depend on the machine (two shared cores here, and the browser renders in
 software). See docs/console.md for measured figures.
@@ -38,6 +41,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+if "--code" in sys.argv:  # a child measuring another tree's code (--baseline): its packages first
+    sys.path.insert(0, str(Path(sys.argv[sys.argv.index("--code") + 1]).resolve()))
 
 from benchmarks._common import Row  # noqa: E402
 from pipelines.study.protocol import load_protocol, protocol_cues  # noqa: E402
@@ -49,6 +54,9 @@ from woz.perception import TruthPerception  # noqa: E402
 from woz.sources import SimSource  # noqa: E402
 
 NO_GPU_QUERY = f"?fixedDpr={NO_GPU_DPR:g}"  # what the console prints for a browser without a GPU
+MOVED_RAD = 1e-3
+PIXELS_MOVED = 2
+"""The head has visibly moved when more of its gaze bar's pixels than this differ from before the key."""
 
 OBSERVE = """
 window.__frames = [];
@@ -64,17 +72,62 @@ new MutationObserver(ms => {
 
 KEYS = """
 window.__keys = [];
-window.__drawn = [];
 document.addEventListener("keydown", e => window.__keys.push(performance.timeOrigin + e.timeStamp), true);
-new MutationObserver(ms => {
-  for (const m of ms) {
-    const t = (m.target.textContent || "").match(/frame #(\\d+) @/);
-    if (t) {  // drawn: the animation frame after the one that rendered the update
-      requestAnimationFrame(() => requestAnimationFrame(() =>
-        window.__drawn.push([performance.timeOrigin + performance.now(), +t[1]])));
+"""
+
+PIXELS = """
+// After each render of the 3D view (an animation frame callback that drew), how many of its
+// pixels of the robot's gaze bar (blue, (60, 60, 255) shaded) differ from those of a reference
+// render, taken when window.__takeRef is set: [time, differing, bar pixels] (differing -1: no
+// reference yet). viser's canvas keeps its drawing buffer (preserveDrawingBuffer): it reads back.
+window.__px = [];
+window.__takeRef = false;
+(() => {
+  const getContext = HTMLCanvasElement.prototype.getContext;
+  const gls = [];  // the page's WebGL canvases (the first one only tests for WebGL: 0×0)
+  let drew = false;
+  HTMLCanvasElement.prototype.getContext = function (type, ...rest) {
+    const ctx = getContext.call(this, type, ...rest);
+    if (ctx && !gls.includes(this) && (type === "webgl2" || type === "webgl")) {
+      gls.push(this);
+      for (const fn of ["drawArrays", "drawElements", "drawArraysInstanced", "drawElementsInstanced"]) {
+        const f = ctx[fn];
+        if (f) ctx[fn] = function (...a) { drew = true; return f.apply(this, a); };
+      }
     }
-  }
-}).observe(document, {subtree: true, childList: true, characterData: true});
+    return ctx;
+  };
+  // A render is read back at the start of the next animation frame (reading it at once would make
+  // the page wait for the software renderer), and timed at the end of the callback that drew it
+  // (react-three-fiber's loop is an animation frame callback).
+  const c2 = document.createElement("canvas");
+  let g2 = null, ref = null, drawnAt = null;
+  const sample = () => {
+    const gl = gls.reduce((a, c) => (a === null || c.width * c.height > a.width * a.height ? c : a), null);
+    if (gl === null || gl.width === 0 || gl.height === 0) return;
+    const w = gl.width, h = gl.height;
+    if (c2.width !== w || c2.height !== h || g2 === null) {
+      c2.width = w; c2.height = h; g2 = c2.getContext("2d", {willReadFrequently: true}); ref = null;
+    }
+    g2.drawImage(gl, 0, 0);
+    const d = g2.getImageData(0, 0, w, h).data;
+    const mask = new Uint8Array(w * h);
+    let n = 0, diff = 0;
+    for (let i = 0, p = 0; i < d.length; i += 4, p++) {
+      const b = d[i + 2];
+      if (b > 60 && b > 3 * d[i] && b > 3 * d[i + 1]) { mask[p] = 1; n++; }
+      if (ref !== null && mask[p] !== ref[p]) diff++;
+    }
+    if (window.__takeRef) { ref = mask; window.__takeRef = false; }
+    window.__px.push([drawnAt, ref === null ? -1 : diff, n]);
+  };
+  const raf = window.requestAnimationFrame.bind(window);
+  window.requestAnimationFrame = cb => raf(t => {
+    if (drawnAt !== null) { sample(); drawnAt = null; }
+    drew = false;
+    try { cb(t); } finally { if (drew) drawnAt = performance.timeOrigin + performance.now(); }
+  });
+})();
 """
 
 FREE = """
@@ -90,16 +143,14 @@ cues = ["mutual_gaze", "neutral"]
 
 
 class _Timed(Console):
-    """The console, noting when each frame is handed to viser, and the head pose it showed."""
+    """The console, noting when each frame is handed to viser."""
 
     sent: dict[int, int]
-    pose: dict[int, tuple[float, float]]
 
     def _update_client(self, a: Any, frame: Any, *rest: Any) -> None:
         super()._update_client(a, frame, *rest)
         if frame is not None:
             self.sent.setdefault(frame.frame, time.time_ns())
-            self.pose.setdefault(frame.frame, (frame.head_pan_rad, frame.head_tilt_rad))
 
 
 def run(
@@ -114,7 +165,7 @@ def run(
     loop = LiveLoop(cfg, src, src.robot, TruthPerception())
     server = start_server("127.0.0.1", 0)
     console = _Timed(server, loop, Access("127.0.0.1"), view_hz=view_hz)
-    console.sent, console.pose = {}, {}
+    console.sent = {}
     loop.start()
     console.start()
     received: list[int] = []
@@ -169,16 +220,24 @@ def key_to_visible(presses: int, stride: int, view_hz: float, chromium: str, que
     """``presses`` hotkey presses, each timed in parts (ms; the module docstring): a dict of lists."""
     from playwright.sync_api import sync_playwright
 
+    import viewer.scene
+
+    handed: list[tuple[int, float, float]] = []  # (when, pan, tilt): each robot pose handed to viser
+    update_robot = viewer.scene.LiveScene.update_robot
+
+    def timed(self: Any, f: Any, *a: Any, **k: Any) -> None:
+        update_robot(self, f, *a, **k)
+        handed.append((time.time_ns(), f.head_pan_rad, f.head_tilt_rad))
+
+    viewer.scene.LiveScene.update_robot = timed  # type: ignore[method-assign]
     tmp = Path(tempfile.mkdtemp(prefix="bench-console-keys-"))
     (tmp / "bench.toml").write_text(FREE)
     p = load_protocol(tmp / "bench.toml")
     src = SimSource("box-choice", seed=0, condition="JA", rate_hz=15.0, mute=True)
     loop = LiveLoop(LiveConfig(p, protocol_cues(p), "JA", tmp, cloud_stride=stride), src, src.robot, TruthPerception())
     server = start_server("127.0.0.1", 0)
-    console = _Timed(server, loop, Access("127.0.0.1"), view_hz=view_hz)
-    console.sent, console.pose = {}, {}
-    parts: dict[str, list[float]] = {k: [] for k in ("to_server", "to_started", "to_sent", "to_page", "to_drawn")}
-    parts["total"] = []
+    console = Console(server, loop, Access("127.0.0.1"), view_hz=view_hz)
+    parts: dict[str, list[float]] = {k: [] for k in ("to_server", "to_started", "to_sent", "to_visible", "total")}
     loop.start()
     console.start()
     try:
@@ -188,12 +247,12 @@ def key_to_visible(presses: int, stride: int, view_hz: float, chromium: str, que
                 args=["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"],
             )
             page = b.new_page(viewport={"width": 1280, "height": 800})
-            page.add_init_script(OBSERVE + KEYS)
+            page.add_init_script(KEYS + PIXELS)
             page.goto(f"http://127.0.0.1:{server.get_port()}/{query}")
             page.get_by_text("frame #").wait_for(timeout=120_000)
             time.sleep(3.0)
             for i in range(presses):
-                one = _press(page, loop, console, "m" if i % 2 == 0 else "n")
+                one = _press(page, loop, handed, "m" if i % 2 == 0 else "n")
                 for k, v in (one or {}).items():
                     parts[k].append(v)
             b.close()
@@ -201,16 +260,17 @@ def key_to_visible(presses: int, stride: int, view_hz: float, chromium: str, que
         console.stop()
         loop.stop()
         stop_server(server)
+        viewer.scene.LiveScene.update_robot = update_robot  # type: ignore[method-assign]
         shutil.rmtree(tmp, ignore_errors=True)
     return parts
 
 
-def _press(page: Any, loop: LiveLoop, console: _Timed, key: str) -> dict[str, float] | None:
-    """One key press timed in parts (ms), or None when its cue did not complete (nobody to look at)."""
-    before = max(console.pose) if console.pose else -1
-    pose0 = console.pose.get(before, (0.0, 0.0))
+def _press(page: Any, loop: LiveLoop, handed: list[tuple[int, float, float]], key: str) -> dict[str, float] | None:
+    """One key press timed in parts (ms), or None when its cue did not complete (nobody to look at)
+    or the head's pixels did not change."""
     n = len(loop.status().timings)
-    page.evaluate("document.activeElement && document.activeElement.blur()")
+    page.evaluate("document.activeElement && document.activeElement.blur(); window.__takeRef = true")
+    time.sleep(0.3)  # (a render or more: the head at rest)
     page.keyboard.press(key)
     t_end = time.monotonic() + 15
     cue = None
@@ -220,31 +280,61 @@ def _press(page: Any, loop: LiveLoop, console: _Timed, key: str) -> dict[str, fl
             cue = ts[0]
             break
         time.sleep(0.05)
-    time.sleep(1.0)  # the last frames reach the page
+    time.sleep(1.0)  # the last updates reach the page
     if cue is None or cue.outcome != "completed" or cue.start_ms is None:
         return None
-    moved = [
-        f
-        for f in sorted(console.pose)
-        if f > before and max(abs(a - b) for a, b in zip(console.pose[f], pose0, strict=True)) > 1e-3
-    ]
+    press_ns = cue.t_press_ns
+    before = [h for h in handed if h[0] < press_ns]
+    pose0 = before[-1][1:] if before else (0.0, 0.0)
+    moved = [h for h in handed if h[0] >= press_ns and max(abs(h[1] - pose0[0]), abs(h[2] - pose0[1])) > MOVED_RAD]
+    key_ms = page.evaluate("window.__keys")[-1]
     if not moved:
         return None
-    f = moved[0]
-    key_ms = page.evaluate("window.__keys")[-1]
-    shown = {int(fr): now for now, fr, _t in page.evaluate("window.__frames") if int(fr) == f}
-    drawn = [now for now, fr in page.evaluate("window.__drawn") if int(fr) == f]
-    if f not in shown or not drawn:
+    press_ms, sent_ms = press_ns / 1e6, moved[0][0] / 1e6
+    # the first render after the head was handed to viser whose bar differs from the one before the key
+    # (nothing else in the view is that blue: while the head rests, every render's bar is the same)
+    seen = [t for t, diff, _n in page.evaluate("window.__px") if t >= sent_ms and diff > PIXELS_MOVED]
+    if not seen:
         return None
-    press_ms, sent_ms = cue.t_press_ns / 1e6, console.sent[f] / 1e6
+    seen_ms = seen[0]
     return {
         "to_server": press_ms - key_ms,
         "to_started": cue.start_ms,
         "to_sent": sent_ms - (press_ms + cue.start_ms),
-        "to_page": shown[f] - sent_ms,
-        "to_drawn": min(drawn) - shown[f],
-        "total": min(drawn) - key_ms,
+        "to_visible": seen_ms - sent_ms,
+        "total": seen_ms - key_ms,
     }
+
+
+def keys_side_by_side(
+    presses: int, stride: int, view_hz: float, chromium: str, query: str, baseline: str | None, rounds: int = 2
+) -> dict[str, dict[str, list[float]]]:
+    """``--keys`` for this checkout and (``baseline``: a git revision) that revision's code, in child
+    processes taking turns: {which: parts}."""
+    import json
+    import subprocess
+
+    codes = {"this code": ROOT}
+    with tempfile.TemporaryDirectory() as d:
+        if baseline is not None:
+            tree = Path(d) / "baseline"
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), baseline], check=True,
+                           capture_output=True)  # fmt: skip
+            codes = {f"at {baseline}": tree, **codes}
+        try:
+            got: dict[str, dict[str, list[float]]] = {k: {} for k in codes}
+            for r in range(rounds):
+                for which, code in codes.items():
+                    n = presses // rounds + (presses % rounds if r == 0 else 0)
+                    cmd = [sys.executable, __file__, "--code", str(code), "--measure-keys", str(n)]
+                    cmd += ["--strides", str(stride), "--view-hz", str(view_hz), "--chromium", chromium]
+                    out = subprocess.run([*cmd, f"--query={query}"], check=True, capture_output=True, text=True)
+                    for k, v in json.loads(out.stdout.strip().splitlines()[-1]).items():
+                        got[which].setdefault(k, []).extend(v)
+            return got
+        finally:
+            if baseline is not None:
+                subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], check=False)
 
 
 def rows(seconds: float = 10.0, stride: int = 8, view_hz: float = 15.0, query: str = NO_GPU_QUERY) -> list[Row]:
@@ -285,18 +375,25 @@ def main() -> None:
     ap.add_argument("--query", default="", help=f"URL query of the page: {NO_GPU_QUERY} is the console's no-GPU URL")
     ap.add_argument("--gpu", action="store_true", help="let chromium use the machine's GPU (default: software WebGL)")
     ap.add_argument("--keys", type=int, default=0, help="time N hotkey presses to the head moving in the 3D view")
+    ap.add_argument("--baseline", metavar="REV", help="with --keys: also measure the code of this git revision")
+    ap.add_argument("--measure-keys", type=int, default=0, help=argparse.SUPPRESS)  # a child process's presses
+    ap.add_argument("--code", type=Path, default=ROOT, help=argparse.SUPPRESS)  # (read before the imports)
     args = ap.parse_args()
+    if args.measure_keys:
+        import json
+
+        print(json.dumps(key_to_visible(args.measure_keys, args.strides[-1], args.view_hz, args.chromium, args.query)))
+        return
     if args.keys:
-        parts = key_to_visible(args.keys, args.strides[-1], args.view_hz, args.chromium, args.query)
-        n = len(parts["total"])
-        print(
-            f"key press → robot visibly moving, {n} of {args.keys} presses, "
-            f"stride {args.strides[-1]}, URL /{args.query}"
-        )
-        print("| part | median ms | min | max |\n|---|--:|--:|--:|")
-        for k, v in parts.items():
-            if v:
-                print(f"| {k} | {np.median(v):.0f} | {min(v):.0f} | {max(v):.0f} |")
+        stride = args.strides[-1]
+        got = keys_side_by_side(args.keys, stride, args.view_hz, args.chromium, args.query, args.baseline)
+        print(f"key press → robot visibly moving, {args.keys} presses each, stride {stride}, URL /{args.query}")
+        print("| part, median ms (min-max) | " + " | ".join(got) + " |\n|---|" + "--:|" * len(got))
+        print("| presses timed | " + " | ".join(str(len(p.get("total", []))) for p in got.values()) + " |")
+        for k in ("to_server", "to_started", "to_sent", "to_visible", "total"):
+            vs = [p.get(k) or [] for p in got.values()]
+            cells = [f"{np.median(v):.0f} ({min(v):.0f}-{max(v):.0f})" if v else "-" for v in vs]
+            print(f"| {k} | " + " | ".join(cells) + " |")
         return
     print(
         f"live view in headless chromium ({'GPU' if args.gpu else 'software WebGL'}), {args.seconds:g} s each, "

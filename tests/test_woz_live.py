@@ -483,6 +483,11 @@ class _Camera:
         with self.cv:
             self.cv.wait_for(lambda: self.frame not in (-1, newer_than), timeout_s)
 
+    robot_seq = 0  # (a robot that never moves)
+
+    def wait_update(self, newer_than: int | None, robot_seq: int, timeout_s: float) -> None:
+        self.wait_frame(newer_than, timeout_s)
+
     def scene_frame(self) -> SceneFrame | None:
         return None if self.frame < 0 else SceneFrame(0, self.frame, np.zeros((1, 3), np.float32))
 
@@ -501,7 +506,7 @@ def _sent_by_console(camera: _Camera, view_hz: float) -> list[int]:
     sent: list[int] = []
 
     class Counting(Console):
-        def _push(self, frame, status, hz, text_due) -> None:
+        def _push(self, frame, status, hz, text_due, cloud=True) -> None:
             if frame is not None and (not sent or sent[-1] != frame.frame):
                 sent.append(frame.frame)
 

@@ -352,9 +352,11 @@ class LiveScene:
         self._head: tuple[float, float] | None = None
         self.frames = 0
 
-    def update(self, f: SceneFrame) -> None:
-        """Show one frame (call inside ``client.atomic()`` so the browser applies it at once)."""
-        self.cloud.points = f.points_m
+    def update(self, f: SceneFrame, cloud: bool = True) -> None:
+        """Show one frame (call inside ``client.atomic()`` so the browser applies it at once);
+        ``cloud`` False: all of it but its point cloud (the last one stays)."""
+        if cloud:
+            self.cloud.points = f.points_m
         self.update_robot(f)
         people = sorted(f.people, key=lambda p: (not p.participant, p.person_id))[:MAX_PEOPLE]
         for slot, person in zip(self.slots, people, strict=False):

@@ -67,6 +67,15 @@ TIMEOUT_BUTTONS = tuple(
 """The choices offered when a gated cue times out: (``LiveLoop.resolve_timeout``'s choice, label, colour)."""
 VIEW_SLACK = 0.1
 """The live view may send this much faster than ``view_hz``, so that a camera at that rate passes whole."""
+HEAD_MOVING_S = 0.1
+"""The robot's head is moving while its pose changed this recently."""
+CLOUD_HOLD_S = 0.5
+"""While the head moves, frames go out without their point cloud, for at most this long in a row: a
+browser rendering in software spends most of its time on each new cloud, and a moving head is drawn
+sooner without (docs/console.md, Performance)."""
+ROBOT_VIEW_HZ = 60.0
+"""At most this many updates of the robot alone a second: a moving head is drawn as soon as it moves,
+between the camera's frames (the robot's joint states come at up to 100 Hz; a browser draws at most 60)."""
 
 
 @dataclass
@@ -426,13 +435,22 @@ class Console:
         #   the next one overtakes it;
         # - at exactly the camera's rate, every late frame would leave the bucket a little emptier for
         #   good, until each frame waited for its token (measured: ~25 ms more latency per frame).
+        # The robot's head is drawn as soon as it moves (its pose alone: a transform), not with the
+        # next camera frame: a key press is seen in the view one browser render after the head moves.
         pacer = Pacer(self.view_hz * (1.0 + VIEW_SLACK))
         shown: int | None = None
+        robot_seq = -1
+        robot_at = 0.0  # when the robot alone was last sent
+        moved_at = cloud_at = 0.0  # when the robot's state last changed; when a cloud last went out
         next_text = 0.0
         sent: list[float] = []  # when frames went out, the last 2 s
         while not self._stop.is_set():
-            self.loop.wait_frame(shown, pacer.period_s)
+            self.loop.wait_update(shown, robot_seq, pacer.period_s)
+            seq = self.loop.robot_seq
+            if seq != robot_seq:
+                moved_at = time.monotonic()
             frame = self.loop.scene_frame()
+            cloud = False
             if frame is not None and frame.frame != shown:
                 wait = pacer.wait_s(time.monotonic())
                 if wait > 0:
@@ -440,15 +458,26 @@ class Console:
                     continue  # then the newest frame goes
                 shown = frame.frame
                 sent.append(time.monotonic())
+                moving = sent[-1] - moved_at < HEAD_MOVING_S
+                cloud = not moving or sent[-1] - cloud_at >= CLOUD_HOLD_S
+                cloud_at = sent[-1] if cloud else cloud_at
+            elif seq != robot_seq:  # the robot moved between frames
+                hold = robot_at + 1.0 / ROBOT_VIEW_HZ - time.monotonic()
+                if hold > 0:
+                    self.loop.wait_frame(shown, hold)  # (a new frame goes at once, with the robot)
+                    continue
+            robot_seq, robot_at = seq, time.monotonic()
             now = time.monotonic()
             sent = [t for t in sent if now - t < 2.0]
             hz = (len(sent) - 1) / max(1e-9, sent[-1] - sent[0]) if sent else 0.0
             text_due = now >= next_text
             if text_due:
                 next_text = now + 0.2
-            self._push(frame, self.loop.status(), hz, text_due)
+            self._push(frame, self.loop.status(), hz, text_due, cloud)
 
-    def _push(self, frame: SceneFrame | None, status: LiveStatus, hz: float, text_due: bool) -> None:
+    def _push(
+        self, frame: SceneFrame | None, status: LiveStatus, hz: float, text_due: bool, cloud: bool = True
+    ) -> None:
         """One update of every browser's view."""
         with self._lock:
             clients = list(self._admitted.values())
@@ -457,7 +486,7 @@ class Console:
             if a.client.client_id not in self._admitted:  # left since the snapshot
                 continue
             try:
-                self._update_client(a, frame, status, hz, text_due, controller)
+                self._update_client(a, frame, status, hz, text_due, controller, cloud)
             except Exception as e:  # a browser gone mid-update is dropped on disconnect; others are bugs
                 if a.client.client_id in self._admitted:
                     log.warning("console: updating browser #%s failed: %r", a.client.client_id, e)
@@ -468,13 +497,20 @@ class Console:
             a.last_text[key] = text
 
     def _update_client(
-        self, a: _Admitted, frame: SceneFrame | None, s: LiveStatus, hz: float, text_due: bool, controller: int | None
+        self,
+        a: _Admitted,
+        frame: SceneFrame | None,
+        s: LiveStatus,
+        hz: float,
+        text_due: bool,
+        controller: int | None,
+        cloud: bool = True,
     ) -> None:
         new_frame = frame is not None and frame.frame != a.last_frame
         with a.client.atomic():
             if new_frame:
                 assert frame is not None
-                a.scene.update(frame)
+                a.scene.update(frame, cloud)
                 if frame.image is not None:
                     a.widgets["image"].image = frame.image
                 a.last_frame = frame.frame

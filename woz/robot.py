@@ -9,15 +9,17 @@ the robot reports acceptance, start and end later. A robot that cannot be reache
 ``RobotUnavailableError`` with the reason, so the console refuses the cue and says why.
 
 ``SimulatedRobot`` is a RobotAssist-like 2-DOF head (pan -110..64°, tilt -45..80°, thesis
-§4.3.3) at up to ~150°/s (§2.2.2). With a ``Simulation`` it drives that simulation's robot, whose
-camera it carries, and the simulated participants see its cues; on its own it runs its head at
-30 Hz. It speaks through espeak-ng when that is installed (and not muted), and otherwise only
-"shows" the words for about as long as saying them would take.
+§4.3.3) at up to ~150°/s (§2.2.2). Its head moves in real time on a thread of its own (joint
+states at 50 Hz), from the moment a command reaches it; with a ``Simulation`` it drives that
+simulation's robot, whose camera it carries (each frame renders the head as it is then), and the
+simulated participants see its cues. It speaks through espeak-ng when that is installed (and not
+muted), and otherwise only "shows" the words for about as long as saying them would take.
 
 Another robot (e.g. one over rosbridge) implements the same methods: publish the goals and the
 words on its topics in ``perform``, hand its joint states to a ``woz.cue_lifecycle.CueLifecycle``
 (which turns them into acceptance, start and end, the same for every robot) in ``poll``, and
-report its link in ``health``.
+report its link in ``health``, and call ``_state_changed`` when a new joint state is in (the
+console draws the head as soon as it moves: ``on_state``).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING
 
 from pipelines.messages import RobotState
 from pipelines.robot_model import HEAD_POSITION_M, JOINTS, MAX_HEAD_SPEED_RAD_S, REST_PAN_TILT_RAD, clamp_pan_tilt
@@ -42,7 +44,6 @@ from .cue_lifecycle import CueLifecycle, DisplayState, RobotEvent
 if TYPE_CHECKING:
     from pipelines.sim.run import Simulation
 
-T = TypeVar("T")
 Clock = Callable[[], int]
 __all__ = [
     "LIGHTS",
@@ -59,6 +60,9 @@ __all__ = [
 ]
 
 LIGHTS = ("off", "white", "green", "red", "blue")
+FIRST_STEP_S = 0.003
+"""The simulated head's first step after it takes up a command: by then a full-speed head has moved
+past ``woz.cue_lifecycle.MOVED_RAD`` (0.2°), so the motion's start is seen then."""
 
 
 class RobotUnavailableError(Exception):
@@ -128,6 +132,15 @@ class Robot(ABC):
 
     def close(self) -> None:  # noqa: B027 - robots without resources need no cleanup
         """Stop talking to the robot."""
+
+    def on_state(self, fn: Callable[[], None]) -> None:
+        """Call ``fn`` whenever the robot's state shown in the view changes (its head's pose, the
+        display), on the robot's thread: ``fn`` must only wake someone."""
+        self.__dict__.setdefault("_state_listeners", []).append(fn)
+
+    def _state_changed(self) -> None:
+        for fn in self.__dict__.get("_state_listeners", ()):
+            fn()
 
 
 # --------------------------------------------------------------------------------------------
@@ -225,9 +238,10 @@ def wav_seconds(wav: bytes) -> float | None:
 class SimulatedRobot(Robot):
     """The simulated RobotAssist head (see the module docstring).
 
-    Commands are queued and reach the head at its next control cycle: the simulation's frame
-    (``cycle``, called by the live loop around ``Simulation.step``) or, without a simulation,
-    the robot's own 30 Hz thread. Acknowledgement, motion start and motion end are observed there.
+    Commands are queued and wake the head's thread, which takes them up at once and steps the
+    head every ``1 / rate_hz`` s by the time that passed; acknowledgement, motion start and motion
+    end are observed there. A simulation's frames read the head's pose (``Simulation.drive_robot``)
+    and tell its participants of the social cues taken up since the last frame.
     """
 
     name = "sim"
@@ -236,7 +250,7 @@ class SimulatedRobot(Robot):
         self,
         sim: Simulation | None = None,
         *,
-        rate_hz: float = 30.0,
+        rate_hz: float = 50.0,
         mute: bool = False,
         clock: Clock = time.time_ns,
     ) -> None:
@@ -244,6 +258,10 @@ class SimulatedRobot(Robot):
         self._head: SimRobot = sim.scenario.robot if sim is not None else SimRobot()
         self._clock = clock
         self._io = threading.Lock()  # commands in, events out: never held while the head steps
+        self._head_lock = threading.Lock()  # the head's pose and moves: stepped here, read by the simulation
+        self._wake = threading.Event()  # a command came: take it up now, not at the next step
+        self._heard: list[str] = []  # social cues taken up, for the simulation's participants (under _io)
+        self._shown: tuple[float, float, str, bool] | None = None  # the state last reported to on_state
         self._pending: list[tuple[str, CuePlan | None]] = []  # (cue id, plan); None: stop
         self._life = CueLifecycle()  # under _io
         self._speech = Speech(mute)
@@ -256,11 +274,10 @@ class SimulatedRobot(Robot):
         self._thread: threading.Thread | None = None
         self._rate_hz = rate_hz
         self._observe(clock())
-        if sim is not None:  # observe the head as soon as it has moved, not after the frame is rendered
-            sim.after_robot = lambda: self._observe(self._clock())
-        else:
-            self._thread = threading.Thread(target=self._run, name="sim-robot", daemon=True)
-            self._thread.start()
+        if sim is not None:
+            sim.drive_robot = self._frame
+        self._thread = threading.Thread(target=self._run, name="sim-robot", daemon=True)
+        self._thread.start()
 
     # -- the interface ------------------------------------------------------------------------
 
@@ -273,11 +290,13 @@ class SimulatedRobot(Robot):
         with self._io:
             self._check_link()
             self._pending.append((cue_id, plan))
+        self._wake.set()
 
     def stop(self, cue_id: str = "stop") -> None:
         with self._io:
             self._check_link()
             self._pending.append((cue_id, None))
+        self._wake.set()
 
     def set_lights(self, colour: str) -> None:
         if colour not in LIGHTS:
@@ -311,6 +330,7 @@ class SimulatedRobot(Robot):
 
     def close(self) -> None:
         self._stop.set()
+        self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         self._speech.cancel()
@@ -330,25 +350,35 @@ class SimulatedRobot(Robot):
 
     # -- the control cycle --------------------------------------------------------------------
 
-    def cycle(self, advance: Callable[[], T]) -> T:
-        """One control cycle around ``advance`` (which steps the simulation, and so the head):
-        queued commands reach the head first; the simulation reports back once the head has
-        moved (``Simulation.after_robot``), and that is when motion is observed."""
-        self._apply(self._clock())
-        return advance()
-
     def _run(self) -> None:
         period = 1.0 / self._rate_hz
         t0 = last = time.monotonic()
         while not self._stop.is_set():
             now = time.monotonic()
-            # the head moves by the time that really passed (a late cycle neither slows it down nor,
-            # by catching up in a burst, makes it faster than its speed limit)
-            self._apply(self._clock())
-            self._head.step(now - t0, min(now - last, 0.25))
+            self._wake.clear()
+            with self._head_lock:
+                # the head moves by the time that really passed (a late step neither slows it down
+                # nor, by catching up in a burst, makes it faster than its speed limit), then takes
+                # up what was commanded meanwhile: that moves it from now on
+                self._head.step(now - t0, min(now - last, 0.25))
+                taken = bool(self._pending)
+                self._apply(self._clock(), now - t0)
             self._observe(self._clock())
             last = now
-            self._stop.wait(max(0.0, period - (time.monotonic() - now)))
+            # a command just taken up: its motion is observed a moment later (not a period later)
+            wait = FIRST_STEP_S if taken else period - (time.monotonic() - now)
+            self._wake.wait(max(0.0, wait))
+
+    def _frame(self) -> tuple[float, float]:
+        """A simulation's frame (on its thread): its participants hear of the social cues taken up
+        since the last one, and it renders the head as it is now."""
+        with self._io:
+            heard, self._heard = self._heard, []
+        for name in heard:
+            assert self._sim is not None
+            self._sim.hear_cue(name)
+        with self._head_lock:
+            return self._head.pan_rad, self._head.tilt_rad
 
     def _check_link(self) -> None:
         self._maybe_reconnect()
@@ -363,7 +393,8 @@ class SimulatedRobot(Robot):
         with self._io:
             self._life.emit(t_ns, cue_id, kind, detail)  # type: ignore[arg-type]
 
-    def _apply(self, t_ns: int) -> None:
+    def _apply(self, t_ns: int, t_s: float) -> None:
+        """Take up the queued commands (under ``_head_lock``; ``t_s``: the head's clock)."""
         with self._io:
             pending, self._pending = self._pending, []
         for cue_id, plan in pending:
@@ -372,14 +403,14 @@ class SimulatedRobot(Robot):
                     self._life.cancel_all(t_ns, f"stopped by {cue_id}")
                 self._speech.cancel()
                 goals = plan.goals if plan is not None else (HeadGoal(*self.rest_pan_tilt_rad, MAX_HEAD_SPEED_RAD_S),)
-                self._start_head(t_ns, cue_id, plan.cue if plan else "stop", goals, cancel=True, social=False)
+                self._start_head(t_ns, t_s, cue_id, plan.cue if plan else "stop", goals, cancel=True)
             elif plan.goals:
                 with self._io:
                     busy = self._life.head_busy or self._head.cue
                 if busy is not None:
                     self._event(t_ns, cue_id, "refused", f"head busy with {busy}")
                     continue
-                self._start_head(t_ns, cue_id, plan.cue, plan.goals, social=plan.kind == "joint_attention")
+                self._start_head(t_ns, t_s, cue_id, plan.cue, plan.goals, social=plan.kind == "joint_attention")
             elif plan.text:
                 if self._speech.active:
                     self._event(t_ns, cue_id, "refused", "already speaking")
@@ -398,18 +429,24 @@ class SimulatedRobot(Robot):
             self._life.take_up_timed(t_ns, now)
 
     def _start_head(
-        self, t_ns: int, cue_id: str, name: str, goals: Sequence[HeadGoal], *, cancel: bool = False, social: bool
+        self,
+        t_ns: int,
+        t_s: float,
+        cue_id: str,
+        name: str,
+        goals: Sequence[HeadGoal],
+        *,
+        cancel: bool = False,
+        social: bool = False,
     ) -> None:
         moves = [Move(g.pan_rad, g.tilt_rad, g.hold_s, g.speed_rad_s) for g in map(clamp_goal, goals)]
-        if self._sim is not None:
-            ok = self._sim.perform(name, moves, cancel=cancel, social=social)
-        else:
-            ok = self._head.perform(name, moves, 0.0, cancel)
-        if not ok:  # another cue on the head (e.g. the scenario's own)
+        if not self._head.perform(name, moves, t_s, cancel):  # another cue on the head (e.g. the scenario's own)
             self._event(t_ns, cue_id, "refused", f"head busy with {self._head.cue}")
             return
         with self._io:
             self._life.head_taken(t_ns, cue_id, name, (self._head.pan_rad, self._head.tilt_rad))
+            if social and self._sim is not None:  # the participants react to a glance (Simulation.hear_cue)
+                self._heard.append(name)
 
     def _observe(self, t_ns: int) -> None:
         """What the head did this cycle: the lifecycle hears of its pose, of its moves' end, and of the time."""
@@ -425,3 +462,7 @@ class SimulatedRobot(Robot):
             self._life.observe_timed(t_ns, now, speaking)
             self._display = self._life.display(now)
             self._life.joint_state(RobotState(t_ns, JOINTS, (pan, tilt)))
+        shown = (pan, tilt, self._display.mode, self._display.lit)
+        if shown != self._shown:
+            self._shown = shown
+            self._state_changed()

@@ -76,8 +76,9 @@ class Source(ABC):
 class SimSource(Source):
     """The synthetic world (a scenario) rendered in real time, its robot driven by the console.
 
-    The simulation is stepped by the simulated robot's control cycle, so commands reach the head
-    between frames; at 640x480 a frame takes ~40 ms to render here, hence 15 Hz by default.
+    The simulated robot moves its head in real time between frames (``woz.robot.SimulatedRobot``);
+    each frame renders the world with the head as it is then. At 640x480 a frame takes ~40 ms to
+    render here, hence 15 Hz by default.
     ``seconds`` is how much of the scenario is scripted (its people come and go until then).
     """
 
@@ -123,13 +124,13 @@ class SimSource(Source):
             events: list[ProtocolEvent] = []
             for _ in range(min(max(0, behind - 1), 30)):
                 t_skip = time.time_ns()
-                skipped = self.robot.cycle(lambda: self.sim.step(render=False))
+                skipped = self.sim.step(render=False)
                 dt = t_skip - skipped.t_ns
                 events += [restamp(m, dt) for m in skipped.messages if isinstance(m, ProtocolEvent)]
             if behind > 31:  # hopelessly behind (the machine was suspended): start afresh
                 t0 = time.monotonic() - self.sim.frame * period
             t_capture = time.time_ns()  # the world as it is now; the frame is ready ~40-300 ms later
-            st = self.robot.cycle(self.sim.step)
+            st = self.sim.step()
             dt = t_capture - st.t_ns
             depth = color = None
             pose = None

@@ -147,6 +147,10 @@ class Simulation:
         self.after_robot: Callable[[], None] | None = None
         """Called in each ``step`` right after the robot has moved, before the cameras render (a
         live robot driver observes the head then, not a render later)."""
+        self.drive_robot: Callable[[], tuple[float, float]] | None = None
+        """A live driver that moves the head itself, in real time between frames (the WoZ console's
+        simulated robot): called in each ``step`` in place of the head's one-frame step, it returns
+        the head's pose now, which the frame renders and reports. None: the head moves here."""
 
     @property
     def t_s(self) -> float:
@@ -192,8 +196,13 @@ class Simulation:
         if not self.scenario.robot.perform(name, moves, self.t_s, cancel):
             return False
         if social:
-            self.scenario.on_cue(self.t_s, name, dict(self._looking))
+            self.hear_cue(name)
         return True
+
+    def hear_cue(self, name: str) -> None:
+        """The scenario hears of a social cue now, with who was Looking at that moment (call it
+        from the thread that steps the simulation)."""
+        self.scenario.on_cue(self.t_s, name, dict(self._looking))
 
     def step(self, render: bool = True) -> SimStep:
         """Advance one frame and return its messages.
@@ -207,7 +216,11 @@ class Simulation:
         while not self.operator and self._cue_i < len(scn.cues) and scn.cues[self._cue_i].t_s <= t_s:
             msgs += self.cue(scn.cues[self._cue_i].name, "script")
             self._cue_i += 1
-        done = scn.robot.step(t_s, dt)
+        if self.drive_robot is None:
+            done = scn.robot.step(t_s, dt)
+            pan, tilt = scn.robot.pan_rad, scn.robot.tilt_rad
+        else:  # the driver moved the head (and reports its cues' ends itself)
+            done, (pan, tilt) = None, self.drive_robot()
         if self.after_robot is not None:
             self.after_robot()
         if done in self._open_cues:
@@ -223,7 +236,7 @@ class Simulation:
         }
         for i, rig in enumerate(scn.rigs if render else ()):
             moving = scn.robot_mounted and i == 0
-            T = rig.T_base_camera(scn.robot.pan_rad, scn.robot.tilt_rad) if moving else rig.T_base_camera()
+            T = rig.T_base_camera(pan, tilt) if moving else rig.T_base_camera()
             if moving:
                 msgs.append(Transform(t_ns, "base_link", f"{rig.name}_depth_optical_frame", T))
             f = self.world.render(rig, T, poses, self.noise)
@@ -233,7 +246,7 @@ class Simulation:
             for a in active:
                 msgs.append(truth(a, poses[a.body_index], gazes[a.track_id], scn, rig, T, t_ns))
         if scn.robot_mounted:
-            msgs.append(RobotState(t_ns, JOINTS, (scn.robot.pan_rad, scn.robot.tilt_rad)))
+            msgs.append(RobotState(t_ns, JOINTS, (pan, tilt)))
         events = list(scn.events[self._event_i :])
         due = [e for e in events if e.t_s <= t_s]
         self._event_i += len(due)

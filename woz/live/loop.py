@@ -66,6 +66,7 @@ class LiveLoop:
             participant=self.sensing.participant_head,
         )
         self.protocol = ProtocolRunner(cfg, self.journal, self.recorder, self.cues, source)
+        robot.on_state(self.sensing.robot_moved)  # the live view shows the head as soon as it moves
         self.reading = Reading()
         """The participant's reading over the last 30 s and the enter/leave alerts."""
         self._status = LiveStatus()
@@ -331,6 +332,15 @@ class LiveLoop:
         """Block until a sensor frame other than index ``newer_than`` is the newest, or the loop
         stops, or ``timeout_s`` passes."""
         self.sensing.wait_frame(newer_than, timeout_s)
+
+    def wait_update(self, newer_than: int | None, robot_seq: int, timeout_s: float) -> None:
+        """As ``wait_frame``, and also until the robot's state counts on past ``robot_seq``."""
+        self.sensing.wait_update(newer_than, robot_seq, timeout_s)
+
+    @property
+    def robot_seq(self) -> int:
+        """Counts the robot's changes of state (its head moved, its display changed)."""
+        return self.sensing.robot_seq
 
     def scene_frame(self) -> SceneFrame | None:
         """The live view now: the newest frame's points (downsampled once per frame), the people

@@ -79,6 +79,8 @@ class Sensing:
         self.sim_events: deque[str] = deque(maxlen=12)
         """A simulated participant's recent scripted events, in words, newest first."""
         self._cloud_cache: tuple[int, np.ndarray, np.ndarray | None] | None = None
+        self.robot_seq = 0
+        """Counts the robot's changes of state (``Robot.on_state``): the view shows a moving head at once."""
 
     # -- the two threads ------------------------------------------------------------------------
 
@@ -128,6 +130,12 @@ class Sensing:
             except queue.Full:  # the control thread is behind: it will read the newest
                 pass
 
+    def robot_moved(self) -> None:
+        """The robot's head moved (or its display changed): wake the live view (on the robot's thread)."""
+        with self._frame_cv:
+            self.robot_seq += 1
+            self._frame_cv.notify_all()
+
     def wake(self) -> None:
         """Wake whoever waits for a frame (the loop is stopping)."""
         with self._frame_cv:
@@ -155,6 +163,19 @@ class Sensing:
         with self._frame_cv:
             self._frame_cv.wait_for(
                 lambda: self._stop.is_set() or (self.frame is not None and self.frame.index != newer_than), timeout_s
+            )
+
+    def wait_update(self, newer_than: int | None, robot_seq: int, timeout_s: float) -> None:
+        """Block until a frame other than ``newer_than`` is the newest, or the robot's state counts on
+        past ``robot_seq``, or the loop stops, or ``timeout_s`` passes."""
+        with self._frame_cv:
+            self._frame_cv.wait_for(
+                lambda: (
+                    self._stop.is_set()
+                    or self.robot_seq != robot_seq
+                    or (self.frame is not None and self.frame.index != newer_than)
+                ),
+                timeout_s,
             )
 
     def scene_frame(self) -> SceneFrame | None:

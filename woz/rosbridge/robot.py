@@ -100,10 +100,13 @@ class RosbridgeRobot(Robot):
         with self._io:
             if self._ros2 is None:
                 self._ros2 = _stamp_is_ros2(msg)
+            moved = self._last is None or self._last.positions_rad[:2] != state.positions_rad[:2]
             self._last, self._last_rx = state, mono
             self._inbox.append((state, mono))
             if len(self._inbox) > 1000:  # nobody polls: keep the newest only
                 del self._inbox[:-1000]
+        if moved:
+            self._state_changed()  # the live view draws the head now
 
     def _on_link_lost(self) -> None:
         with self._io:
