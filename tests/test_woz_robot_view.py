@@ -88,3 +88,31 @@ def test_a_moving_head_is_sent_at_once_between_frames(tmp_path: Path) -> None:
         step = math.hypot(*(x - y for x, y in zip(b.positions_rad, a.positions_rad, strict=True)))
         assert step <= math.radians(150) * (b.t_ns - a.t_ns) / 1e9 * 1.2 + 1e-4
     assert math.hypot(*way[-1].positions_rad) < 1e-6
+
+
+def test_the_cloud_keeps_its_length_from_frame_to_frame() -> None:
+    """viser's client reallocates a cloud's buffers whenever its length changes: the live cloud's
+    length only grows, in blocks, and the points beyond a frame's are copies of one of its own."""
+    import numpy as np
+
+    from pipelines.session.metadata import SceneLayout
+    from viewer.frame import SceneFrame
+    from viewer.scene import CLOUD_BLOCK, LiveScene
+
+    server = start_server("127.0.0.1", 0)
+    try:
+        scene = LiveScene(server.scene, SceneLayout())
+        rng = np.random.default_rng(0)
+        lengths = []
+        for k, n in enumerate((4000, 3900, 4096, 4100, 3000)):
+            pts = rng.normal(size=(n, 3)).astype(np.float32)
+            scene.update(SceneFrame(0, k, pts))
+            shown = scene.cloud.points
+            lengths.append(len(shown))
+            sent = pts.astype(shown.dtype)  # (viser keeps them at half precision)
+            assert np.array_equal(shown[:n], sent) and np.all(shown[n:] == sent[0])
+        assert lengths == [CLOUD_BLOCK * 4] * 3 + [CLOUD_BLOCK * 5] * 2
+        scene.update(SceneFrame(0, 9, rng.normal(size=(3000, 3)).astype(np.float32)), cloud=False)
+        assert len(scene.cloud.points) == CLOUD_BLOCK * 5 and np.array_equal(scene.cloud.points[:3000], sent)
+    finally:
+        stop_server(server)

@@ -51,6 +51,8 @@ OBJECT_RGB = {"left_object": (210, 40, 40), "right_object": (40, 90, 210)}
 LABEL_SCALE = 1.5
 """The scene's labels, × viser's 12 CSS px: at the no-GPU URL's half resolution (``NO_GPU_DPR``) a
 label is drawn at 9 device px, the least that reads (at 0.7 it was 4 px: a smudge)."""
+CLOUD_BLOCK = 1024
+"""The point cloud's length grows in steps of this many points (``LiveScene._padded``)."""
 PERSON_LABEL_SCALE = 1.8
 """A person's label (id, Looking, P, zone): what the wizard reads first."""
 
@@ -350,13 +352,29 @@ class LiveScene:
         self._display: tuple[str, bool] | None = None
         self._lights = ""
         self._head: tuple[float, float] | None = None
+        self._capacity = 0
         self.frames = 0
+
+    def _padded(self, pts: np.ndarray) -> np.ndarray:
+        """``pts`` at a length that only grows (the rest: copies of its first point, drawn where it is).
+        viser's client reallocates a cloud's buffers whenever its length changes, and a depth frame's
+        valid pixels differ from frame to frame: a browser without a GPU then spends most of its time
+        on the cloud (measured: ~30 % of its main thread in long tasks)."""
+        n = len(pts)
+        if n > self._capacity:
+            self._capacity = -(-n // CLOUD_BLOCK) * CLOUD_BLOCK
+        if n == 0 or n == self._capacity:
+            return pts if n else np.zeros((self._capacity or 1, 3), np.float32)
+        out = np.empty((self._capacity, 3), np.float32)
+        out[:n] = pts
+        out[n:] = pts[0]
+        return out
 
     def update(self, f: SceneFrame, cloud: bool = True) -> None:
         """Show one frame (call inside ``client.atomic()`` so the browser applies it at once);
         ``cloud`` False: all of it but its point cloud (the last one stays)."""
         if cloud:
-            self.cloud.points = f.points_m
+            self.cloud.points = self._padded(f.points_m)
         self.update_robot(f)
         people = sorted(f.people, key=lambda p: (not p.participant, p.person_id))[:MAX_PEOPLE]
         for slot, person in zip(self.slots, people, strict=False):
