@@ -1,12 +1,18 @@
-"""What the benchmarks share: the row of the suite's table, pinning to one core, the machine."""
+"""What the benchmarks share: the row of the suite's table, pinning to one core, the machine, and
+the code trees a side-by-side run compares."""
 
 from __future__ import annotations
 
 import contextlib
 import os
 import platform
+import subprocess
+import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @dataclass(frozen=True)
@@ -94,3 +100,20 @@ def machine() -> dict[str, str]:
         "OS": os_name,
         "load average at start (1, 5, 15 min)": load,
     }
+
+
+@contextlib.contextmanager
+def code_trees(baseline: str | None) -> Iterator[dict[str, Path]]:
+    """{which: source tree} to measure side by side: this checkout, and with ``baseline`` (a git
+    revision) that revision's code first, in a temporary worktree removed afterwards."""
+    if baseline is None:
+        yield {"this code": ROOT}
+        return
+    with tempfile.TemporaryDirectory() as d:
+        tree = Path(d) / "baseline"
+        cmd = ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), baseline]
+        subprocess.run(cmd, check=True, capture_output=True)
+        try:
+            yield {f"at {baseline}": tree, "this code": ROOT}
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], check=False)

@@ -31,7 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks._common import Row  # noqa: E402
+from benchmarks._common import Row, code_trees  # noqa: E402
 
 T0 = 1_767_225_600_000_000_000
 WINDOW = (1600, 900)
@@ -152,27 +152,16 @@ def keypress_side_by_side(session: Path, presses: int, baseline: str | None, rou
     import json
     import subprocess
 
-    codes = {"this code": ROOT}
-    with tempfile.TemporaryDirectory() as d:
-        if baseline is not None:
-            tree = Path(d) / "baseline"
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), baseline], check=True,
-                           capture_output=True)  # fmt: skip
-            codes = {f"at {baseline}": tree, **codes}
-        try:
-            got: dict[str, Measured] = {k: ([], [], 0.0) for k in codes}
-            for _ in range(rounds):
-                for which, code in codes.items():
-                    cmd = [sys.executable, __file__, "--measure", str(session), "--code", str(code)]
-                    r = subprocess.run(
-                        [*cmd, "--presses", str(presses // rounds)], check=True, capture_output=True, text=True
-                    )
-                    per, server, width = json.loads(r.stdout.strip().splitlines()[-1])
-                    got[which] = (got[which][0] + per, got[which][1] + server, width)
-            return got
-        finally:
-            if baseline is not None:
-                subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], check=False)
+    with code_trees(baseline) as codes:
+        got: dict[str, Measured] = {k: ([], [], 0.0) for k in codes}
+        for _ in range(rounds):
+            for which, code in codes.items():
+                cmd = [sys.executable, __file__, "--measure", str(session), "--code", str(code)]
+                cmd += ["--presses", str(presses // rounds)]
+                r = subprocess.run(cmd, check=True, capture_output=True, text=True)
+                per, server, width = json.loads(r.stdout.strip().splitlines()[-1])
+                got[which] = (got[which][0] + per, got[which][1] + server, width)
+        return got
 
 
 def bench_open(tmp: Path, n: int) -> tuple[float, float, float]:

@@ -44,7 +44,7 @@ sys.path.insert(0, str(ROOT))
 if "--code" in sys.argv:  # a child measuring another tree's code (--baseline): its packages first
     sys.path.insert(0, str(Path(sys.argv[sys.argv.index("--code") + 1]).resolve()))
 
-from benchmarks._common import Row  # noqa: E402
+from benchmarks._common import Row, code_trees  # noqa: E402
 from pipelines.study.protocol import load_protocol, protocol_cues  # noqa: E402
 from viewer.access import Access  # noqa: E402
 from viewer.scene import NO_GPU_DPR, start_server, stop_server  # noqa: E402
@@ -314,27 +314,17 @@ def keys_side_by_side(
     import json
     import subprocess
 
-    codes = {"this code": ROOT}
-    with tempfile.TemporaryDirectory() as d:
-        if baseline is not None:
-            tree = Path(d) / "baseline"
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), baseline], check=True,
-                           capture_output=True)  # fmt: skip
-            codes = {f"at {baseline}": tree, **codes}
-        try:
-            got: dict[str, dict[str, list[float]]] = {k: {} for k in codes}
-            for r in range(rounds):
-                for which, code in codes.items():
-                    n = presses // rounds + (presses % rounds if r == 0 else 0)
-                    cmd = [sys.executable, __file__, "--code", str(code), "--measure-keys", str(n)]
-                    cmd += ["--strides", str(stride), "--view-hz", str(view_hz), "--chromium", chromium]
-                    out = subprocess.run([*cmd, f"--query={query}"], check=True, capture_output=True, text=True)
-                    for k, v in json.loads(out.stdout.strip().splitlines()[-1]).items():
-                        got[which].setdefault(k, []).extend(v)
-            return got
-        finally:
-            if baseline is not None:
-                subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], check=False)
+    with code_trees(baseline) as codes:
+        got: dict[str, dict[str, list[float]]] = {k: {} for k in codes}
+        for r in range(rounds):
+            for which, code in codes.items():
+                n = presses // rounds + (presses % rounds if r == 0 else 0)
+                cmd = [sys.executable, __file__, "--code", str(code), "--measure-keys", str(n)]
+                cmd += ["--strides", str(stride), "--view-hz", str(view_hz), "--chromium", chromium]
+                out = subprocess.run([*cmd, f"--query={query}"], check=True, capture_output=True, text=True)
+                for k, v in json.loads(out.stdout.strip().splitlines()[-1]).items():
+                    got[which].setdefault(k, []).extend(v)
+        return got
 
 
 def rows(seconds: float = 10.0, stride: int = 8, view_hz: float = 15.0, query: str = NO_GPU_QUERY) -> list[Row]:
