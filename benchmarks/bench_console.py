@@ -56,6 +56,9 @@ from woz.sources import SimSource  # noqa: E402
 NO_GPU_QUERY = f"?fixedDpr={NO_GPU_DPR:g}"  # what the console prints for a browser without a GPU
 MOVED_RAD = 1e-3
 PIXELS_MOVED = 2
+PER_CHILD = 10
+"""Presses per console started: with 20 a console, only 24 of 40 presses timed anything (a cue that
+does not complete, or a head that does not move, times nothing); with 10, all of them did."""
 """The head has visibly moved when more of its gaze bar's pixels than this differ from before the key."""
 
 OBSERVE = """
@@ -76,13 +79,17 @@ document.addEventListener("keydown", e => window.__keys.push(performance.timeOri
 """
 
 PIXELS = """
-// After each render of the 3D view (an animation frame callback that drew), how many of its
-// pixels of the robot's gaze bar (blue, (60, 60, 255) shaded) differ from those of a reference
-// render, taken when window.__takeRef is set: [time, differing, bar pixels] (differing -1: no
-// reference yet). viser's canvas keeps its drawing buffer (preserveDrawingBuffer): it reads back.
+// After each render of the 3D view (an animation frame callback that drew), how many pixels of the
+// robot's gaze bar (blue, (60, 60, 255) shaded) differ from those of a reference render, taken when
+// window.__takeRef is set: [time, differing, bar pixels] (differing -1: no reference yet). Only a
+// box around the bar at the reference is read back (the whole view at the reference itself): the
+// first few degrees of a turn move the bar within it, and reading the whole view after every render
+// would cost the page's main thread ~4 ms a render, which the console's own page never spends.
+// viser's canvas keeps its drawing buffer (preserveDrawingBuffer): it reads back.
 window.__px = [];
 window.__takeRef = false;
 (() => {
+  const MARGIN = 48;  // px around the bar at the reference
   const getContext = HTMLCanvasElement.prototype.getContext;
   const gls = [];  // the page's WebGL canvases (the first one only tests for WebGL: 0×0)
   let drew = false;
@@ -101,25 +108,44 @@ window.__takeRef = false;
   // the page wait for the software renderer), and timed at the end of the callback that drew it
   // (react-three-fiber's loop is an animation frame callback).
   const c2 = document.createElement("canvas");
-  let g2 = null, ref = null, drawnAt = null;
+  let g2 = null, ref = null, box = null, drawnAt = null;
+  const barMask = (gl, x, y, w, h) => {
+    if (c2.width !== w || c2.height !== h || g2 === null) {
+      c2.width = w; c2.height = h; g2 = c2.getContext("2d", {willReadFrequently: true});
+    }
+    g2.drawImage(gl, x, y, w, h, 0, 0, w, h);
+    const d = g2.getImageData(0, 0, w, h).data;
+    const mask = new Uint8Array(w * h);
+    for (let i = 0, p = 0; i < d.length; i += 4, p++) {
+      const b = d[i + 2];
+      if (b > 60 && b > 3 * d[i] && b > 3 * d[i + 1]) mask[p] = 1;
+    }
+    return mask;
+  };
   const sample = () => {
     const gl = gls.reduce((a, c) => (a === null || c.width * c.height > a.width * a.height ? c : a), null);
     if (gl === null || gl.width === 0 || gl.height === 0) return;
-    const w = gl.width, h = gl.height;
-    if (c2.width !== w || c2.height !== h || g2 === null) {
-      c2.width = w; c2.height = h; g2 = c2.getContext("2d", {willReadFrequently: true}); ref = null;
+    if (window.__takeRef) {
+      const W = gl.width, H = gl.height, whole = barMask(gl, 0, 0, W, H);
+      let x0 = W, y0 = H, x1 = -1, y1 = -1;
+      for (let p = 0; p < whole.length; p++) {
+        if (!whole[p]) continue;
+        const x = p % W, y = (p / W) | 0;
+        x0 = Math.min(x0, x); x1 = Math.max(x1, x); y0 = Math.min(y0, y); y1 = Math.max(y1, y);
+      }
+      window.__takeRef = false;
+      if (x1 < 0) { ref = box = null; return; }
+      const x = Math.max(0, x0 - MARGIN), y = Math.max(0, y0 - MARGIN);
+      box = [x, y, Math.min(W, x1 + MARGIN + 1) - x, Math.min(H, y1 + MARGIN + 1) - y];
+      ref = barMask(gl, ...box);
+      window.__px.push([drawnAt, 0, ref.reduce((a, v) => a + v, 0)]);
+      return;
     }
-    g2.drawImage(gl, 0, 0);
-    const d = g2.getImageData(0, 0, w, h).data;
-    const mask = new Uint8Array(w * h);
+    if (ref === null) { window.__px.push([drawnAt, -1, 0]); return; }
+    const mask = barMask(gl, ...box);
     let n = 0, diff = 0;
-    for (let i = 0, p = 0; i < d.length; i += 4, p++) {
-      const b = d[i + 2];
-      if (b > 60 && b > 3 * d[i] && b > 3 * d[i + 1]) { mask[p] = 1; n++; }
-      if (ref !== null && mask[p] !== ref[p]) diff++;
-    }
-    if (window.__takeRef) { ref = mask; window.__takeRef = false; }
-    window.__px.push([drawnAt, ref === null ? -1 : diff, n]);
+    for (let p = 0; p < mask.length; p++) { n += mask[p]; if (mask[p] !== ref[p]) diff++; }
+    window.__px.push([drawnAt, diff, n]);
   };
   const raf = window.requestAnimationFrame.bind(window);
   window.requestAnimationFrame = cb => raf(t => {
@@ -307,13 +333,14 @@ def _press(page: Any, loop: LiveLoop, handed: list[tuple[int, float, float]], ke
 
 
 def keys_side_by_side(
-    presses: int, stride: int, view_hz: float, chromium: str, query: str, baseline: str | None, rounds: int = 2
+    presses: int, stride: int, view_hz: float, chromium: str, query: str, baseline: str | None
 ) -> dict[str, dict[str, list[float]]]:
     """``--keys`` for this checkout and (``baseline``: a git revision) that revision's code, in child
-    processes taking turns: {which: parts}."""
+    processes taking turns, at most ``PER_CHILD`` presses each: {which: parts}."""
     import json
     import subprocess
 
+    rounds = max(2, -(-presses // PER_CHILD))
     with code_trees(baseline) as codes:
         got: dict[str, dict[str, list[float]]] = {k: {} for k in codes}
         for r in range(rounds):

@@ -104,7 +104,8 @@ def test_the_cloud_keeps_its_length_from_frame_to_frame() -> None:
         scene = LiveScene(server.scene, SceneLayout())
         rng = np.random.default_rng(0)
         lengths = []
-        for k, n in enumerate((4000, 3900, 4096, 4100, 3000)):
+        b = CLOUD_BLOCK
+        for k, n in enumerate((4 * b - 96, 4 * b - 196, 4 * b, 4 * b + 4, 3 * b - 72)):
             pts = rng.normal(size=(n, 3)).astype(np.float32)
             scene.update(SceneFrame(0, k, pts))
             shown = scene.cloud.points
@@ -112,7 +113,25 @@ def test_the_cloud_keeps_its_length_from_frame_to_frame() -> None:
             sent = pts.astype(shown.dtype)  # (viser keeps them at half precision)
             assert np.array_equal(shown[:n], sent) and np.all(shown[n:] == sent[0])
         assert lengths == [CLOUD_BLOCK * 4] * 3 + [CLOUD_BLOCK * 5] * 2
-        scene.update(SceneFrame(0, 9, rng.normal(size=(3000, 3)).astype(np.float32)), cloud=False)
-        assert len(scene.cloud.points) == CLOUD_BLOCK * 5 and np.array_equal(scene.cloud.points[:3000], sent)
+        scene.update(SceneFrame(0, 9, rng.normal(size=(3 * b, 3)).astype(np.float32)), cloud=False)
+        assert len(scene.cloud.points) == CLOUD_BLOCK * 5 and np.array_equal(scene.cloud.points[: 3 * b - 72], sent)
     finally:
         stop_server(server)
+
+
+def test_the_views_cloud_leaves_out_the_floor_and_keeps_the_person() -> None:
+    """The floor is drawn as a grid: its points are left out of the cloud, and nothing above it."""
+    import numpy as np
+
+    from viewer.frame import FLOOR_M, view_cloud
+
+    from .synthetic import person_in_view
+
+    depth, T = person_in_view(x_m=2.0)
+    everything = view_cloud(depth, T, stride=4, floor_m=-np.inf)
+    shown = view_cloud(depth, T, stride=4)
+    floor = everything[:, 2] < FLOOR_M
+    assert floor.sum() > 0.1 * len(everything)  # the floor is a good part of a room's points
+    assert np.array_equal(shown, everything[~floor])
+    person = (np.abs(everything[:, 0] - 2.0) < 0.4) & (np.abs(everything[:, 1]) < 0.4) & (everything[:, 2] > 0.1)
+    assert person.sum() > 200 and (shown[:, 2] > 1.5).sum() == (everything[:, 2] > 1.5).sum()  # the head and all

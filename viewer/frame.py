@@ -21,6 +21,10 @@ if TYPE_CHECKING:
 
 __all__ = ["PersonView", "SceneFrame", "person_views", "view_cloud"]
 
+FLOOR_M = 0.03
+"""Points lower than this (m above the floor) are the floor itself, which the views draw as a grid: a
+quarter of a room's points, which a browser without a GPU would draw at every render for nothing."""
+
 
 @dataclass(frozen=True)
 class PersonView:
@@ -63,8 +67,11 @@ class SceneFrame:
     """The colour camera image (H, W, 3), downscaled for the browser."""
 
 
-def view_cloud(depth: DepthFrame, T_base_optical: np.ndarray | None, stride: int = 4) -> np.ndarray:
-    """A depth frame as base-frame points (every ``stride``-th pixel): what the 3D views show."""
+def view_cloud(
+    depth: DepthFrame, T_base_optical: np.ndarray | None, stride: int = 4, floor_m: float = FLOOR_M
+) -> np.ndarray:
+    """A depth frame as base-frame points (every ``stride``-th pixel) above ``floor_m``: what the 3D
+    views show."""
     from pipelines.read.s1_points import to_sensor  # here: importing this module stays as light as its data
     from pipelines.robot_model import sensor_frame
 
@@ -74,7 +81,8 @@ def view_cloud(depth: DepthFrame, T_base_optical: np.ndarray | None, stride: int
     else:
         T = np.eye(4)
         T[2, 3] = cloud.camera_height_m or LEVEL_SENSOR[2, 3]
-    return (cloud.xyz_m.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+    pts = (cloud.xyz_m.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+    return pts[pts[:, 2] >= floor_m]
 
 
 def person_views(

@@ -51,7 +51,7 @@ OBJECT_RGB = {"left_object": (210, 40, 40), "right_object": (40, 90, 210)}
 LABEL_SCALE = 1.5
 """The scene's labels, × viser's 12 CSS px: at the no-GPU URL's half resolution (``NO_GPU_DPR``) a
 label is drawn at 9 device px, the least that reads (at 0.7 it was 4 px: a smudge)."""
-CLOUD_BLOCK = 1024
+CLOUD_BLOCK = 512
 """The point cloud's length grows in steps of this many points (``LiveScene._padded``)."""
 PERSON_LABEL_SCALE = 1.8
 """A person's label (id, Looking, P, zone): what the wizard reads first."""
