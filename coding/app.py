@@ -51,6 +51,7 @@ from viewer.callbacks import InOrder
 from viewer.scene import LiveScene
 
 from .adjudicating import AdjudicatingWorkstation, add_adjudicate_tab, adjudicate_texts
+from .history import Edit
 from .page_text import (
     MARK_KEY,
     adapt_hotkey,
@@ -189,7 +190,7 @@ class CodingApp:
         panel = gui.add_panel()
         with panel.add_tab("Frame"):
             w["image"] = gui.add_image(self._frame_image(), format="jpeg", jpeg_quality=85)
-            c.timeline = add_timeline(gui, ws, room, self._cb)  # the codes as tracks, under the frame
+            c.timeline = add_timeline(gui, ws, room, self._cb, self._edited)  # the codes as tracks, under the frame
             gui.add_html(timeline_css(c.timeline.reserve_px(ws)))
             zoom = gui.add_dropdown("Zoom", options=[f"{z:g}×" for z in ZOOMS], initial_value=f"{self.zoom:g}×")
             zoom.on_update(self._cb(lambda e: self.set_zoom(float(e.target.value.rstrip("×")))))
@@ -404,7 +405,10 @@ class CodingApp:
 
     def move_boundary(self, direction: int) -> None:
         """Move the edge of the run of one code at the cursor a frame left (-1) or right (1)."""
-        edit = self.ws.move_boundary(direction)
+        self._edited(self.ws.move_boundary(direction))
+
+    def _edited(self, edit: Edit | None) -> None:
+        """Say what an edit did in every page (its line; none: it changed nothing)."""
         self.edit_line = "" if edit is None else edit.line()
         self._refresh_all()
 

@@ -215,6 +215,15 @@ class History:
         del self.edits[: max(0, len(self.edits) - LIMIT)]
         self.position = len(self.edits)
 
+    def take_last(self, edit: Edit) -> bool:
+        """Take ``edit`` back out if it is the last edit and applied (to record it again, grown: a
+        dragged edge's edit while the drag goes on). False: it is not, and nothing changed."""
+        if not self.edits or self.edits[-1] is not edit or self.position != len(self.edits):
+            return False
+        self.edits.pop()
+        self.position -= 1
+        return True
+
     def undo(self) -> Edit | None:
         if self.position == 0:
             return None

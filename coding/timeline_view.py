@@ -26,6 +26,7 @@ import numpy as np
 from pipelines.annotation.codes import UNCODED
 
 if TYPE_CHECKING:
+    from .history import Edit
     from .workstation import Workstation
 
 RGB = tuple[int, int, int]
@@ -230,6 +231,11 @@ class TimelineView:
     image: Any
     slider: Any
     width: int
+    edges: dict[str, Any] = field(default_factory=dict)
+    """Per frame group, the edge handles of the run at the cursor (``add_edge_handles``)."""
+    edges_at: dict[str, tuple[int, int, int, int]] = field(default_factory=dict)
+    """Per group, the handles' positions as sent and the run's edges they stand for (a handle at the
+    window's end stands for an edge beyond it): (left, right, first, last)."""
     span: str = DEFAULT_SPAN
     shown: tuple[int, int] | None = None
     last: np.ndarray | None = field(default=None, repr=False)
@@ -239,7 +245,8 @@ class TimelineView:
     def reserve_px(self, ws: Workstation) -> int:
         """The height the strip and its slider take in the page (for the frame above to leave it)."""
         rows, legend = rows_of(ws)
-        return len(rows) * (ROW_H + GAP) + GAP + (LEGEND_H if legend else 0) + 45  # the slider: 45 px
+        sliders = 1 + len(ws.scheme.frame_groups)  # seek, and each group's edges
+        return len(rows) * (ROW_H + GAP) + GAP + (LEGEND_H if legend else 0) + 45 * sliders  # a slider: 45 px
 
     def layout(self, ws: Workstation) -> Layout:
         tl = ws.timeline
@@ -259,6 +266,24 @@ class TimelineView:
             s.min, s.max = lay.first + 1, lay.last + 1
         if int(s.value) != ws.cursor + 1 and lay.first <= ws.cursor <= lay.last:
             s.value = ws.cursor + 1
+        for group, h in self.edges.items():
+            first, last = ws.run_at(group)
+            handles = (max(first, lay.first), min(last, lay.last) + 1)  # boundaries: before first, after last
+            if (int(h.min), int(h.max)) != (lay.first, lay.last + 1):
+                h.min, h.max = lay.first, lay.last + 1
+            if tuple(int(v) for v in h.value) != handles:
+                h.value = handles
+            self.edges_at[group] = (*handles, first, last)
+
+    def drag(self, ws: Workstation, group: str, value: Sequence[float]) -> Edit | None:
+        """A handle of ``group``'s run moved to ``value`` (left, right boundary): move that edge."""
+        left, right = (int(v) for v in value)
+        sent_left, sent_right, first, last = self.edges_at.get(group, (left, right, *ws.run_at(group)))
+        first = left if left != sent_left else first
+        last = right - 1 if right != sent_right else last
+        edit = ws.drag_edges(group, first, last)
+        self.edges_at[group] = (left, right, first, last)
+        return edit
 
 
 class Painter:
@@ -296,15 +321,19 @@ class Painter:
                 self._paint()
 
 
-def add_timeline(gui: Any, ws: Workstation, panel_width: int, cb: Callable[..., Any]) -> TimelineView:
-    """The strip, its seek slider and the span dropdown, at the place in ``gui`` they are added;
-    ``cb`` wraps a callback as the page's actions are (in order, under the lock)."""
+def add_timeline(
+    gui: Any, ws: Workstation, panel_width: int, cb: Callable[..., Any], done: Callable[[Edit | None], None]
+) -> TimelineView:
+    """The strip, its seek slider, the edge handles and the span dropdown, at the place in ``gui``
+    they are added; ``cb`` wraps a callback as the page's actions are (in order, under the lock),
+    ``done`` is handed each edit the handles make."""
     width = strip_width(panel_width)
     n = ws.timeline.n_frames
     view = TimelineView(gui.add_image(np.full((ROW_H, width, 3), 255, np.uint8), format="png"), None, width)
     view.slider = gui.add_slider("Seek", min=1, max=max(2, n), step=1, initial_value=1)
     echo = lambda e: int(e.target.value) - 1 == ws.cursor  # noqa: E731 - the server's own update coming back
     view.slider.on_update(cb(lambda e: ws.goto(int(e.target.value) - 1), skip=echo))
+    add_edge_handles(gui, ws, view, cb, done)
     span = gui.add_dropdown("Timeline", options=list(SPANS), initial_value=DEFAULT_SPAN)
 
     def pick(e: Any) -> None:
@@ -313,6 +342,20 @@ def add_timeline(gui: Any, ws: Workstation, panel_width: int, cb: Callable[..., 
 
     span.on_update(cb(pick))
     return view
+
+
+def add_edge_handles(
+    gui: Any, ws: Workstation, view: TimelineView, cb: Callable[..., Any], done: Callable[[Edit | None], None]
+) -> None:
+    """Per frame group, a slider with two handles under the strip, at the edges of that group's run
+    at the cursor (its frames of one code, or uncoded) within the strip's window: dragging one moves
+    that edge (``Workstation.drag_edges``; a drag is one edit, handed to ``done``)."""
+    for g in ws.scheme.frame_groups:
+        n = ws.timeline.n_frames
+        h = gui.add_multi_slider(f"{g.name} edges", min=0, max=n, step=1, initial_value=(0, n), marks=())
+        sent = lambda e, g=g.name: tuple(int(v) for v in e.target.value) == view.edges_at.get(g, (-1, -1))[:2]  # noqa: E731
+        h.on_update(cb(lambda e, g=g.name: done(view.drag(ws, g, e.target.value)), skip=sent))
+        view.edges[g.name] = h
 
 
 def add_boundary_keys(gui: Any, cb: Callable[..., Any], move: Callable[[int], None]) -> None:
@@ -327,11 +370,13 @@ def add_boundary_keys(gui: Any, cb: Callable[..., Any], move: Callable[[int], No
 
 
 def timeline_css(reserve_px: int) -> str:
-    """The frame leaves ``reserve_px`` of the window's height to the timeline under it; an image with
+    """The frame leaves ``reserve_px`` of the window's height to the timeline under it (and the edge
+    handles' track ends where the seek slider's does: it has no number box); an image with
     a label (the JA sheet, its label empty: viser's ``<p>`` before it) keeps what ``coding.picture``
     gives it. Plain selectors (more specific than ``PICTURE_CSS``, which comes later in the page): a
     ``:has()`` rule made every step's restyle in the page slower."""
     return (
         f"<style>div > img[style*='max-width: 100%'] {{ max-height: calc(100vh - 75px - {reserve_px}px); }}"
-        " p + div > img[style*='max-width: 100%'] { max-height: calc(100vh - 120px); }</style>"
+        " p + div > img[style*='max-width: 100%'] { max-height: calc(100vh - 120px); }"
+        f" .multi-slider {{ padding-right: {RIGHT_PX}px; }}</style>"  # the edge handles' track under the seek slider's
     )

@@ -50,12 +50,15 @@ from pipelines.session.timeline import CueMark, Timeline, next_mark, open_timeli
 from viewer.frame import PersonView, SceneFrame
 
 from .adapting import Acceptance, Adapter, AdaptResult
+from .edges import run_at, with_edges
 from .history import Edit, State, diff, history_path, load_history, save_history
 
 if TYPE_CHECKING:
     from pipelines.read.adapt import AdaptedFusion
 
 MANUAL, CONFIRMED, CHANGED = (SOURCES.index(s) for s in SOURCES)
+DRAG_S = 1.5
+"""Calls of ``drag_edges`` on one run less than this apart are one drag, and one edit."""
 SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0)
 BLIND_PREFILL = (
     "--blind and --prefill cannot be used together: the prefill's proposals come from the estimator, "
@@ -92,6 +95,19 @@ class FrameInfo:
     others_coded: tuple[tuple[str, str], ...] = ()
     """Per coder of ``others_disagree``, what they coded here where it differs ("left_object", or
     "gaze left_object, point none" where several groups differ)."""
+
+
+@dataclass
+class _Drag:
+    """A run's edges being dragged: the codes before, the run then, and the drag's edit so far."""
+
+    group: str
+    base: State
+    run: tuple[int, int]
+    t: float
+    edit: Edit | None = None
+    edits: int = 0
+    """The history's position after the drag's last call."""
 
 
 class Workstation:
@@ -161,6 +177,7 @@ class Workstation:
         self._decided_at = np.full(n, -1, np.int32)
         """Per frame: the number of adapts before the coder last confirmed or changed its proposal."""
         self._adapting = False
+        self._drag: _Drag | None = None
 
     @property
     def prefill(self) -> Prefill | None:
@@ -199,7 +216,8 @@ class Workstation:
         """The edit since ``before`` into the history (None: nothing changed); ``steps``: a forward step's."""
         edit = diff(before, self._state(), what, self.cursor)
         if edit is not None:
-            self.history.record(replace(edit, steps=steps))
+            edit = replace(edit, steps=steps)
+            self.history.record(edit)
         return edit
 
     def reload_others(self) -> None:
@@ -379,6 +397,42 @@ class Workstation:
                 self._notify("codes")
             self.goto(f + direction)
             return edit
+
+    def run_at(self, group: str, frame: int | None = None) -> tuple[int, int]:
+        """The first and last frame of the run of one code (or of uncoded frames) at ``frame``
+        (default: the cursor) in a frame group."""
+        with self.lock:
+            return run_at(self.tracks[group].code, self.cursor if frame is None else frame)
+
+    def drag_edges(self, group: str, first: int, last: int) -> Edit | None:
+        """Move the edges of the run at the cursor in a frame group so that it spans ``first``..``last``
+        (``coding.edges.with_edges``); the cursor stays in it. Calls less than ``DRAG_S`` apart on
+        the same run, with no other edit between them, are one drag: each reshapes the run from
+        where the drag began, and the drag is one edit (one undo puts back the codes from before it).
+        None: nothing changed."""
+        with self.lock:
+            if self.scheme.group(group).scope != "frame":
+                raise ValueError(f"{group} is coded once per session, not per frame")
+            d, now = self._drag, time.monotonic()
+            going_on = (
+                d is not None
+                and d.group == group
+                and now - d.t < DRAG_S
+                and (self.history.take_last(d.edit) if d.edit is not None else d.edits == self.history.position)
+            )
+            if not going_on or d is None:
+                d = _Drag(group, self._state().copy(), run_at(self.tracks[group].code, self.cursor), now)
+            moved = with_edges(d.base.tracks[group], d.run, first, last, MANUAL)
+            t = self.tracks[group]
+            t.code[:], t.source[:] = moved.code, moved.source
+            d.edit = self._record(d.base, f"moved the {group} edges")
+            d.t, d.edits, self._drag = now, self.history.position, d
+            self.save()
+            self._notify("codes")
+            lo, hi = sorted((first, last))
+            if not lo <= self.cursor <= hi:
+                self.goto(int(np.clip(self.cursor, lo, hi)))
+            return d.edit
 
     def hotkey(self, key: str) -> bool:
         hit = self.scheme.by_hotkey(key)

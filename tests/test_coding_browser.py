@@ -13,6 +13,7 @@ import os
 import socket
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -298,11 +299,11 @@ STRIP = "[...document.querySelectorAll('img')].find(i => i.naturalWidth > 200 &&
 PIXEL = (
     "([x, y]) => { const i = "
     + STRIP
-    + """; const c = document.createElement('canvas');
+    + """; if (!i) return null; const c = document.createElement('canvas');
   c.width = i.naturalWidth; c.height = i.naturalHeight; const g = c.getContext('2d'); g.drawImage(i, 0, 0);
   return [...g.getImageData(x, y, 1, 1).data].slice(0, 3); }"""
 )
-"""The strip's pixel (x, y) as the page has it: [r, g, b]."""
+"""The strip's pixel (x, y) as the page has it: [r, g, b] (null while a new strip loads: no size yet)."""
 
 
 def test_timeline_seek_code_a_marked_range_and_move_its_edge(browser: Any, session: Path) -> None:  # noqa: F811
@@ -319,7 +320,7 @@ def test_timeline_seek_code_a_marked_range_and_move_its_edge(browser: Any, sessi
         page = browser.new_page(viewport={"width": 1280, "height": 800})
         page.goto(url)
         page.get_by_text("frame 1 / 90").wait_for(timeout=UI_TIMEOUT_MS)
-        strip_src = lambda: page.evaluate(f"({STRIP}).src")  # noqa: E731
+        strip_src = lambda: page.evaluate(f"({STRIP})?.src ?? null")  # noqa: E731 - null: a new one loading
         first = strip_src()
         seek = page.locator(".mantine-Slider-root").first  # the timeline's, under the strip
         box, shown = seek.bounding_box(), page.evaluate(f"JSON.stringify(({STRIP}).getBoundingClientRect())")
@@ -331,7 +332,7 @@ def test_timeline_seek_code_a_marked_range_and_move_its_edge(browser: Any, sessi
         assert abs(strip["x"] + (width - RIGHT_PX) * scale - (box["x"] + box["width"])) < 8
         seek.click(position={"x": box["width"] / 2, "y": box["height"] / 2})  # click to seek: the middle
         page.get_by_text("frame 45 / 90").or_(page.get_by_text("frame 46 / 90")).wait_for(timeout=UI_TIMEOUT_MS)
-        wait_until(lambda: strip_src() != first, 10.0, "the strip redrawn with the cursor")
+        wait_until(lambda: strip_src() not in (None, first), 10.0, "the strip redrawn with the cursor")
         start = int(page.inner_text("body").split("frame ")[1].split(" /")[0]) - 1
         page.evaluate("document.activeElement && document.activeElement.blur()")
         page.keyboard.press("m")
@@ -342,7 +343,7 @@ def test_timeline_seek_code_a_marked_range_and_move_its_edge(browser: Any, sessi
         page.keyboard.press("d")  # right object, on the whole marked range
         page.get_by_text(f"coded gaze right_object, frames {start + 1}–{start + 6}").wait_for(timeout=UI_TIMEOUT_MS)
         page.get_by_text("differs from c2 (left_object)").wait_for(timeout=UI_TIMEOUT_MS)
-        wait_until(lambda: strip_src() != before, 10.0, "the strip showing the range coded")
+        wait_until(lambda: strip_src() not in (None, before), 10.0, "the strip showing the range coded")
         lay = Layout(0, 89, width, LABEL_PX, RIGHT_PX)
         y = GAP + ROW_H // 2  # ann's gaze row
         x = lay.column(start + 2)
@@ -353,10 +354,35 @@ def test_timeline_seek_code_a_marked_range_and_move_its_edge(browser: Any, sessi
         page.get_by_text(f"moved the gaze boundary right, frame {start + 7}").wait_for(timeout=UI_TIMEOUT_MS)
         page.get_by_text(f"frame {start + 7} / 90").wait_for(timeout=UI_TIMEOUT_MS)
         assert page.url.startswith(url.split("?")[0])  # Alt+→ did not navigate the browser
+        edges = page.locator(".multi-slider").first  # the gaze run's edge handles, under the seek slider
+        track = edges.locator(".multi-slider-track-container").bounding_box()
+        assert track is not None and abs(track["x"] + track["width"] - (box["x"] + box["width"])) < 12
+        per_frame = track["width"] / 90  # boundaries 0..90 over the track
+        thumb = edges.locator(".multi-slider-thumb").nth(1)
+        edge_x = track["x"] + (start + 7) * per_frame  # the run's right edge: after frame start + 6
+
+        def at_edge() -> Any:
+            b = thumb.bounding_box()
+            return b if b is not None and abs(b["x"] + b["width"] / 2 - edge_x) < 3 else None
+
+        right = wait_until(at_edge, 10.0, "the handle at the run's edge")
+        page.mouse.move(right["x"] + right["width"] / 2, right["y"] + right["height"] / 2)
+        page.mouse.down()
+        for k in range(1, 4):  # dragged three frames on, in steps: one edit
+            page.mouse.move(right["x"] + right["width"] / 2 + k * per_frame, right["y"] + right["height"] / 2)
+            time.sleep(0.2)
+        page.mouse.up()
+        page.get_by_text(f"moved the gaze edges, frames {start + 8}–{start + 10}").wait_for(timeout=UI_TIMEOUT_MS)
+        page.keyboard.press("Control+z")  # the whole drag undone at once
+        page.get_by_text(f"↶ undone: moved the gaze edges, frames {start + 8}–{start + 10}").wait_for(
+            timeout=UI_TIMEOUT_MS
+        )
+        page.keyboard.press("Control+Shift+z")
+        page.get_by_text("↷ redone: moved the gaze edges").wait_for(timeout=UI_TIMEOUT_MS)
         page.close()
     finally:
         _out, err = stop(proc, 2, timeout_s=90)
     assert proc.returncode == 0, err
     names = load_codes(sidecar_path(session, "ann")).names("gaze")
-    assert list(names[start : start + 7]) == ["right_object"] * 7
-    assert names[start - 1] is None and names[start + 7] is None
+    assert list(names[start : start + 10]) == ["right_object"] * 10
+    assert names[start - 1] is None and names[start + 10] is None

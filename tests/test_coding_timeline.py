@@ -12,6 +12,7 @@ import viser
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from coding.edges import run_at, with_edges
 from coding.page_text import codes_markdown
 from coding.timeline_view import (
     CURSOR,
@@ -28,7 +29,7 @@ from coding.timeline_view import (
     window,
 )
 from coding.workstation import Workstation
-from pipelines.annotation.codes import load_scheme, prefill_codes
+from pipelines.annotation.codes import UNCODED, Track, load_scheme, prefill_codes
 from pipelines.session import Session
 from pipelines.session.sidecar import load_codes
 from pipelines.session.timeline import open_timeline
@@ -157,7 +158,7 @@ def test_the_strip_and_seek_slider_follow_the_cursor_and_are_sent_only_when_chan
     ws = Workstation(session, "ann", SCHEME)
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
-        view = add_timeline(server.gui, ws, 900, lambda f, skip=None: f)
+        view = add_timeline(server.gui, ws, 900, lambda f, skip=None: f, lambda edit: None)
         view.span = "5 s"
         view.redraw(ws)
         assert (view.slider.min, view.slider.max, view.slider.value) == (1, 150, 1)
@@ -235,3 +236,95 @@ def test_a_code_typed_on_a_marked_range_codes_it_all_as_one_edit(session: Path) 
     ws.label("gender", "female")  # a session code ignores the mark
     assert ws.session_codes == {"gender": "female"} and ws.mark == 10
     ws.close()
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.integers(-1, 2), min_size=1, max_size=40),
+    st.data(),
+)
+def test_moving_a_runs_edges_gives_it_the_frames_between_and_its_neighbours_the_rest(
+    codes: list[int], data: st.DataObject
+) -> None:
+    code = np.array(codes, np.int16)
+    n = len(code)
+    at = data.draw(st.integers(0, n - 1))
+    f0, l0 = run_at(code, at)
+    assert (code[f0 : l0 + 1] == code[at]).all()  # one code (or uncoded) throughout, and no longer
+    assert f0 == 0 or code[f0 - 1] != code[at]
+    assert l0 == n - 1 or code[l0 + 1] != code[at]
+    first, last = sorted(data.draw(st.lists(st.integers(0, n - 1), min_size=2, max_size=2)))
+    moved = with_edges(Track(code, np.full(n, 2, np.int8)), (f0, l0), first, last, 0)
+    left = code[f0 - 1] if f0 > 0 else UNCODED
+    right = code[l0 + 1] if l0 + 1 < n else UNCODED
+    for f in range(n):
+        given_up = f0 <= f <= l0 and not first <= f <= last
+        want = code[at] if first <= f <= last else (left if f < first else right) if given_up else code[f]
+        assert moved.code[f] == want, f
+    assert (moved.source == np.where(moved.code != code, 0, 2)).all()  # changed frames only: manual
+
+
+def test_dragging_an_edge_is_one_edit_from_where_the_drag_began(session: Path) -> None:
+    ws = Workstation(session, "ann", SCHEME)
+    ws.hotkey("s")
+    ws.step(4)  # robot 0-3 (4 typed over next)
+    ws.hotkey("a")
+    ws.step(3)  # left object 4-7
+    ws.goto(2)
+    assert ws.run_at("gaze") == (0, 3)
+    before = ws.tracks["gaze"].code.copy()
+    n_edits = len(ws.history.edits)
+    for last in (4, 5, 6, 2):  # the right handle dragged on, then back inside the run
+        edit = ws.drag_edges("gaze", 0, last)
+    assert edit is not None and edit.line() == "moved the gaze edges, frame 4"
+    assert ws.tracks["gaze"].code[:10].tolist() == [1] * 3 + [0] * 5 + [-1] * 2  # frame 3 given to the left object
+    assert len(ws.history.edits) == n_edits + 1 and ws.cursor == 2
+    assert load_codes(ws.sidecar).tracks["gaze"].code[:10].tolist() == [1] * 3 + [0] * 5 + [-1] * 2
+    ws.drag_edges("gaze", 0, 3)  # dragged back to where it began: nothing changed, nothing to undo
+    assert ws.tracks["gaze"].code.tolist() == before.tolist() and len(ws.history.edits) == n_edits
+    ws.drag_edges("gaze", 0, 8)
+    ws.undo()  # an edit between: the next call is a drag of its own
+    ws.drag_edges("gaze", 0, 5)
+    assert len(ws.history.edits) == n_edits + 1
+    ws.undo()
+    assert ws.tracks["gaze"].code.tolist() == before.tolist()
+    ws.goto(6)
+    ws.drag_edges("gaze", 1, 7)  # the left object's run takes frames 1-3 from the robot
+    assert ws.tracks["gaze"].code[:10].tolist() == [1] + [0] * 7 + [-1] * 2
+    with pytest.raises(ValueError, match="coded once per session"):
+        ws.drag_edges("gender", 0, 3)
+    ws.close()
+
+
+def test_the_edge_handles_stand_at_the_run_at_the_cursor_and_a_drag_moves_that_edge(tmp_path: Path) -> None:
+    session = coding_session(tmp_path / "long.mcap", n_frames=600)
+    ws = Workstation(session, "ann", SCHEME)
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    done: list[object] = []
+    try:
+        view = add_timeline(server.gui, ws, 900, lambda f, skip=None: f, done.append)
+        view.span = "5 s"  # frames 0-149
+        ws.hotkey("s")
+        ws.step(10)  # robot 0-10 (carried onto the frames stepped to)
+        ws.goto(5)
+        view.redraw(ws)
+        gaze, point = view.edges["gaze"], view.edges["point"]
+        assert (gaze.min, gaze.max, tuple(gaze.value)) == (0, 150, (0, 11))
+        assert tuple(point.value) == (0, 150)  # uncoded throughout: the run reaches past the window's end
+        view.drag(ws, "gaze", (0, 14))  # the right handle: robot to frame 13
+        assert ws.tracks["gaze"].code[:16].tolist() == [1] * 14 + [-1] * 2
+        ws.hotkey("x")  # point: none at frame 5 alone
+        view.redraw(ws)
+        assert tuple(point.value) == (5, 6)
+        view.drag(ws, "point", (5, 9))  # its right edge on to frame 8
+        assert ws.tracks["point"].code[:10].tolist() == [-1] * 5 + [1] * 4 + [-1]
+        view.redraw(ws)
+        assert tuple(gaze.value) == (0, 14) and tuple(point.value) == (5, 9) and ws.cursor == 5
+        assert [e.what for e in ws.history.edits[-3:]] == [
+            "moved the gaze edges",
+            "coded point none",
+            "moved the point edges",
+        ]
+    finally:
+        server.stop()
+        ws.close()
