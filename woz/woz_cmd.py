@@ -90,7 +90,10 @@ def _common(p: argparse.ArgumentParser) -> None:
         help="live view frames per second, at most (10%% more, so a camera at this rate loses none; default 15)",
     )
     p.add_argument(
-        "--cloud-stride", type=int, default=4, help="live view: every n-th depth pixel (default 4: ~19k points)"
+        "--cloud-stride",
+        type=int,
+        default=4,
+        help="live view: every n-th depth pixel above the floor (default 4: at most ~19k points)",
     )
     p.add_argument("--mute", action="store_true", help="show the robot's words only (no espeak-ng)")
 
