@@ -14,9 +14,6 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import signal
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -27,12 +24,21 @@ import pytest
 from pipelines.messages import CueCommand, CueEvent
 from pipelines.robot_model import aim
 
-from .conftest import ROOT
-from .woz_helpers import banner, check_ja_motion, free_protocol, live_loop, read, stop, url_in, wait_until
+from .woz_helpers import (  # (UI_TIMEOUT_MS and _open: the coding page's browser tests import them from here)
+    UI_TIMEOUT_MS,
+    check_ja_motion,
+    console_on,
+    free_protocol,
+    in_control,
+    live_loop,
+    read,
+    wait_until,
+    woz_process,
+)
+from .woz_helpers import open_page as _open
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
-UI_TIMEOUT_MS = 120_000  # software WebGL on two shared cores: a busy browser answers slowly
 
 
 @pytest.fixture(scope="module")
@@ -57,15 +63,6 @@ SHARE = "svg.tabler-icon-share"
 """viser's Share button (its icon)."""
 
 
-def _open(browser: Any, url: str) -> tuple[Any, list[int]]:
-    """A page on ``url``, and the bytes of every websocket frame it receives."""
-    page = browser.new_page(viewport={"width": 1000, "height": 760})  # fewer pixels to rasterise in software
-    received: list[int] = []
-    page.on("websocket", lambda ws: ws.on("framereceived", lambda payload: received.append(len(payload))))
-    page.goto(url)
-    return page, received
-
-
 def _timing_row(page: Any, cue: str) -> list[str]:
     """The cue-timing table's rows for ``cue`` (newest first), as cell texts."""
     rows = page.locator("tr").all_inner_texts()
@@ -74,36 +71,11 @@ def _timing_row(page: Any, cue: str) -> list[str]:
 
 def test_ja_left_by_button_and_by_hotkey_end_to_end(browser: Any, tmp_path: Path) -> None:
     rec = tmp_path / "sessions"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "gazewoz",
-            "woz",
-            "--protocol",
-            str(free_protocol(tmp_path)),
-            "--port",
-            "0",
-            "--record-dir",
-            str(rec),
-            "--pipeline-hz",
-            "4",
-            "--view-hz",
-            "5",
-            "--cloud-stride",
-            "8",
-            "--autostart",
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        url = url_in(banner(proc), "gazewoz console: ")
-        assert url.startswith("http://127.0.0.1:"), proc.stderr.read() if proc.stderr else ""
-        page, _ = _open(browser, url)
-        page.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+    args = ["--protocol", str(free_protocol(tmp_path)), "--port", "0", "--record-dir", str(rec)]
+    args += ["--pipeline-hz", "4", "--view-hz", "5", "--cloud-stride", "8", "--autostart"]
+    with woz_process(args) as run:
+        assert run.url.startswith("http://127.0.0.1:"), run.url
+        page = in_control(browser, run.url)
         page.get_by_text(re.compile(r"^P\d+ participant:")).wait_for(timeout=UI_TIMEOUT_MS)  # the pipeline tracks them
 
         def press(how: str) -> None:
@@ -134,9 +106,6 @@ def test_ja_left_by_button_and_by_hotkey_end_to_end(browser: Any, tmp_path: Path
         press("hotkey")
         assert "Looking" in page.inner_text("body") or "no estimate" in page.inner_text("body")
         page.close()
-    finally:
-        out, err = stop(proc, signal.SIGINT, timeout_s=90)  # never leaves a console running
-    assert proc.returncode == 0, err
     (path,) = rec.glob("*.mcap")
     msgs = read(path)
     done = {m.cue_id for m in msgs if isinstance(m, CueEvent) and m.phase == "completed"}
@@ -149,21 +118,16 @@ def test_ja_left_by_button_and_by_hotkey_end_to_end(browser: Any, tmp_path: Path
     obj_pan = aim(ROBOT_HEAD_M, scn.targets["left_object"].position_m)[0]
     for c in cmds:
         check_ja_motion(msgs, c.cue_id, obj_pan)
-    assert f"session: {path}" in out
+    assert f"session: {path}" in run.out
 
 
 def test_without_the_token_a_browser_gets_nothing_of_the_session(browser: Any, tmp_path: Path) -> None:
     from viewer.access import Access
-    from viewer.scene import console_url, start_server, stop_server
-    from woz.console import Console
+    from viewer.scene import console_url
 
+    access = Access("127.0.0.1", token="wizard-Token-1-abcdef", observer_token="observer-Token-2-abcdef")
     with live_loop(tmp_path, free_protocol(tmp_path), rate_hz=3.0, cloud_stride=8) as loop:
-        server = start_server("127.0.0.1", 0)
-        access = Access("127.0.0.1", token="wizard-Token-1-abcdef", observer_token="observer-Token-2-abcdef")
-        console = Console(server, loop, access, view_hz=3.0)
-        console.start()
-        port = server.get_port()
-        try:
+        with console_on(loop, access) as (console, port):
             stranger, got = _open(browser, f"http://127.0.0.1:{port}/")
             stranger.get_by_text("needs its access token").wait_for(timeout=UI_TIMEOUT_MS)
             time.sleep(3.0)
@@ -210,38 +174,19 @@ def test_without_the_token_a_browser_gets_nothing_of_the_session(browser: Any, t
             assert css > 300 and abs(drawn - 0.5 * css) <= 1, (drawn, css)
             wait_until(lambda: list(console.clients.values()) == ["observer"], 30, "the wizards to leave")
             observer.close()
-        finally:
-            console.stop()
-            stop_server(server)
-
-
-def _console(loop: Any, access: Any) -> tuple[Any, Any, int]:
-    """A console for ``loop`` on a free port: (console, server, port); stop both when done."""
-    from viewer.scene import start_server
-    from woz.console import Console
-
-    server = start_server("127.0.0.1", 0)
-    console = Console(server, loop, access, view_hz=3.0)
-    console.start()
-    return console, server, server.get_port()
 
 
 def test_a_timed_out_gated_cue_offers_retry_fire_now_and_skip_and_fire_now_makes_it(
     browser: Any, tmp_path: Path
 ) -> None:
-    from viewer.access import Access
-    from viewer.scene import stop_server
-
     from .test_woz_live import ScriptedLooking, _short_gate_protocol
 
     looking = ScriptedLooking(lambda s: (0.1, None))  # never looking: the gate times out
     looking.start()
     protocol = _short_gate_protocol(tmp_path)
     with live_loop(tmp_path, protocol, perception=looking, gate_entry_cues=True, rate_hz=5.0, cloud_stride=8) as loop:
-        console, server, port = _console(loop, Access("127.0.0.1"))
-        try:
-            page, _ = _open(browser, f"http://127.0.0.1:{port}/")
-            page.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+        with console_on(loop) as (_, port):
+            page = in_control(browser, f"http://127.0.0.1:{port}/")
             choices = [page.get_by_role("button", name=n) for n in ("Retry (arm again)", "Fire now", "Skip this cue")]
             assert all(not c.is_visible() for c in choices)  # nothing to decide yet
             page.get_by_role("button", name=re.compile(r"^Next stage")).click(timeout=UI_TIMEOUT_MS)
@@ -253,9 +198,6 @@ def test_a_timed_out_gated_cue_offers_retry_fire_now_and_skip_and_fire_now_makes
             wait_until(lambda: loop.status().stage_id == "after", 60, "the fired JA cue to end its stage")
             choices[1].wait_for(state="hidden", timeout=UI_TIMEOUT_MS)
             page.close()
-        finally:
-            console.stop()
-            stop_server(server)
         session = loop.session_path
     msgs = read(session)
     ja = [m for m in msgs if isinstance(m, CueCommand) and m.cue == "ja_left"]
@@ -274,20 +216,11 @@ def test_in_token_mode_nothing_runs_or_is_recorded_until_an_admitted_wizard_pres
 ) -> None:
     rec = tmp_path / "sessions"
     token = "start-test-token-0123456789"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "gazewoz", "woz", "--port", "0", "--record-dir", str(rec), "--token", token, *FAST],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        url = url_in(banner(proc), "gazewoz console: ")
-        assert "token%3D" in url, proc.stderr.read() if proc.stderr else ""
+    with woz_process(["--port", "0", "--record-dir", str(rec), "--token", token, *FAST]) as run:
+        assert "token%3D" in run.url, run.url
         time.sleep(4.0)  # long enough for ch.6's first stage and its Neutral cue, were it running
         assert not list(rec.glob("*.mcap"))
-        page, _ = _open(browser, url)
-        page.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+        page = in_control(browser, run.url)
         page.get_by_text("Not started:").wait_for(timeout=UI_TIMEOUT_MS)
         assert not list(rec.glob("*.mcap"))  # admitted, but not started: still nothing
         t_start = time.time_ns()
@@ -300,11 +233,8 @@ def test_in_token_mode_nothing_runs_or_is_recorded_until_an_admitted_wizard_pres
         page.keyboard.press("Home")  # and resume
         page.get_by_role("button", name=re.compile(r"^Pause")).wait_for(timeout=UI_TIMEOUT_MS)
         page.close()
-    finally:
-        out, err = stop(proc, signal.SIGINT, timeout_s=90)
-    assert proc.returncode == 0, err
     (path,) = rec.glob("*.mcap")
-    assert f"session: {path}" in out
+    assert f"session: {path}" in run.out
     msgs = read(path)
     proto = read(path, ["/gazewoz/protocol"])
     assert (proto[0].kind, proto[0].value) == ("note", "protocol started")
@@ -315,18 +245,14 @@ def test_in_token_mode_nothing_runs_or_is_recorded_until_an_admitted_wizard_pres
 def test_refused_keys_are_said_to_that_wizard_logged_and_recorded(browser: Any, tmp_path: Path) -> None:
     """A key from a wizard not in control, a cue key the stage does not allow, Next stage after the
     end: each is said in that wizard's page, in the log, and in the session with its reason."""
-    from viewer.access import Access
-    from viewer.scene import stop_server
 
     def key(page: Any, k: str) -> None:
         page.evaluate("document.activeElement && document.activeElement.blur()")
         page.keyboard.press(k)
 
     with live_loop(tmp_path, free_protocol(tmp_path), rate_hz=3.0, cloud_stride=8) as loop:
-        console, server, port = _console(loop, Access("127.0.0.1"))
-        try:
-            w1, _ = _open(browser, f"http://127.0.0.1:{port}/")
-            w1.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+        with console_on(loop) as (_, port):
+            w1 = in_control(browser, f"http://127.0.0.1:{port}/")
             w2, _ = _open(browser, f"http://127.0.0.1:{port}/")
             w2.get_by_text("Not in control").wait_for(timeout=UI_TIMEOUT_MS)
             key(w2, "j")
@@ -344,9 +270,6 @@ def test_refused_keys_are_said_to_that_wizard_logged_and_recorded(browser: Any, 
                 timeout=UI_TIMEOUT_MS
             )  # the log panel
             w1.close()
-        finally:
-            console.stop()
-            stop_server(server)
         session = loop.session_path
     msgs = read(session)
     refused = [(m.value, m.detail) for m in read(session, ["/gazewoz/protocol"]) if m.value.startswith("refused")]
@@ -362,14 +285,9 @@ def test_refused_keys_are_said_to_that_wizard_logged_and_recorded(browser: Any, 
 def test_the_session_records_who_was_there_who_had_control_and_who_gave_each_command(
     browser: Any, tmp_path: Path
 ) -> None:
-    from viewer.access import Access
-    from viewer.scene import stop_server
-
     with live_loop(tmp_path, free_protocol(tmp_path), rate_hz=3.0, cloud_stride=8) as loop:
-        console, server, port = _console(loop, Access("127.0.0.1"))
-        try:
-            w1, _ = _open(browser, f"http://127.0.0.1:{port}/")
-            w1.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+        with console_on(loop) as (console, port):
+            w1 = in_control(browser, f"http://127.0.0.1:{port}/")
             (id1,) = console.clients
             w2, _ = _open(browser, f"http://127.0.0.1:{port}/")
             w2.get_by_text("Not in control").wait_for(timeout=UI_TIMEOUT_MS)
@@ -387,9 +305,6 @@ def test_the_session_records_who_was_there_who_had_control_and_who_gave_each_com
             w1.close()
             wait_until(lambda: console.clients == {}, 30, "both to leave")
             loop.sync()
-        finally:
-            console.stop()
-            stop_server(server)
         session = loop.session_path
     a, b = f"wizard W1 (browser #{id1})", f"wizard W2 (browser #{id2})"
     proto = read(session, ["/gazewoz/protocol"])
@@ -411,8 +326,6 @@ def test_a_head_out_of_view_shows_as_unknown_and_the_gate_says_so(browser: Any, 
     """The participant's head cut by the image's edge: the page shows Looking as unknown (never "not
     looking 0.00"), and an armed gate says what it waits on."""
     from pipelines.study.cues import GateConfig
-    from viewer.access import Access
-    from viewer.scene import stop_server
 
     from .test_woz_live import PipelineParticipant, pipeline_view
 
@@ -420,15 +333,10 @@ def test_a_head_out_of_view_shows_as_unknown_and_the_gate_says_so(browser: Any, 
     perception = PipelineParticipant(lambda s: cut)
     perception.start()
     with live_loop(tmp_path, free_protocol(tmp_path), perception=perception, rate_hz=5.0, cloud_stride=8) as loop:
-        console, server, port = _console(loop, Access("127.0.0.1"))
-        try:
-            page, _ = _open(browser, f"http://127.0.0.1:{port}/")
-            page.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+        with console_on(loop) as (_, port):
+            page = in_control(browser, f"http://127.0.0.1:{port}/")
             page.get_by_text("Looking ? (head cut by the image's left edge)").first.wait_for(timeout=UI_TIMEOUT_MS)
             loop.trigger("ja_left", gated=True, gate=GateConfig("looking", 0.8, 300.0, 60.0, "cancel"))
             page.get_by_text("Looking unknown: head cut by the image's left edge").first.wait_for(timeout=UI_TIMEOUT_MS)
             assert page.get_by_text("not looking").count() == 0
             page.close()
-        finally:
-            console.stop()
-            stop_server(server)

@@ -7,9 +7,6 @@ order. The cue library lays the cues out in a grid. Skipped as ``test_woz_browse
 from __future__ import annotations
 
 import re
-import signal
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -17,9 +14,8 @@ from pipelines.messages import CueCommand, CueEvent
 from pipelines.study.cues import FREE_LINE, builtin_cue_libraries
 from woz.live.config import LOG_TOPIC, MARKER_TOPIC
 
-from .conftest import ROOT
-from .test_woz_browser import FAST, UI_TIMEOUT_MS, _open, browser  # noqa: F401 (browser: the fixture)
-from .woz_helpers import banner, read, stop, url_in, wait_until
+from .test_woz_browser import FAST, browser  # noqa: F401 (browser: the fixture)
+from .woz_helpers import UI_TIMEOUT_MS, in_control, open_page, read, wait_until, woz_process
 
 KEYS_PROTOCOL = """
 name = "keys"
@@ -68,14 +64,8 @@ def test_a_short_protocol_from_the_keyboard_alone(browser: Any, tmp_path: Path) 
     protocol = tmp_path / "keys.toml"
     protocol.write_text(KEYS_PROTOCOL)
     rec = tmp_path / "sessions"
-    cmd = [sys.executable, "-m", "gazewoz", "woz", "--protocol", str(protocol), "--port", "0", "--gate-ja"]
-    cmd += ["--record-dir", str(rec), *FAST]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        url = url_in(banner(proc), "gazewoz console: ")
-        assert url, proc.stderr.read() if proc.stderr else ""
-        page, _ = _open(browser, url)
-        page.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+    with woz_process(["--protocol", str(protocol), "--port", "0", "--gate-ja", "--record-dir", str(rec), *FAST]) as run:
+        page = in_control(browser, run.url)
         # the grid: the two arrows cues side by side in one row (a button group), the others one a row
         page.keyboard.press("Home")  # Start
         wait_until(lambda: "advance by hand" in _body(page), 60, "the first stage")
@@ -104,16 +94,13 @@ def test_a_short_protocol_from_the_keyboard_alone(browser: Any, tmp_path: Path) 
         page.wait_for_timeout(200)
         page.keyboard.press("Enter")  # said through the cue path
         wait_until(lambda: FREE_LINE in _body(page), 60, "the typed line in the timing table")
-        other, _ = _open(browser, url)
+        other, _ = open_page(browser, run.url)
         other.get_by_text("Not in control").wait_for(timeout=UI_TIMEOUT_MS)
         other.keyboard.press("Shift+T")
         other.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
         page.get_by_text("Not in control").wait_for(timeout=UI_TIMEOUT_MS)
         other.close()
         page.close()
-    finally:
-        _out, err = stop(proc, signal.SIGINT, timeout_s=90)
-    assert proc.returncode == 0, err
     (session,) = rec.glob("*.mcap")
     w1 = "wizard W1"
     proto = read(session, ["/gazewoz/protocol"])

@@ -9,14 +9,11 @@ import re
 from pathlib import Path
 from typing import Any
 
-from .test_woz_browser import UI_TIMEOUT_MS, _console, _open, browser  # noqa: F401 (browser: the fixture)
-from .woz_helpers import free_protocol, live_loop, read, wait_until
+from .test_woz_browser import browser  # noqa: F401 (the fixture)
+from .woz_helpers import UI_TIMEOUT_MS, console_on, free_protocol, in_control, live_loop, read, wait_until
 
 
 def test_timeline_head_not_in_view_enter_and_leave_alerts_and_topic_rates(browser: Any, tmp_path: Path) -> None:  # noqa: F811
-    from viewer.access import Access
-    from viewer.scene import stop_server
-
     from .test_woz_live import PipelineParticipant, pipeline_view
 
     views = {"whole": pipeline_view(0.0), "cut": pipeline_view(-28.0)}
@@ -24,10 +21,8 @@ def test_timeline_head_not_in_view_enter_and_leave_alerts_and_topic_rates(browse
     perception = PipelineParticipant(lambda s: views[now["view"]])
     perception.start()
     with live_loop(tmp_path, free_protocol(tmp_path), perception=perception, rate_hz=5.0, cloud_stride=8) as loop:
-        console, server, port = _console(loop, Access("127.0.0.1"))
-        try:
-            page, _ = _open(browser, f"http://127.0.0.1:{port}/")
-            page.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+        with console_on(loop) as (_, port):
+            page = in_control(browser, f"http://127.0.0.1:{port}/")
             page.get_by_text("HEAD NOT IN VIEW").first.wait_for(timeout=UI_TIMEOUT_MS)
             assert page.get_by_text("last 30 s").count() == 1  # the timeline's chart
             assert page.locator(".uplot canvas").count() >= 1
@@ -44,9 +39,6 @@ def test_timeline_head_not_in_view_enter_and_leave_alerts_and_topic_rates(browse
             samples = loop.status().reading
             assert {s.state for s in samples} >= {"head not in view"} and any(s.p_looking is not None for s in samples)
             page.close()
-        finally:
-            console.stop()
-            stop_server(server)
         session = loop.session_path
     notes = [m.value for m in read(session, ["/gazewoz/protocol"]) if m.kind == "note"]
     alerts = [n for n in notes if n.startswith("participant ")]

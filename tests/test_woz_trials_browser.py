@@ -6,9 +6,6 @@ console; the session says what the wizard did. Skipped as ``test_woz_browser`` i
 from __future__ import annotations
 
 import re
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -17,9 +14,8 @@ from pipelines.session import Session
 from pipelines.study.assignment import assign
 from pipelines.study.protocol import load_protocol
 
-from .conftest import ROOT
-from .test_woz_browser import FAST, UI_TIMEOUT_MS, _open, browser  # noqa: F401 (browser: the fixture)
-from .woz_helpers import banner, read, stop, url_in, wait_until
+from .test_woz_browser import FAST, browser  # noqa: F401 (browser: the fixture)
+from .woz_helpers import UI_TIMEOUT_MS, in_control, read, wait_until, woz_process
 
 TRIALS_PROTOCOL = """
 name = "trials"
@@ -58,14 +54,9 @@ def test_pause_resume_back_restart_and_next_participant_from_the_page(browser: A
     protocol = tmp_path / "trials.toml"
     protocol.write_text(TRIALS_PROTOCOL)
     rec = tmp_path / "sessions"
-    cmd = [sys.executable, "-m", "gazewoz", "woz", "--protocol", str(protocol), "--port", "0"]
-    cmd += ["--record-dir", str(rec), "--participant", "1", "--seed", "3", *FAST]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        url = url_in(banner(proc), "gazewoz console: ")
-        assert url, proc.stderr.read() if proc.stderr else ""
-        page, _ = _open(browser, url)
-        page.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+    args = ["--protocol", str(protocol), "--port", "0", "--record-dir", str(rec), "--participant", "1", "--seed", "3"]
+    with woz_process([*args, *FAST]) as run:
+        page = in_control(browser, run.url)
         page.get_by_text("▶ Introduction").first.wait_for(timeout=UI_TIMEOUT_MS)  # the script, before Start
         _click(page, r"^Start")
         _click(page, r"^Next stage")
@@ -92,9 +83,6 @@ def test_pause_resume_back_restart_and_next_participant_from_the_page(browser: A
         assert second
         page.get_by_text("▶ Introduction").first.wait_for(timeout=UI_TIMEOUT_MS)
         page.close()
-    finally:
-        _out, err = stop(proc, signal.SIGINT, timeout_s=90)
-    assert proc.returncode == 0, err
     p = load_protocol(protocol)
     expected = [a.condition for a in assign(p, 2, 3)]
     assert expected[0] != expected[1]  # a block of two holds both conditions

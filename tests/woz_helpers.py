@@ -1,19 +1,27 @@
 """Shared by the WoZ console tests: a protocol that allows every cue, running a live loop, reading
-its session back, and checking a JA cue's motion against thesis §2.2.2."""
+its session back, checking a JA cue's motion against thesis §2.2.2, and starting a console (on a
+live loop, or as a ``gazewoz woz`` process) with a browser page in control of it."""
 
 from __future__ import annotations
 
 import contextlib
 import math
+import signal
 import subprocess
+import sys
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from pipelines.messages import CueCommand, CueEvent, RobotState
 from pipelines.session import Session
 from pipelines.study.protocol import Protocol, load_protocol, protocol_cues
+
+from .conftest import ROOT
+
+UI_TIMEOUT_MS = 120_000  # software WebGL on two shared cores: a busy browser answers slowly
 
 FREE_PROTOCOL = """
 name = "free"
@@ -108,6 +116,71 @@ def live_loop(
         yield loop
     finally:
         loop.stop()
+
+
+def open_page(browser: Any, url: str) -> tuple[Any, list[int]]:
+    """A page on ``url``, and the bytes of every websocket frame it receives."""
+    page = browser.new_page(viewport={"width": 1000, "height": 760})  # fewer pixels to rasterise in software
+    received: list[int] = []
+    page.on("websocket", lambda ws: ws.on("framereceived", lambda payload: received.append(len(payload))))
+    page.goto(url)
+    return page, received
+
+
+def in_control(browser: Any, url: str) -> Any:
+    """A page on the console at ``url``, once it says "You are in control" (the first wizard's)."""
+    page, _ = open_page(browser, url)
+    page.get_by_text("You are in control").wait_for(timeout=UI_TIMEOUT_MS)
+    return page
+
+
+@contextlib.contextmanager
+def console_on(loop: Any, access: Any = None) -> Iterator[tuple[Any, int]]:
+    """A console for ``loop`` on a free port (every browser a wizard unless ``access`` says otherwise):
+    (console, port); the console and its server stopped on exit."""
+    from viewer.access import Access
+    from viewer.scene import start_server, stop_server
+    from woz.console import Console
+
+    server = start_server("127.0.0.1", 0)
+    console = Console(server, loop, access if access is not None else Access("127.0.0.1"), view_hz=3.0)
+    console.start()
+    try:
+        yield console, server.get_port()
+    finally:
+        console.stop()
+        stop_server(server)
+
+
+@dataclass
+class WozProcess:
+    """A ``gazewoz woz`` process serving its console at ``url``; ``out`` and ``err`` once it stopped."""
+
+    proc: subprocess.Popen[str]
+    url: str = ""
+    out: str = ""
+    err: str = ""
+
+
+@contextlib.contextmanager
+def woz_process(args: list[str]) -> Iterator[WozProcess]:
+    """``gazewoz woz ARGS``, serving (its console's URL read from the banner); on exit stopped by
+    SIGINT (never left running), and then it must have exited cleanly."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gazewoz", "woz", *args],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    run = WozProcess(proc)
+    try:
+        run.url = url_in(banner(proc), "gazewoz console: ")
+        assert run.url, proc.stderr.read() if proc.stderr else ""
+        yield run
+    finally:
+        run.out, run.err = stop(proc, signal.SIGINT, timeout_s=90)
+    assert proc.returncode == 0, run.err
 
 
 def read(path: Path, topics: list[str] | None = None) -> list[Any]:
