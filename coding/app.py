@@ -22,7 +22,8 @@ Ctrl+Z / Ctrl+Shift+Z (or Ctrl+Y) undo / redo the coder's own edits (``coding.hi
 a frame (Shift+M where the scheme uses M) and Delete / Backspace uncodes the frames from the mark
 to the cursor, or the cursor's frame without a mark, in every frame group; a code's hotkey while a
 frame is marked codes that range; Alt+← / Alt+→ move the edge of the run of one code at the cursor.
-Under the frame, the timeline of code tracks with its seek slider (``coding.timeline_view``).
+Under the frame, the timeline of code tracks with its seek slider (``coding.timeline_view``); the
+controls on the right are built by ``coding.page_panels``.
 With ``--adjudicate`` the page walks the coders' disagreement episodes (``coding.adjudicating``).
 
 Access is ``viewer.access``'s: on another address than 127.0.0.1 a browser without the token is
@@ -52,19 +53,25 @@ from viewer.scene import LiveScene
 
 from .adjudicating import AdjudicatingWorkstation, add_adjudicate_tab, adjudicate_texts
 from .history import Edit
+from .page_panels import (
+    add_editing,
+    add_frame_codes,
+    add_navigation,
+    add_playing,
+    add_session_codes,
+    add_windows,
+    cue_label,
+)
 from .page_text import (
-    MARK_KEY,
-    adapt_hotkey,
     codes_markdown,
-    command_key,
     edit_markdown,
     info_markdown,
     problem_line,
     status_markdown,
 )
 from .picture import PICTURE_CSS, WINDOW_HEIGHT, ZOOMS, SheetLayout, picture_width, show, window_size, zoomed
-from .timeline_view import Painter, TimelineView, add_boundary_keys, add_timeline, timeline_css
-from .workstation import SPEEDS, Workstation
+from .timeline_view import Painter, TimelineView, add_timeline, timeline_css
+from .workstation import Workstation
 
 log = logging.getLogger("gazewoz.coding")
 IMAGE_WIDTH = 640  # sent at most this wide (a 640x480 frame goes as it is)
@@ -168,15 +175,15 @@ class CodingApp:
             with tabs.add_tab("Adjudicate"):
                 add_adjudicate_tab(gui, ws, self._cb, w)
         with tabs.add_tab("Frames"):
-            self._add_frame_codes(c)
-            self._add_editing(c)
-            self._add_navigation(c)
-            self._add_playing(c)
+            add_frame_codes(self, c)
+            add_editing(self, c)
+            add_navigation(self, c)
+            add_playing(self, c)
         with tabs.add_tab("Session"):
-            self._add_session_codes(c)
+            add_session_codes(self, c)
         if ws.timeline.ja_cues and not ws.blind:  # the windows are the cues' times: a blind coder is not given them
             with tabs.add_tab("JA windows"):
-                self._add_windows(c)
+                add_windows(self, c)
         self._clients[client.client_id] = c
         self._refresh(c, force=True)
         self._scene_wanted.set()
@@ -210,124 +217,6 @@ class CodingApp:
         panel.dock_left()
         panel.set_width(room)
         gui.main_panel.dock_right()
-
-    def _add_frame_codes(self, c: _Client) -> None:
-        """What the recording says about the frame, the slider, and a button and hotkey per code."""
-        gui, ws, w = c.client.gui, self.ws, c.widgets
-        w["info"] = gui.add_markdown("")
-        w["slider"] = gui.add_slider("Frame", min=1, max=ws.timeline.n_frames, step=1, initial_value=1)
-        w["slider"].on_update(self._cb(lambda e: ws.goto(int(e.target.value) - 1), skip=self._slider_echo))
-        w["codes"] = gui.add_markdown("")
-        for g in ws.scheme.frame_groups:
-            opts = [f"{x.label} [{x.hotkey.upper()}]" for x in g.codes]
-            bg = gui.add_button_group(g.label, options=opts)
-            pick = lambda e, g=g, opts=opts: self.code(g.name, g.codes[opts.index(e.target.value)].name)  # noqa: E731
-            bg.on_click(self._cb(pick))
-            for x in g.codes:
-                cmd = gui.add_command(f"{g.label}: {x.label}", hotkey=x.hotkey.upper(), description=g.name)
-                cmd.on_trigger(self._cb(lambda e, g=g, x=x: self.code(g.name, x.name)))
-        if ws.prefill is not None and not ws.blind:
-            key, mod = adapt_hotkey(ws)
-            w["adapt_button"] = gui.add_button(f"Adapt to my codes [{'Shift+' if mod else ''}{key}]", color="teal")
-            w["adapt_button"].on_click(self._cb(lambda e: self.start_adapt()))
-            cmd = gui.add_command("Adapt to my codes", hotkey=key, modifier=mod, description="prefill")
-            cmd.on_trigger(self._cb(lambda e: self.start_adapt()))
-            w["adapt"] = gui.add_markdown("")
-
-    def _add_editing(self, c: _Client) -> None:
-        """Undo, redo, mark a range and clear: buttons and hotkeys (viser's cmd/ctrl: Ctrl, or Cmd on a Mac)."""
-        gui, w = c.client.gui, c.widgets
-        mark, mod = command_key(self.ws, MARK_KEY)
-        acts = {
-            "↶ Undo [Ctrl+Z]": lambda: self.undo(),
-            "↷ Redo [Ctrl+Shift+Z]": lambda: self.undo(redo=True),
-            f"Mark [{'Shift+' if mod else ''}{mark}]": lambda: self.ws.toggle_mark(),
-            "Clear [Del]": lambda: self.clear(),
-        }
-        bg = gui.add_button_group("Edit", options=list(acts))
-        bg.on_click(self._cb(lambda e: acts[e.target.value]()))
-        for label, key, modifier, act in [
-            ("Undo", "Z", "cmd/ctrl", acts["↶ Undo [Ctrl+Z]"]),
-            ("Redo", "Z", "cmd/ctrl+shift", acts["↷ Redo [Ctrl+Shift+Z]"]),
-            ("Redo", "Y", "cmd/ctrl", acts["↷ Redo [Ctrl+Shift+Z]"]),
-            ("Mark a range's first frame (again: unmark)", mark, mod, self.ws.toggle_mark),
-            ("Clear the frame's or the marked range's codes", "delete", None, self.clear),
-            ("Clear the frame's or the marked range's codes", "backspace", None, self.clear),
-        ]:
-            cmd = gui.add_command(label, hotkey=key, modifier=modifier, description="edit")
-            cmd.on_trigger(self._cb(lambda e, act=act: act()))
-        add_boundary_keys(gui, self._cb, self.move_boundary)
-        w["edit"] = gui.add_markdown("")
-
-    def _add_navigation(self, c: _Client) -> None:
-        """Step, stage, cue, disagreement and review: buttons and hotkeys."""
-        gui, ws = c.client.gui, self.ws
-        nav = [("⏮ stage", "stage", -1), ("◀ 10", "step", -10), ("◀", "step", -1), ("▶", "step", 1)]
-        nav += [("10 ▶", "step", 10), ("stage ⏭", "stage", 1)]
-        bg = gui.add_button_group("Go", options=[n[0] for n in nav])
-        bg.on_click(self._cb(lambda e: self._nav(*next(n[1:] for n in nav if n[0] == e.target.value))))
-        jumps = ["next disagreement", "previous disagreement"]
-        if not ws.blind:
-            jumps = ["next cue", "previous cue", *jumps]
-        if ws.prefill is not None:
-            jumps += ["next to review"]
-        jb = gui.add_button_group("Jump", options=jumps)
-        jb.on_click(self._cb(lambda e: self._jump_named(e.target.value)))
-        for label, key, mod, act in [
-            ("Next frame", "arrowright", None, ("step", 1)),
-            ("Previous frame", "arrowleft", None, ("step", -1)),
-            ("+10 frames", "arrowright", "shift", ("step", 10)),
-            ("-10 frames", "arrowleft", "shift", ("step", -10)),
-            ("Next stage", "arrowdown", None, ("stage", 1)),
-            ("Previous stage", "arrowup", None, ("stage", -1)),
-            ("Next disagreement", "enter", None, ("disagreement", 1)),
-            *([] if ws.blind else [("Next cue", "pagedown", None, ("cue", 1))]),
-            *([] if ws.blind else [("Previous cue", "pageup", None, ("cue", -1))]),
-            *([] if ws.prefill is None else [("Next to review", "enter", "shift", ("review", 1))]),
-        ]:
-            cmd = gui.add_command(label, hotkey=key, modifier=mod, description="navigate")
-            cmd.on_trigger(self._cb(lambda e, act=act: self._nav(*act)))
-
-    def _add_playing(self, c: _Client) -> None:
-        """Play / pause (Space) and the speed."""
-        gui, w = c.client.gui, c.widgets
-        w["play"] = gui.add_button("Play ▶ [Space]")
-        w["play"].on_click(self._cb(lambda e: self.toggle_play()))
-        gui.add_command("Play / pause", hotkey="space", description="play").on_trigger(
-            self._cb(lambda e: self.toggle_play())
-        )
-        sp = gui.add_dropdown("Speed", options=[f"{s:g}×" for s in SPEEDS], initial_value="1×")
-        sp.on_update(self._cb(lambda e: setattr(self, "speed", float(e.target.value.rstrip("×")))))
-
-    def _add_session_codes(self, c: _Client) -> None:
-        """One dropdown per session-level code group, the summary and where the Rerun replay is."""
-        gui, ws, w = c.client.gui, self.ws, c.widgets
-        for g in ws.scheme.session_groups:
-            current = ws.session_codes.get(g.name)
-            options = ["–", *[x.name for x in g.codes]]
-            dd = gui.add_dropdown(g.label, options=options, initial_value=current or "–")
-            dd.on_update(self._cb(lambda e, g=g: e.target.value != "–" and ws.label(g.name, e.target.value)))
-            w[f"session:{g.name}"] = dd  # follows undo and redo
-        w["summary"] = gui.add_markdown("")
-        if self.replay_note:
-            gui.add_markdown(f"Rerun: {self.replay_note}")
-
-    def _add_windows(self, c: _Client) -> None:
-        """The JA-window decisions, one per cue, Looking or Not Looking (its frames: the picture panel's sheet)."""
-        gui, ws, w = c.client.gui, self.ws, c.widgets
-        cues = ws.timeline.ja_cues
-        labels = [self._cue_label(k, q) for k, q in enumerate(cues)]
-        dd = gui.add_dropdown("JA cue", options=labels, initial_value=labels[0])
-        w["window"] = gui.add_markdown("")
-        dd.on_update(self._cb(lambda e, c=c: self._pick_window(c, cues[labels.index(e.target.value)])))
-        yes = gui.add_button("Looking (L)")
-        no = gui.add_button("Not Looking (!L)", color="gray")
-        yes.on_click(self._cb(lambda e, c=c: c.window_cue and ws.decide_window(c.window_cue, True)))
-        no.on_click(self._cb(lambda e, c=c: c.window_cue and ws.decide_window(c.window_cue, False)))
-
-    def _cue_label(self, k: int, q: CueMark) -> str:
-        t = (q.t_ns - int(self.ws.timeline.t_ns[0])) / 1e9
-        return f"#{k + 1} at {t:.1f} s" + ("" if self.ws.blind else f" ({q.cue})")
 
     def _leave(self, client: Any) -> None:
         self._clients.pop(client.client_id, None)
@@ -501,7 +390,7 @@ class CodingApp:
         lo = first + c.sheet_page * c.sheet.per_page
         hi = min(last, lo + c.sheet.per_page - 1)
         pages = ws.window_pages(cue, c.sheet.per_page)
-        which = self._cue_label(ws.timeline.ja_cues.index(cue), cue)
+        which = cue_label(self.ws, ws.timeline.ja_cues.index(cue), cue)
         page = f"page {c.sheet_page + 1} / {pages}"
         return {
             "window": f"frames {first + 1}–{last + 1} (1.5 s before the cue): {decided}",
