@@ -364,7 +364,8 @@ def rows(seconds: float = 10.0, stride: int = 8, view_hz: float = 15.0, query: s
     return [
         Row(
             "console",
-            f"live view: frames shown per second, cloud stride {stride} ({r['points']:.0f} points), URL /{query}",
+            f"live view: frames shown per second, cloud stride {stride} (of {r['points']:.0f} depth pixels), "
+            f"URL /{query}",
             r["browser_hz"],
             "Hz",
             f"sensor {r['sensor_hz']:.1f} Hz",
@@ -418,7 +419,7 @@ def main() -> None:
     )
     print()
     print(
-        "| cloud stride | points | browser Hz | sent Hz | sensor Hz | capture→browser p50 / p95 ms "
+        "| cloud stride | depth pixels | browser Hz | sent Hz | sensor Hz | capture→browser p50 / p95 ms "
         "| capture→sent p50 ms | kB/s |"
     )
     print("|---|--:|--:|--:|--:|--:|--:|--:|")
