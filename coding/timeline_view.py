@@ -350,8 +350,8 @@ def add_edge_handles(
     """Per frame group, a slider with two handles under the strip, at the edges of that group's run
     at the cursor (its frames of one code, or uncoded) within the strip's window: dragging one moves
     that edge (``Workstation.drag_edges``; a drag is one edit, handed to ``done``)."""
+    n = ws.timeline.n_frames
     for g in ws.scheme.frame_groups:
-        n = ws.timeline.n_frames
         h = gui.add_multi_slider(f"{g.name} edges", min=0, max=n, step=1, initial_value=(0, n), marks=())
         sent = lambda e, g=g.name: tuple(int(v) for v in e.target.value) == view.edges_at.get(g, (-1, -1))[:2]  # noqa: E731
         h.on_update(cb(lambda e, g=g.name: done(view.drag(ws, g, e.target.value)), skip=sent))

@@ -23,7 +23,7 @@ __all__ = ["PersonView", "SceneFrame", "person_views", "view_cloud"]
 
 FLOOR_M = 0.03
 """Points lower than this (m above the floor) are the floor itself, which the views draw as a grid: a
-quarter of a room's points, which a browser without a GPU would draw at every render for nothing."""
+browser without a GPU would draw them at every render for nothing."""
 
 
 @dataclass(frozen=True)
